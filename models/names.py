@@ -1,0 +1,92 @@
+"""Canonical names: vehicle states, sensor parameters, file columns.
+
+Every other module takes names and index slices from here rather than counting by hand.
+
+The vehicle state (the seed's eq. (3) plus what eq. (7) needs), in this order:
+
+====================  =====  ===============================================================
+name                  unit   meaning
+====================  =====  ===============================================================
+e, n, u               m      position of ``O_B`` in the ENU navigation frame
+s                     m      arclength travelled
+yaw, pitch, roll      rad    ZYX Euler angles of the body (FLU) in ENU
+vx, vy, vz            m/s    velocity of ``O_B`` relative to the Earth, body axes
+ax, ay, az            m/s^2  time derivative of (vx, vy, vz) (body-axis components)
+wx, wy, wz            rad/s  angular rate of the body relative to ENU, body axes
+alx, aly, alz         rad/s^2 time derivative of (wx, wy, wz)
+====================  =====  ===============================================================
+
+With the ``suspension`` attitude model four road states follow (the road surface's bank and
+grade angles seen by the body, and their rates): ``road_roll, road_pitch, road_roll_rate,
+road_pitch_rate``. Per-sensor biases ``b00 .. bNN`` (m/s^2) come last.
+"""
+from __future__ import annotations
+
+# --- vehicle state -------------------------------------------------------------------------
+POSITION = ("e", "n", "u")
+ARCLENGTH = ("s",)
+EULER = ("yaw", "pitch", "roll")
+VELOCITY = ("vx", "vy", "vz")
+ACCELERATION = ("ax", "ay", "az")
+RATE = ("wx", "wy", "wz")
+ANGULAR_ACCELERATION = ("alx", "aly", "alz")
+KINEMATIC_STATE = (POSITION + ARCLENGTH + EULER + VELOCITY + ACCELERATION + RATE
+                   + ANGULAR_ACCELERATION)
+ROAD_STATE = ("road_roll", "road_pitch", "road_roll_rate", "road_pitch_rate")
+
+
+def bias_names(n_sensors: int) -> tuple[str, ...]:
+    """Names of the per-sensor bias states, ``('b00', 'b01', ...)``."""
+    return tuple(f"b{i:02d}" for i in range(n_sensors))
+
+
+def state_names(n_sensors: int = 0, suspension: bool = False) -> tuple[str, ...]:
+    """The full state vector's names for a vehicle model configuration.
+
+    Parameters
+    ----------
+    n_sensors : int
+        Number of accelerometers whose biases are states.
+    suspension : bool
+        Whether the roll/pitch suspension dynamics (and so the road states) are included.
+    """
+    return KINEMATIC_STATE + (ROAD_STATE if suspension else ()) + bias_names(n_sensors)
+
+
+def index(names: tuple[str, ...], *wanted: str) -> list[int]:
+    """Indices of ``wanted`` in ``names``; raises ``KeyError`` naming the missing one."""
+    out = []
+    for w in wanted:
+        try:
+            out.append(names.index(w))
+        except ValueError:
+            raise KeyError(f"state {w!r} is not in {names}") from None
+    return out
+
+
+def block(names: tuple[str, ...], group: tuple[str, ...]) -> slice:
+    """The contiguous slice of ``group`` inside ``names`` (e.g. ``block(x, VELOCITY)``)."""
+    first = names.index(group[0])
+    if names[first:first + len(group)] != group:
+        raise KeyError(f"{group} is not contiguous in {names}")
+    return slice(first, first + len(group))
+
+
+# --- sensor parameters ---------------------------------------------------------------------
+SENSOR_PARAMETERS = ("px", "py", "pz", "beta_x", "beta_y", "beta_z", "bias", "scale")
+
+# --- file columns (../shared/FORMATS.md) ---------------------------------------------------
+TIME = "t_s"
+GPS_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "sigma_h_m", "sigma_v_m")
+GPS_VELOCITY_COLUMNS = ("ve_ms", "vn_ms", "vu_ms")  # optional extra columns (RTKLIB importer)
+REFERENCE_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "roll_deg", "pitch_deg", "yaw_deg",
+                     "ve_ms", "vn_ms", "vu_ms", "wx_rads", "wy_rads", "wz_rads",
+                     "fx_ms2", "fy_ms2", "fz_ms2")
+TRAJECTORY_COLUMNS = ("t_s", "lat_deg", "lon_deg", "alt_m", "e_m", "n_m", "u_m",
+                      "roll_deg", "pitch_deg", "yaw_deg", "speed_ms",
+                      "wx_rads", "wy_rads", "wz_rads", "sigma_e_m", "sigma_n_m", "sigma_u_m",
+                      "sigma_roll_deg", "sigma_pitch_deg", "sigma_yaw_deg", "gps_used", "status")
+
+DRIVE_FORMAT = "swarmnav.drive/1"
+SWARM_FORMAT = "swarmnav.swarm/1"
+SWARM_FRAME = "body FLU, origin at the centre of the rear axle"

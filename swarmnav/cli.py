@@ -1,0 +1,52 @@
+"""The ``swarmnav`` command line.
+
+Each sub-command lives in its own module of :mod:`swarmnav.commands` with two functions:
+``add_parser(subparsers)`` declares its arguments and ``run(args) -> int`` does the work. Bad
+input raises :class:`swarmnav.errors.InputError` or :class:`~swarmnav.errors.UsageError`; this
+module turns those into one line on stderr and exit status 2, without a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from swarmnav import __version__
+from swarmnav.errors import InputError, SolverError, UsageError
+
+# sub-command name -> module in swarmnav.commands (in the order ``--help`` lists them)
+COMMANDS = {
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="swarmnav",
+        description="GPS + a swarm of accelerometers (no gyroscope): simulate, calibrate, "
+                    "reconstruct, evaluate.")
+    parser.add_argument("--version", action="version", version=f"swarmnav {__version__}")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name, module in COMMANDS.items():
+        importlib.import_module(f"swarmnav.commands.{module}").add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit status (0 ok, 1 solver failure, 2 bad input)."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(message)s")
+    try:
+        return int(args.run(args) or 0)
+    except (InputError, UsageError) as err:
+        print(f"swarmnav {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except SolverError as err:
+        print(f"swarmnav {args.command}: solver failure: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"swarmnav {args.command}: interrupted", file=sys.stderr)
+        return 130
