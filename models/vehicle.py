@@ -1,0 +1,267 @@
+"""The vehicle model: the seed's eq. (3) state, its continuous dynamics and their discretisation.
+
+State (names and order in :mod:`models.names`): ENU position, arclength, ZYX Euler angles,
+body-axis velocity ``v_b`` and its derivative ``a_b``, body angular rate ``omega_b`` and its
+derivative ``alpha_b``, optionally the road's bank/grade angles and rates, and one bias per
+accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, per second)::
+
+    p_n'   = mat_nb v_b                                  (3)  position
+    s'     = v_bx                                        (3)  arclength
+    euler' = E(pitch, roll)^-1 omega_b                   (2)  inverse of the seed's eq. (2)
+    v_b'   = a_b
+    a_bx'  = w_jx                                             longitudinal jerk
+    a_by'  = -2 z w a_by - w^2 v_by + w_jy   (soft)           small lateral and vertical body
+    a_bz'  = -2 z w a_bz - w^2 v_bz + w_jz   (soft)           velocity dynamics, ref. [7]
+    omega' = alpha
+    alpha' = w_alpha                         (kinematic)
+    alpha_{x,y}' = (alpha_susp - alpha_{x,y}) / tau + w  (suspension, below)
+    b'     = w_b                                              bias random walks
+
+With ``nonholonomic="hard"`` the lateral/vertical lines are plain jerk inputs and the estimator
+imposes ``v_by = v_bz = 0`` (and ``a_by = a_bz = 0``) as equality constraints, read from
+:attr:`VehicleModel.nonholonomic`.
+
+Roll/pitch suspension dynamics (load transfer, the seed's ref. [7]): the body's roll and pitch
+relative to the road, ``phi_s = roll - road_roll`` and ``theta_s = pitch - road_pitch``, are
+damped second-order modes driven by the lateral and longitudinal accelerations of ``O_B``::
+
+    alpha_x,susp = -w_r^2 (phi_s - k_r a_lat) - 2 z_r w_r phi_s'       a_lat = a_by + w_z v_bx - w_x v_bz
+    alpha_y,susp = -w_p^2 (theta_s + k_p a_lon) - 2 z_p w_p theta_s'    a_lon = a_bx - w_z v_by + w_y v_bz
+
+(turning left, ``a_lat > 0``, rolls the body outwards: left side up, positive roll; braking,
+``a_lon < 0``, pitches it nose-down, positive pitch). The angular acceleration follows that law
+through a short lag ``tau`` so that the state layout is the same for both attitude models; the
+road angles are integrated random walks (``road_*_rate' = w_road``). At road angles of a few
+degrees ``alpha_x ~ phi''`` and ``alpha_y ~ theta''`` to first order.
+
+Discretisation: classical RK4 with the noise held over the step (:attr:`VehicleModel.step`),
+exact enough at 100 Hz that the truncation error is far below the process noise; calling it with
+a fraction of a step evaluates the state between nodes, so each accelerometer sample is
+modelled at its own time stamp (DESIGN.md).
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import astuple, dataclass, fields
+
+import casadi as ca
+import numpy as np
+
+from models import frames, names, swarm
+
+NONHOLONOMIC_MODES = ("hard", "soft")
+ATTITUDE_MODELS = ("kinematic", "suspension")
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The structure of a vehicle model (what gets compiled; one build per configuration).
+
+    Parameters
+    ----------
+    n_sensors : int
+        Accelerometers whose biases are states, >= 0.
+    nonholonomic : {"soft", "hard"}
+        Lateral/vertical body velocity as small damped dynamics, or constrained to zero.
+    attitude : {"suspension", "kinematic"}
+        Roll/pitch driven by load transfer through the suspension, or a pure random walk on the
+        angular acceleration.
+    earth_rotation : bool
+        Coriolis and Earth-rate terms in the measurement model (off reproduces the seed).
+    """
+
+    n_sensors: int = 12
+    nonholonomic: str = "soft"
+    attitude: str = "suspension"
+    earth_rotation: bool = True
+
+    def __post_init__(self):
+        if not isinstance(self.n_sensors, (int, np.integer)) or self.n_sensors < 0:
+            raise ValueError(f"n_sensors must be a non-negative integer, got {self.n_sensors!r}")
+        if self.nonholonomic not in NONHOLONOMIC_MODES:
+            raise ValueError(f"nonholonomic must be one of {NONHOLONOMIC_MODES}, "
+                             f"got {self.nonholonomic!r}")
+        if self.attitude not in ATTITUDE_MODELS:
+            raise ValueError(f"attitude must be one of {ATTITUDE_MODELS}, got {self.attitude!r}")
+
+    @property
+    def suspension(self) -> bool:
+        return self.attitude == "suspension"
+
+
+@dataclass(frozen=True)
+class VehicleParameters:
+    """Per-vehicle numbers of the model, passed to the compiled functions as ``theta``.
+
+    Defaults describe a loaded panel van. Frequencies in Hz, gradients in rad per m/s^2.
+    """
+
+    roll_frequency_hz: float = 1.2
+    roll_damping: float = 0.4
+    roll_gradient: float = np.radians(5.0) / 9.81     # 5 deg/g
+    pitch_frequency_hz: float = 1.4
+    pitch_damping: float = 0.4
+    pitch_gradient: float = np.radians(2.0) / 9.81    # 2 deg/g
+    suspension_lag_s: float = 0.05
+    lateral_frequency_hz: float = 1.0                 # soft nonholonomic mode
+    lateral_damping: float = 0.7
+
+    def vector(self) -> np.ndarray:
+        """The parameters as the ``theta`` input, shape (P,)."""
+        return np.array(astuple(self), float)
+
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+def noise_names(config: VehicleConfig) -> tuple[str, ...]:
+    """Names of the process-noise inputs ``w`` in order."""
+    road = ("w_road_roll", "w_road_pitch") if config.suspension else ()
+    return (("w_jx", "w_jy", "w_jz", "w_alx", "w_aly", "w_alz") + road
+            + tuple(f"w_{b}" for b in names.bias_names(config.n_sensors)))
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """Compiled functions of one vehicle configuration (build with :func:`vehicle_model`).
+
+    Attributes
+    ----------
+    ode : ``(x[nx], w[nw], theta[P]) -> xdot[nx]``
+    step : ``(x[nx], w[nw], dt, theta[P]) -> x_next[nx]``, RK4 over ``dt`` seconds
+    step_jacobian : ``(x, w, dt, theta) -> (jac_x[nx x nx], jac_w[nx x nw])``
+    accel : ``(x, origin[3], positions[3xS], axes[3xS], scale[S]) -> xi[S]``, eq. (7) with the
+        biases taken from the state
+    accel_jacobian : same inputs ``-> jac_x[S x nx]``
+    gps : ``(x, antenna_b[3]) -> p_ant_n[3]``, the antenna position ``p_n + mat_nb antenna_b``
+    gps_jacobian : same inputs ``-> jac_x[3 x nx]``
+    nonholonomic : ``(x) -> c[4]`` = ``(v_by, v_bz, a_by, a_bz)``, zero under the hard constraint
+    """
+
+    config: VehicleConfig
+    state_names: tuple[str, ...]
+    noise_names: tuple[str, ...]
+    ode: ca.Function
+    step: ca.Function
+    step_jacobian: ca.Function
+    accel: ca.Function
+    accel_jacobian: ca.Function
+    gps: ca.Function
+    gps_jacobian: ca.Function
+    nonholonomic: ca.Function
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nw(self) -> int:
+        return len(self.noise_names)
+
+    def index(self, *wanted: str) -> list[int]:
+        """Indices of state names (see :func:`models.names.index`)."""
+        return names.index(self.state_names, *wanted)
+
+
+def _dynamics(config: VehicleConfig, x, w, theta):
+    """Right-hand side of the continuous dynamics (module docstring), symbolic."""
+    sn = names.state_names(config.n_sensors, config.suspension)
+    get = {k: x[i] for i, k in enumerate(sn)}
+    par = {k: theta[i] for i, k in enumerate(VehicleParameters.names())}
+    euler = ca.vertcat(get["yaw"], get["pitch"], get["roll"])
+    v_b = ca.vertcat(get["vx"], get["vy"], get["vz"])
+    a_b = ca.vertcat(get["ax"], get["ay"], get["az"])
+    omega = ca.vertcat(get["wx"], get["wy"], get["wz"])
+    alpha = ca.vertcat(get["alx"], get["aly"], get["alz"])
+    euler_rate = frames.euler_rates_from_body_rate(get["pitch"], get["roll"], omega)
+
+    p_dot = ca.mtimes(frames.mat_nb(euler[0], euler[1], euler[2]), v_b)
+    jerk = w[0:3]
+    if config.nonholonomic == "soft":
+        wl = 2 * ca.pi * par["lateral_frequency_hz"]
+        zl = par["lateral_damping"]
+        jerk = ca.vertcat(jerk[0],
+                          -2 * zl * wl * get["ay"] - wl ** 2 * get["vy"] + jerk[1],
+                          -2 * zl * wl * get["az"] - wl ** 2 * get["vz"] + jerk[2])
+    alpha_dot = w[3:6]
+    road_dot = []
+    if config.suspension:
+        wr = 2 * ca.pi * par["roll_frequency_hz"]
+        wp = 2 * ca.pi * par["pitch_frequency_hz"]
+        a_lat = get["ay"] + get["wz"] * get["vx"] - get["wx"] * get["vz"]
+        a_lon = get["ax"] - get["wz"] * get["vy"] + get["wy"] * get["vz"]
+        phi_s = get["roll"] - get["road_roll"]
+        phi_s_dot = euler_rate[2] - get["road_roll_rate"]
+        theta_s = get["pitch"] - get["road_pitch"]
+        theta_s_dot = euler_rate[1] - get["road_pitch_rate"]
+        alx_susp = (-wr ** 2 * (phi_s - par["roll_gradient"] * a_lat)
+                    - 2 * par["roll_damping"] * wr * phi_s_dot)
+        aly_susp = (-wp ** 2 * (theta_s + par["pitch_gradient"] * a_lon)
+                    - 2 * par["pitch_damping"] * wp * theta_s_dot)
+        tau = par["suspension_lag_s"]
+        alpha_dot = ca.vertcat((alx_susp - get["alx"]) / tau + w[3],
+                               (aly_susp - get["aly"]) / tau + w[4],
+                               w[5])
+        road_dot = [get["road_roll_rate"], get["road_pitch_rate"], w[6], w[7]]
+    bias_dot = w[w.numel() - config.n_sensors:] if config.n_sensors else ca.SX(0, 1)
+    return ca.vertcat(p_dot, get["vx"], euler_rate, a_b, jerk, alpha, alpha_dot,
+                      *road_dot, bias_dot)
+
+
+def _rk4(f, x, w, dt, theta):
+    k1 = f(x, w, theta)
+    k2 = f(x + dt / 2 * k1, w, theta)
+    k3 = f(x + dt / 2 * k2, w, theta)
+    k4 = f(x + dt * k3, w, theta)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+@functools.lru_cache(maxsize=None)
+def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
+    """Build (once per configuration, then cached) the compiled vehicle model."""
+    sn = names.state_names(config.n_sensors, config.suspension)
+    nn = noise_names(config)
+    x = ca.SX.sym("x", len(sn))
+    w = ca.SX.sym("w", len(nn))
+    theta = ca.SX.sym("theta", len(VehicleParameters.names()))
+    dt = ca.SX.sym("dt")
+    ode = ca.Function("vehicle_ode", [x, w, theta], [_dynamics(config, x, w, theta)],
+                      ["x", "w", "theta"], ["xdot"])
+    x_next = _rk4(ode, x, w, dt, theta)
+    step = ca.Function("vehicle_step", [x, w, dt, theta], [x_next],
+                       ["x", "w", "dt", "theta"], ["x_next"])
+    step_jac = ca.Function("vehicle_step_jacobian", [x, w, dt, theta],
+                           [ca.jacobian(x_next, x), ca.jacobian(x_next, w)],
+                           ["x", "w", "dt", "theta"], ["jac_x", "jac_w"])
+
+    def part(group):
+        return x[names.block(sn, group)]
+
+    s = config.n_sensors
+    origin = ca.SX.sym("origin", 3)
+    positions, axes = ca.SX.sym("positions", 3, s), ca.SX.sym("axes", 3, s)
+    scale = ca.SX.sym("scale", s)
+    f_o, m = swarm.motion_terms_sym(part(names.EULER), part(names.VELOCITY),
+                                    part(names.ACCELERATION), part(names.RATE),
+                                    part(names.ANGULAR_ACCELERATION), part(names.POSITION),
+                                    origin, earth_rotation=config.earth_rotation)
+    bias = x[len(sn) - s:] if s else ca.SX(0, 1)
+    xi = swarm.readings_sym(f_o, m, positions, axes, bias, scale)
+    accel_in = [x, origin, positions, axes, scale]
+    accel_names = ["x", "origin", "positions", "axes", "scale"]
+    accel = ca.Function("vehicle_accel", accel_in, [xi], accel_names, ["xi"])
+    accel_jac = ca.Function("vehicle_accel_jacobian", accel_in, [ca.jacobian(xi, x)],
+                            accel_names, ["jac_x"])
+
+    antenna = ca.SX.sym("antenna_b", 3)
+    euler = part(names.EULER)
+    p_ant = part(names.POSITION) + ca.mtimes(frames.mat_nb(euler[0], euler[1], euler[2]),
+                                             antenna)
+    gps = ca.Function("vehicle_gps", [x, antenna], [p_ant], ["x", "antenna_b"], ["p_ant_n"])
+    gps_jac = ca.Function("vehicle_gps_jacobian", [x, antenna], [ca.jacobian(p_ant, x)],
+                          ["x", "antenna_b"], ["jac_x"])
+    nh = ca.Function("vehicle_nonholonomic", [x],
+                     [ca.vertcat(*(x[sn.index(k)] for k in ("vy", "vz", "ay", "az")))],
+                     ["x"], ["c"])
+    return VehicleModel(config, sn, nn, ode, step, step_jac, accel, accel_jac, gps, gps_jac, nh)
