@@ -109,7 +109,7 @@ def motion_terms_np(euler, v_b, a_b, omega_b, alpha_b, p_n, origin_deg, earth_ro
     args = [np.asarray(a, float).T for a in (euler, v_b, a_b, omega_b, alpha_b, p_n)]
     f_o, m = f(*args, np.tile(origin[:, None], (1, n)))
     f_o = np.asarray(f_o).T
-    m = np.asarray(m).reshape(3, n, 3, order="F").transpose(1, 0, 2)   # (N, 3, 3)
+    m = np.asarray(m).reshape(3, 3, n, order="F").transpose(2, 0, 1)   # (N, 3, 3)
     return f_o, m
 
 
