@@ -1,0 +1,184 @@
+"""A drive directory (../shared/FORMATS.md) <-> :class:`models.records.Drive`.
+
+Files: ``drive.json`` (required), ``accel.csv`` (required), and when present ``gps.csv``,
+``reference.csv``, ``truth.csv``, ``swarm_truth.json``. Positions become ENU about
+``drive.json``'s ``origin``; without one, the first GPS fix, else the first reference (or
+truth) row.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from models import names
+from models.records import Drive
+from swarmnav.errors import InputError
+from swarmnav.io.accel import read_accel_csv, write_accel_csv
+from swarmnav.io.atomic import atomic_directory
+from swarmnav.io.csvtable import read_table
+from swarmnav.io.jsonfile import JsonDoc, read_json, write_json
+from swarmnav.io.navtrack import read_gps_csv, read_navtrack, write_gps_csv, write_navtrack
+from swarmnav.io.swarm_json import read_swarm, write_swarm
+
+DRIVE_JSON = "drive.json"
+ACCEL_CSV = "accel.csv"
+GPS_CSV = "gps.csv"
+REFERENCE_CSV = "reference.csv"
+TRUTH_CSV = "truth.csv"
+SWARM_TRUTH_JSON = "swarm_truth.json"
+
+
+def read_drive_json(path) -> dict:
+    """Validate ``drive.json`` and return its content with defaults filled in.
+
+    Returns
+    -------
+    dict
+        ``origin_deg`` (3-tuple or None), ``epoch_gpst`` (str or None), ``rate_hz`` (float),
+        ``sensors`` (list of str), ``noise_density_ms2_rthz``, ``range_ms2`` (float or None),
+        ``antenna_m`` ((3,) m, zeros when the file has no ``gps`` object).
+    """
+    value, text = read_json(path)
+    doc = JsonDoc(path, text)
+    top = doc.obj(value, "")
+    doc.format(top, names.DRIVE_FORMAT)
+    out = {"origin_deg": None}
+    if top.get("origin") is not None:
+        o = doc.obj(top["origin"], "origin")
+        lat, lon, alt = (doc.number(o, k, "origin") for k in ("lat_deg", "lon_deg", "alt_m"))
+        if abs(lat) > 90 or abs(lon) > 360:
+            raise doc.error(f"origin ({lat}, {lon}) is not a latitude/longitude in degrees",
+                            "origin")
+        out["origin_deg"] = (lat, lon, alt)
+    out["epoch_gpst"] = doc.string(top, "epoch_gpst", "", required=False)
+    accel = doc.obj(doc.get(top, "accel", ""), "accel")
+    out["rate_hz"] = doc.number(accel, "rate_hz", "accel", positive=True)
+    sensors = doc.get(accel, "sensors", "accel")
+    if (not isinstance(sensors, list) or not sensors
+            or not all(isinstance(s, str) and s.strip() for s in sensors)):
+        raise doc.error("accel.sensors must be a non-empty list of sensor ids (strings)",
+                        "sensors")
+    dup = sorted({s for s in sensors if sensors.count(s) > 1})
+    if dup or names.TIME in sensors:
+        raise doc.error(f"accel.sensors must be unique names other than {names.TIME!r}; "
+                        f"found {', '.join(dup) or names.TIME} more than once", "sensors")
+    out["sensors"] = list(sensors)
+    out["noise_density_ms2_rthz"] = doc.number(accel, "noise_density_ms2_rthz", "accel",
+                                               required=False, positive=True)
+    out["range_ms2"] = doc.number(accel, "range_ms2", "accel", required=False, positive=True)
+    out["antenna_m"] = np.zeros(3)
+    if top.get("gps") is not None:
+        gps = doc.obj(top["gps"], "gps")
+        out["antenna_m"] = doc.vector(gps, "antenna_m", "gps", 3, required=False,
+                                      default=np.zeros(3))
+    return out
+
+
+def _first_lla(path: Path):
+    table = read_table(path, required=("lat_deg", "lon_deg", "alt_m"), extra="ignore")
+    return tuple(float(table[c][0]) for c in ("lat_deg", "lon_deg", "alt_m"))
+
+
+def read_drive(path) -> Drive:
+    """Read a drive directory.
+
+    Parameters
+    ----------
+    path : str or Path
+        The directory (a path to its ``drive.json`` is accepted too).
+
+    Returns
+    -------
+    Drive
+
+    Raises
+    ------
+    InputError
+        For any file that breaks FORMATS.md, naming the file, line and column.
+    """
+    path = Path(path)
+    if path.is_file() and path.name == DRIVE_JSON:
+        path = path.parent
+    if not path.is_dir():
+        raise InputError(path, "no such drive directory" if not path.exists()
+                         else "is not a directory; expected a drive directory")
+    meta = read_drive_json(path / DRIVE_JSON)
+    if not (path / ACCEL_CSV).exists():
+        raise InputError(path / ACCEL_CSV, "missing: a drive needs accel.csv")
+    accel_t, accel = read_accel_csv(path / ACCEL_CSV, meta["sensors"])
+    origin = meta["origin_deg"]
+    if origin is None:
+        for name in (GPS_CSV, REFERENCE_CSV, TRUTH_CSV):
+            if (path / name).exists():
+                origin = _first_lla(path / name)
+                break
+        else:
+            raise InputError(path / DRIVE_JSON, "no 'origin' and no gps.csv or reference.csv "
+                             "to take it from; add an origin")
+    gps = read_gps_csv(path / GPS_CSV, origin) if (path / GPS_CSV).exists() else None
+    reference = (read_navtrack(path / REFERENCE_CSV, origin)
+                 if (path / REFERENCE_CSV).exists() else None)
+    truth = read_navtrack(path / TRUTH_CSV, origin) if (path / TRUTH_CSV).exists() else None
+    swarm_truth = None
+    if (path / SWARM_TRUTH_JSON).exists():
+        swarm_truth = read_swarm(path / SWARM_TRUTH_JSON)
+        missing = [s for s in meta["sensors"] if s not in swarm_truth.ids]
+        if missing:
+            raise InputError(path / SWARM_TRUTH_JSON, f"no entry for sensor(s) "
+                             f"{', '.join(missing)} of drive.json")
+    return Drive(origin_deg=tuple(float(x) for x in origin), sensor_ids=meta["sensors"],
+                 accel_t=accel_t, accel=accel, accel_rate_hz=meta["rate_hz"],
+                 antenna_b=meta["antenna_m"], epoch_gpst=meta["epoch_gpst"],
+                 noise_density_ms2_rthz=meta["noise_density_ms2_rthz"],
+                 range_ms2=meta["range_ms2"], gps=gps, reference=reference, truth=truth,
+                 swarm_truth=swarm_truth)
+
+
+def drive_json(drive: Drive) -> dict:
+    """The ``drive.json`` document of a record (optional keys only when set)."""
+    lat, lon, alt = (float(x) for x in drive.origin_deg)
+    accel = {"rate_hz": float(drive.accel_rate_hz), "sensors": list(drive.sensor_ids)}
+    if drive.noise_density_ms2_rthz is not None:
+        accel["noise_density_ms2_rthz"] = float(drive.noise_density_ms2_rthz)
+    if drive.range_ms2 is not None:
+        accel["range_ms2"] = float(drive.range_ms2)
+    doc = {"format": names.DRIVE_FORMAT,
+           "origin": {"lat_deg": lat, "lon_deg": lon, "alt_m": alt}}
+    if drive.epoch_gpst is not None:
+        doc["epoch_gpst"] = drive.epoch_gpst
+    doc["accel"] = accel
+    doc["gps"] = {"antenna_m": np.asarray(drive.antenna_b, float).reshape(3)}
+    return doc
+
+
+def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
+    """Write a drive directory: every part the record has, in FORMATS.md's columns.
+
+    The files are written into a temporary sibling directory renamed to ``path`` at the end, so
+    a failure leaves no half-written drive. An existing ``path`` is refused
+    (:class:`swarmnav.io.atomic.OutputExistsError`) unless it is empty, or ``overwrite=True``
+    and it holds a ``drive.json`` (then it is replaced as a whole; a directory of other files is
+    never deleted).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    if len(drive.sensor_ids) != np.shape(drive.accel)[1]:
+        raise ValueError(f"drive.accel has {np.shape(drive.accel)[1]} columns, sensor_ids "
+                         f"{len(drive.sensor_ids)}")
+    with atomic_directory(path, overwrite=overwrite, marker=DRIVE_JSON) as tmp:
+        write_json(drive_json(drive), tmp / DRIVE_JSON)
+        write_accel_csv(tmp / ACCEL_CSV, drive.accel_t, drive.accel, drive.sensor_ids)
+        if drive.gps is not None:
+            write_gps_csv(drive.gps, tmp / GPS_CSV, drive.origin_deg)
+        if drive.reference is not None:
+            write_navtrack(drive.reference, tmp / REFERENCE_CSV, drive.origin_deg)
+        if drive.truth is not None:
+            write_navtrack(drive.truth, tmp / TRUTH_CSV, drive.origin_deg)
+        if drive.swarm_truth is not None:
+            write_swarm(drive.swarm_truth, tmp / SWARM_TRUTH_JSON)
+    return path

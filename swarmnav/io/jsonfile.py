@@ -1,0 +1,175 @@
+"""JSON files: strict reading with line/column errors, atomic writing."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from swarmnav.errors import InputError
+from swarmnav.io.atomic import atomic_output
+
+
+def _plain(obj):
+    """Convert numpy scalars/arrays (and tuples) into JSON-ready Python objects."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _plain(obj.tolist())
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else None
+    return obj
+
+
+def write_json(obj, path, indent: int = 2) -> None:
+    """Write ``obj`` as UTF-8 JSON, atomically (temporary file, then rename).
+
+    numpy arrays and scalars become lists and numbers; NaN and inf become ``null`` (JSON has no
+    such numbers).
+    """
+    text = json.dumps(_plain(obj), indent=indent, ensure_ascii=False, allow_nan=False)
+    with atomic_output(path) as fh:
+        fh.write(text + "\n")
+
+
+def read_json(path):
+    """Parse a JSON file; malformed JSON raises :class:`InputError` with json's line and column.
+
+    Returns
+    -------
+    (object, str)
+        The parsed value and the file's text (to locate keys in later error messages).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except IsADirectoryError:
+        raise InputError(path, "is a directory; expected a JSON file") from None
+    except UnicodeDecodeError as err:
+        raise InputError(path, f"not UTF-8 text (byte {err.start})") from None
+    if not text.strip():
+        raise InputError(path, "the file is empty; expected a JSON object")
+
+    def no_constants(name):
+        raise ValueError(f"{name} is not valid JSON")
+
+    try:
+        value = json.loads(text, parse_constant=no_constants)
+    except json.JSONDecodeError as err:
+        raise InputError(path, f"malformed JSON: {err.msg}", err.lineno, err.colno) from None
+    except ValueError as err:
+        raise InputError(path, f"malformed JSON: {err}") from None
+    return value, text
+
+
+def line_of_key(text: str, key: str) -> int | None:
+    """1-based line of the first occurrence of ``"key"`` in JSON text (for error messages)."""
+    needle = json.dumps(key)
+    pos = text.find(needle)
+    return None if pos < 0 else text.count("\n", 0, pos) + 1
+
+
+class JsonDoc:
+    """Validate a parsed JSON document and report errors by key and line.
+
+    ``where`` arguments are dotted paths of the enclosing object (``"accel"``,
+    ``"sensors[2].std"``; ``""`` for the top level); an error about a key points at the line
+    where that key (or, for a missing key, its enclosing object) first appears.
+    """
+
+    def __init__(self, path, text: str):
+        self.path = Path(path)
+        self.text = text
+
+    def error(self, message: str, key: str | None = None, where: str = "") -> InputError:
+        line = None
+        if key:
+            line = line_of_key(self.text, key)
+        if line is None and where:
+            last = where.split(".")[-1].split("[")[0]
+            line = line_of_key(self.text, last)
+        return InputError(self.path, message, line)
+
+    @staticmethod
+    def name(where: str, key: str) -> str:
+        return f"{where}.{key}" if where else key
+
+    def obj(self, value, where: str) -> dict:
+        if not isinstance(value, dict):
+            raise self.error(f"{where or 'the document'} must be a JSON object, got "
+                             f"{_kind(value)}", where=where)
+        return value
+
+    def get(self, obj: dict, key: str, where: str, required: bool = True, default=None):
+        if key not in obj:
+            if required:
+                inside = f"in {where!r}" if where else "at the top level"
+                raise self.error(f"missing required key {key!r} {inside}", where=where)
+            return default
+        return obj[key]
+
+    def number(self, obj: dict, key: str, where: str, required: bool = True, default=None,
+               positive: bool = False):
+        value = self.get(obj, key, where, required, default)
+        if (key not in obj or obj[key] is None) and not required:
+            return default
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(f"{self.name(where, key)} must be a finite number, got "
+                             f"{_kind(value)}", key, where)
+        if positive and value <= 0:
+            raise self.error(f"{self.name(where, key)} must be positive, got {value}", key, where)
+        return float(value)
+
+    def vector(self, obj: dict, key: str, where: str, size: int, required: bool = True,
+               default=None):
+        value = self.get(obj, key, where, required, default)
+        if (key not in obj or obj[key] is None) and not required:
+            return default
+        if (not isinstance(value, list) or len(value) != size
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)
+                or not all(math.isfinite(v) for v in value)):
+            raise self.error(f"{self.name(where, key)} must be a list of {size} finite numbers, "
+                             f"got {json.dumps(value)[:60]}", key, where)
+        return np.array(value, float)
+
+    def string(self, obj: dict, key: str, where: str, required: bool = True, default=None):
+        value = self.get(obj, key, where, required, default)
+        if (key not in obj or obj[key] is None) and not required:
+            return default
+        if not isinstance(value, str):
+            raise self.error(f"{self.name(where, key)} must be a string, got {_kind(value)}",
+                             key, where)
+        return value
+
+    def format(self, obj: dict, expected: str) -> None:
+        fmt = self.get(obj, "format", "")
+        if fmt != expected:
+            family = expected.split("/")[0]
+            what = ("an unknown version" if isinstance(fmt, str) and fmt.startswith(family + "/")
+                    else "an unknown format")
+            raise self.error(f"{what} {json.dumps(fmt)} in key 'format'; expected "
+                             f"{expected!r}", "format")
+
+
+def _kind(value) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, (int, float)):
+        return f"the number {value}"
+    if isinstance(value, str):
+        return f"the string {value!r}"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    return "an object"
