@@ -122,7 +122,9 @@ def _diagnose(path: Path, header_line: int, header, data_lines, text_columns, ca
                                     f"{n} fields", line)
         if len(row) != n:
             last = k == len(data_lines) - 1
-            hint = " (a truncated last line?)" if last and len(row) < n else ""
+            hint = (" (a truncated last line?)" if last and len(row) < n else
+                    " (a ',' decimal separator or an unquoted ',' in a cell?)" if len(row) > n
+                    else "")
             return InputError(path, f"expected {n} fields as in the header, found "
                                     f"{len(row)}{hint}", line)
         for j, cell in enumerate(row):
@@ -225,9 +227,10 @@ def check_increasing(table: Table, name: str = "t_s") -> np.ndarray:
     bad = np.flatnonzero(~(dt > 0))
     if bad.size:
         k = int(bad[0]) + 1
-        what = "repeats" if t[k] == t[k - 1] else "goes back from"
-        raise table.error(f"time {t[k]:.9g} {what} {t[k - 1]:.9g} on line {table.line_of(k - 1)};"
-                          " times must be strictly increasing", k, name)
+        prev = f"line {table.line_of(k - 1)}"
+        what = (f"duplicated time {t[k]:.9g} (also on {prev})" if t[k] == t[k - 1] else
+                f"time {t[k]:.9g} goes back from {t[k - 1]:.9g} on {prev}")
+        raise table.error(f"{what}; times must be strictly increasing", k, name)
     return t
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -29,13 +30,26 @@ def _plain(obj):
     return obj
 
 
+def dumps(value, indent: int = 2, level: int = 0) -> str:
+    """JSON text with objects indented and lists of plain values kept on one line."""
+    pad, inner = " " * (indent * level), " " * (indent * (level + 1))
+    if isinstance(value, dict) and value:
+        items = [f"{inner}{json.dumps(k, ensure_ascii=False)}: {dumps(v, indent, level + 1)}"
+                 for k, v in value.items()]
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+    if isinstance(value, list) and any(isinstance(v, (dict, list)) for v in value):
+        items = [inner + dumps(v, indent, level + 1) for v in value]
+        return "[\n" + ",\n".join(items) + "\n" + pad + "]"
+    return json.dumps(value, ensure_ascii=False, allow_nan=False)
+
+
 def write_json(obj, path, indent: int = 2) -> None:
     """Write ``obj`` as UTF-8 JSON, atomically (temporary file, then rename).
 
     numpy arrays and scalars become lists and numbers; NaN and inf become ``null`` (JSON has no
     such numbers).
     """
-    text = json.dumps(_plain(obj), indent=indent, ensure_ascii=False, allow_nan=False)
+    text = dumps(_plain(obj), indent)
     with atomic_output(path) as fh:
         fh.write(text + "\n")
 
@@ -72,11 +86,10 @@ def read_json(path):
     return value, text
 
 
-def line_of_key(text: str, key: str) -> int | None:
-    """1-based line of the first occurrence of ``"key"`` in JSON text (for error messages)."""
-    needle = json.dumps(key)
-    pos = text.find(needle)
-    return None if pos < 0 else text.count("\n", 0, pos) + 1
+def line_of_key(text: str, key: str, start: int = 0) -> int | None:
+    """1-based line of the first ``"key":`` at or after character ``start`` of JSON text."""
+    match = re.compile(re.escape(json.dumps(key)) + r"\s*:").search(text, start)
+    return None if match is None else text.count("\n", 0, match.start()) + 1
 
 
 class JsonDoc:
@@ -90,14 +103,24 @@ class JsonDoc:
     def __init__(self, path, text: str):
         self.path = Path(path)
         self.text = text
+        self.start = 0          # where to look for keys: see :meth:`enter`
+
+    def enter(self, key: str, value) -> None:
+        """Look for keys from the object where ``key`` has ``value`` on (e.g. ``"id": "a02"``),
+        so errors inside a list of objects name the right line."""
+        pattern = re.escape(json.dumps(key)) + r"\s*:\s*" + re.escape(json.dumps(value))
+        match = re.compile(pattern).search(self.text)
+        self.start = match.start() if match else 0
 
     def error(self, message: str, key: str | None = None, where: str = "") -> InputError:
         line = None
         if key:
-            line = line_of_key(self.text, key)
+            line = line_of_key(self.text, key, self.start)
         if line is None and where:
-            last = where.split(".")[-1].split("[")[0]
-            line = line_of_key(self.text, last)
+            last = where.split(".")[-1].split("[")[0].split(" ")[0]
+            line = line_of_key(self.text, last, self.start)
+        if line is None and self.start:
+            line = self.text.count("\n", 0, self.start) + 1
         return InputError(self.path, message, line)
 
     @staticmethod
@@ -155,10 +178,10 @@ class JsonDoc:
         fmt = self.get(obj, "format", "")
         if fmt != expected:
             family = expected.split("/")[0]
-            what = ("an unknown version" if isinstance(fmt, str) and fmt.startswith(family + "/")
-                    else "an unknown format")
-            raise self.error(f"{what} {json.dumps(fmt)} in key 'format'; expected "
-                             f"{expected!r}", "format")
+            what = ("unknown format version" if isinstance(fmt, str)
+                    and fmt.startswith(family + "/") else "unknown format")
+            raise self.error(f"{what} {json.dumps(fmt)}; expected {json.dumps(expected)}",
+                             "format")
 
 
 def _kind(value) -> str:

@@ -24,7 +24,7 @@ def _uncertainty(doc: JsonDoc, sensor: dict, key: str, where: str):
     out = {}
     for k, v in obj.items():
         if k not in _UNCERTAINTY_SIZES:
-            continue                                   # a compatible extension: ignore
+            continue                     # a compatible extension: ignored
         size = _UNCERTAINTY_SIZES[k]
         if size is None:
             out[k] = doc.number(obj, k, f"{where}.{key}")
@@ -44,11 +44,13 @@ def swarm_from_json(value, doc: JsonDoc) -> Swarm:
     for i, raw in enumerate(sensors):
         where = f"sensors[{i}]"
         s = doc.obj(raw, where)
+        doc.start = 0
         sid = doc.string(s, "id", where)
         if not sid or sid == names.TIME or sid in seen:
             raise doc.error(f"{where}.id {sid!r} must be a unique non-empty name other than "
                             f"{names.TIME!r}", "id", where)
         seen.add(sid)
+        doc.enter("id", sid)
         where = f"sensors[{i}] ({sid})"
         axis = doc.vector(s, "axis", where, 3)
         norm = float(np.linalg.norm(axis))
