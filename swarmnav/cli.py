@@ -18,6 +18,7 @@ from swarmnav.errors import InputError, SolverError, UsageError
 # sub-command name -> module in swarmnav.commands (in the order ``--help`` lists them)
 COMMANDS = {
     "check": "check",
+    "import": "import_",
 }
 
 
