@@ -71,7 +71,7 @@ def make_drive(seed: int = 0, sensors: int = 12, duration_s: float = 20.0, rate_
     rng = np.random.default_rng(seed)
     swarm = make_swarm(rng, sensors)
     t = np.arange(int(duration_s * rate_hz)) / rate_hz + 100.0
-    tg = np.arange(t[0], t[-1], 0.1)
+    tg = np.round(np.arange(t[0], t[-1], 0.1), 6)
     tg = tg[(tg < t[0] + outage[0]) | (tg > t[0] + outage[1])] if outage else tg
     drive = Drive(origin_deg=ORIGIN_DEG, sensor_ids=swarm.ids, accel_t=t,
                   accel=make_accel(rng, len(t), swarm.axes()), accel_rate_hz=rate_hz,
