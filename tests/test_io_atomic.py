@@ -45,13 +45,29 @@ def test_atomic_output_replaces_on_success(tmp_path):
     assert target.read_text() == "new" and leftovers(tmp_path) == ["a.txt"]
 
 
-def test_table_writer_failing_half_way_leaves_no_file(tmp_path):
-    n = 10_000
-    data = np.column_stack([np.arange(n) * 0.1, np.zeros(n)])
-    with pytest.raises(IndexError):                   # the text column runs out at row n // 2
-        io.write_table(tmp_path / "trajectory.csv", ["t_s", "status"], data, ["%.6f", "%s"],
-                       text={"status": ["ok"] * (n // 2)})
+def test_gps_writer_failing_keeps_the_old_file(tmp_path):
+    good = make_drive(seed=1, duration_s=2.0, full=False).gps
+    io.write_gps_csv(good, tmp_path / "gps.csv", ORIGIN_DEG)
+    before = (tmp_path / "gps.csv").read_text()
+    bad = make_drive(seed=2, duration_s=2.0, full=False).gps
+    bad.sigma_v = bad.sigma_v[:3]
+    with pytest.raises(ValueError):
+        io.write_gps_csv(bad, tmp_path / "gps.csv", ORIGIN_DEG)
+    assert (tmp_path / "gps.csv").read_text() == before
+    assert leftovers(tmp_path) == ["gps.csv"]
+
+
+def test_table_writer_refuses_a_header_only_file(tmp_path):
+    with pytest.raises(ValueError, match="no rows"):
+        io.write_table(tmp_path / "gps.csv", ["t_s"], np.zeros((0, 1)), "%.6f")
     assert leftovers(tmp_path) == []
+
+
+def test_drive_writer_leaves_out_empty_parts(tmp_path):
+    drive = make_drive(seed=5, duration_s=2.0, full=False)
+    drive.gps = drive.gps.slice(drive.gps.t < 0)
+    io.write_drive(drive, tmp_path / "d")
+    assert leftovers(tmp_path / "d") == ["accel.csv", "drive.json"]
 
 
 def test_trajectory_writer_rejects_inconsistent_record(tmp_path):

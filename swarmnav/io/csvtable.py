@@ -185,6 +185,8 @@ def read_table(path, required=(), optional=(), extra: str = "error", text_column
     numeric = [j for j, c in enumerate(header) if c not in text_cols]
     texts: dict[str, list[str]] = {}
     try:
+        numbers = np.loadtxt(data_lines, delimiter=",", dtype=float, comments=None, ndmin=2,
+                             quotechar='"', usecols=numeric if text_cols else None)
         if text_cols:
             rows = list(csv.reader(data_lines))
             if any(len(r) != len(header) for r in rows):
@@ -192,14 +194,8 @@ def read_table(path, required=(), optional=(), extra: str = "error", text_column
             for c in text_cols:
                 j = header.index(c)
                 texts[c] = [r[j].strip() for r in rows]
-            numbers = np.array([[float(r[j]) for j in numeric] for r in rows], float)
-            if any(not _NUMBER.match(r[j]) for r in rows for j in numeric):
-                raise ValueError("not a number")
-        else:
-            numbers = np.loadtxt(data_lines, delimiter=",", dtype=float, comments=None,
-                                 ndmin=2, quotechar='"')
-            if numbers.shape[1] != len(header):
-                raise ValueError(f"{numbers.shape[1]} fields, header has {len(header)}")
+        elif numbers.shape[1] != len(header):
+            raise ValueError(f"{numbers.shape[1]} fields, header has {len(header)}")
     except ValueError as err:
         raise _diagnose(path, header_line, header, data_lines, text_cols, err) from None
     data = np.full((len(data_lines), len(header)), np.nan)
@@ -261,21 +257,32 @@ def write_table(path, columns, data, formats, text: dict | None = None, comments
         raise ValueError(f"data must have shape (N, {len(columns)}), got {data.shape}")
     if len(formats) != len(columns):
         raise ValueError(f"formats must have length {len(columns)}, got {len(formats)}")
-    text = text or {}
+    if data.shape[0] == 0:
+        raise ValueError(f"cannot write {path}: no rows (a header-only file is not valid input)")
+    text = {c: [_quote(str(v)) for v in cells] for c, cells in (text or {}).items()}
+    for c, cells in text.items():
+        if len(cells) != data.shape[0]:
+            raise ValueError(f"text column {c} has {len(cells)} rows, data {data.shape[0]}")
+    text_idx = [(columns.index(c), cells) for c, cells in text.items()]
+    row_fmt = ",".join("%s" if c in text else f for c, f in zip(columns, formats)) + "\n"
     with atomic_output(path) as fh:
         for c in comments:
             fh.write(f"# {c}\n")
         fh.write(",".join(columns) + "\n")
-        if not text:
-            row_fmt = ",".join(formats) + "\n"
-            # One %-formatting per row of floats (numpy.savetxt does the same, slower).
-            fh.writelines(row_fmt % tuple(r) for r in data.tolist())
-        else:
-            writer = csv.writer(fh, lineterminator="\n")
-            text_cells = {c: list(v) for c, v in text.items()}
-            for i, r in enumerate(data.tolist()):
-                writer.writerow([text_cells[c][i] if c in text_cells else f % r[j]
-                                 for j, (c, f) in enumerate(zip(columns, formats))])
+        # One %-formatting per row (numpy.savetxt does the same, slower).
+        for i, r in enumerate(data.tolist()):
+            for j, cells in text_idx:
+                r[j] = cells[i]
+            fh.write(row_fmt % tuple(r))
+
+
+def _quote(cell: str) -> str:
+    """A text cell as CSV writes it: quoted when it holds a separator, a quote or spaces."""
+    if "\n" in cell or "\r" in cell:
+        raise ValueError(f"a CSV text cell must be one line, got {cell!r}")
+    if any(ch in cell for ch in ',"') or cell != cell.strip():
+        return '"' + cell.replace('"', '""') + '"'
+    return cell
 
 
 def finite_or_nan(value) -> float:

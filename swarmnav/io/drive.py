@@ -155,7 +155,8 @@ def drive_json(drive: Drive) -> dict:
 def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
     """Write a drive directory: every part the record has, in FORMATS.md's columns.
 
-    The files are written into a temporary sibling directory renamed to ``path`` at the end, so
+    A part with no rows (a GPS record without fixes) is left out, as FORMATS.md has no empty
+    files. The files are written into a temporary sibling directory renamed to ``path`` at the end, so
     a failure leaves no half-written drive. An existing ``path`` is refused
     (:class:`swarmnav.io.atomic.OutputExistsError`) unless it is empty, or ``overwrite=True``
     and it holds a ``drive.json`` (then it is replaced as a whole; a directory of other files is
@@ -167,17 +168,19 @@ def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
         ``path``.
     """
     path = Path(path)
+    if len(drive.accel_t) == 0:
+        raise ValueError("cannot write a drive without accelerometer samples")
     if len(drive.sensor_ids) != np.shape(drive.accel)[1]:
         raise ValueError(f"drive.accel has {np.shape(drive.accel)[1]} columns, sensor_ids "
                          f"{len(drive.sensor_ids)}")
     with atomic_directory(path, overwrite=overwrite, marker=DRIVE_JSON) as tmp:
         write_json(drive_json(drive), tmp / DRIVE_JSON)
         write_accel_csv(tmp / ACCEL_CSV, drive.accel_t, drive.accel, drive.sensor_ids)
-        if drive.gps is not None:
+        if drive.gps is not None and len(drive.gps):      # no fixes at all: no gps.csv
             write_gps_csv(drive.gps, tmp / GPS_CSV, drive.origin_deg)
-        if drive.reference is not None:
+        if drive.reference is not None and len(drive.reference):
             write_navtrack(drive.reference, tmp / REFERENCE_CSV, drive.origin_deg)
-        if drive.truth is not None:
+        if drive.truth is not None and len(drive.truth):
             write_navtrack(drive.truth, tmp / TRUTH_CSV, drive.origin_deg)
         if drive.swarm_truth is not None:
             write_swarm(drive.swarm_truth, tmp / SWARM_TRUTH_JSON)
