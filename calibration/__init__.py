@@ -1,0 +1,53 @@
+"""Calibration of the accelerometer swarm: each sensor's position, axis, bias and scale, the
+common time offset, their uncertainty, validation and faulty-sensor rejection.
+
+Formulations
+------------
+``known`` (:mod:`calibration.known_motion`)
+    The reference GPS/INS gives the motion; eq. (7) ``xi = s beta.(f_O + M p) + b`` is then
+    linear in ``(u, U, b) = (s beta, s beta p^T, b)``, so the horizon reduces to per-sensor
+    sufficient statistics (:mod:`calibration.statistics`) and the NLP (:mod:`calibration.nlp`)
+    is tiny whatever the sample count.
+
+A second formulation (the joint, errors-in-variables one) plugs into the same shared pieces:
+
+=============================  ================================================================
+:mod:`calibration.parameters`  the sensor parametrisation: gnomonic axis chart, parameter vector
+:mod:`calibration.config`      :class:`CalibrationConfig` (split, offset, bias model, thresholds)
+:mod:`calibration.result`      :class:`CalibrationResult`, :class:`SensorEstimate` (to ``Swarm``)
+:mod:`calibration.uncertainty` Gauss-Newton information -> std, Cramer-Rao bound, identifiability
+:mod:`calibration.outliers`    faulty-sensor tests (readings, residuals, pose)
+:mod:`calibration.checks`      the input checks (:class:`CalibrationInputError`)
+:mod:`calibration.motion`      motion terms at each sample's time from a reference track
+:mod:`calibration.initial`     a coarse start that needs no guess
+:mod:`calibration.per_sample`  the per-sample NLP (the reference the statistics are checked
+                               against, and the benchmark's baseline)
+=============================  ================================================================
+
+Conventions are those of :mod:`models`. Time offset: a sample stamped ``t`` on the
+accelerometer clock is at reference time ``t + time_offset_s``.
+"""
+from calibration.checks import CalibrationInputError
+from calibration.config import CalibrationConfig, OutlierConfig, Thresholds
+from calibration.known_motion import DataHistory, calibrate_known_motion, estimates_vs_data
+from calibration.motion import MotionConfig, ReferenceMotion
+from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
+
+FORMULATIONS = {"known": calibrate_known_motion}
+
+
+def calibrate(drive, config: CalibrationConfig = CalibrationConfig(), guess=None,
+              mode: str = "known", progress=None) -> CalibrationResult:
+    """Calibrate a drive with the formulation named by ``mode`` (see ``FORMULATIONS``)."""
+    try:
+        solve = FORMULATIONS[mode]
+    except KeyError:
+        raise ValueError(f"unknown calibration mode {mode!r}; available: "
+                         f"{', '.join(FORMULATIONS)}") from None
+    return solve(drive, config, guess, progress)
+
+
+__all__ = ["CalibrationConfig", "CalibrationInputError", "CalibrationResult", "DataHistory",
+           "FORMULATIONS", "IdentifiabilityFlag", "MotionConfig", "OutlierConfig",
+           "ReferenceMotion", "SensorEstimate", "Thresholds", "calibrate",
+           "calibrate_known_motion", "estimates_vs_data"]

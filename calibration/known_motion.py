@@ -1,0 +1,379 @@
+"""Known-motion calibration: the reference gives the motion, the horizon reduces to
+sufficient statistics, and one small IPOPT NLP finds every sensor's parameters.
+
+Steps (each a function of the modules named):
+
+1. checks (:mod:`calibration.checks`): a reference, overlapping samples, a long and lively
+   enough identification window; the first ``split`` of the overlap identifies, the rest
+   validates;
+2. raw-reading screening (:mod:`calibration.outliers`): dead, stuck, saturating sensors;
+3. motion terms at every accelerometer sample's own time (:mod:`calibration.motion`) and
+   per-sensor statistics (:mod:`calibration.statistics`);
+4. coarse start without a guess (:mod:`calibration.initial`), or the better of it and the
+   guess; a first offset estimate, the median of the sensors' linear ones;
+5. per-sensor NLPs at that offset (:mod:`calibration.nlp`, one solver reused for every
+   sensor) and the residual and pose tests, which reject noisy and misplaced sensors;
+6. the time offset, common to all sensors, by a first-order expansion in ``dt`` with the
+   derivative motion terms inside one NLP over all usable sensors; the motion is then
+   re-interpolated at the new offset and the NLP re-solved until the step is below
+   ``offset_tolerance_s`` (a Gauss-Newton iteration on the offset);
+7. uncertainty (:mod:`calibration.uncertainty`), validation residuals, identifiability report.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration import checks, outliers
+from calibration.config import CalibrationConfig
+from calibration.initial import best_start, coarse_parameters, guess_start
+from calibration.motion import MotionSamples, ReferenceMotion
+from calibration.nlp import build_nlp
+from calibration.parameters import SensorParameters
+from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
+from calibration.statistics import chunk_statistics, feature_matrix, swarm_statistics
+from calibration.uncertainty import (MANOEUVRES, covariance, identifiability_flags,
+                                     information_matrix, sigma_dict)
+from models.records import Drive, Swarm
+from models.swarm import readings_np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Windows:
+    """The identification and validation samples of a drive (indices into ``accel``)."""
+
+    ident: np.ndarray
+    valid: np.ndarray
+    segment: np.ndarray          # (len(ident),) bias segment of each identification sample
+    n_bias: int
+    bias_times: np.ndarray       # (n_bias + 1,) s
+
+
+def class_noise(drive: Drive, config: CalibrationConfig) -> float | None:
+    """Per-sample noise (m/s^2) of the sensor class: the configured value, or the drive's noise
+    density over the Nyquist band ``density * sqrt(rate / 2)``, or None."""
+    if config.noise_std_ms2 is not None:
+        return float(config.noise_std_ms2)
+    if drive.noise_density_ms2_rthz:
+        return float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz / 2.0))
+    return None
+
+
+def split_windows(drive: Drive, reference: ReferenceMotion, config: CalibrationConfig) -> Windows:
+    """Eq.-free bookkeeping: the overlap, its split, and the bias segments."""
+    margin = abs(config.time_offset_s) + (config.max_time_offset_s
+                                          if config.estimate_time_offset else 0.0)
+    t = np.asarray(drive.accel_t, float)
+    inside = checks.overlap_mask(t, reference.t_start, reference.t_end, margin)
+    checks.check_overlap(inside, t, reference.t_start, reference.t_end)
+    idx = np.flatnonzero(inside)
+    t_split = t[idx[0]] + config.split * (t[idx[-1]] - t[idx[0]])
+    ident, valid = idx[t[idx] <= t_split], idx[t[idx] > t_split]
+    checks.check_duration(t[ident], config.min_identification_s)
+    t0, t1 = t[ident[0]], t[ident[-1]]
+    if config.bias_segment_s is None:
+        k = 1
+    else:
+        k = max(1, int(np.ceil((t1 - t0) / config.bias_segment_s - 1e-9)))
+    edges = np.linspace(t0, t1, k + 1)
+    segment = np.clip(np.searchsorted(edges, t[ident], side="right") - 1, 0, k - 1)
+    return Windows(ident, valid, segment, k, edges)
+
+
+def _rw_variance(config: CalibrationConfig, windows: Windows, n: int):
+    if windows.n_bias == 1:
+        return None
+    seg = float(windows.bias_times[1] - windows.bias_times[0])
+    # variance of the difference of the means of a random walk over adjacent segments: 2 q T / 3
+    return np.full(n, 2.0 / 3.0 * config.bias_random_walk ** 2 * seg)
+
+
+def _failure(status: str, message: str, ids, t0: float, **kw) -> CalibrationResult:
+    return CalibrationResult(False, status, message, "known",
+                             [SensorEstimate(i, status="rejected", reason=message) for i in ids],
+                             solve_time_s=time.perf_counter() - t0, **kw)
+
+
+def calibrate_known_motion(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
+                           guess: Swarm | None = None, progress=None) -> CalibrationResult:
+    """Calibrate every sensor of a drive against its reference (the known-motion formulation).
+
+    Parameters
+    ----------
+    drive : Drive
+        With ``reference`` (NavTrack at ``O_B``) and ``accel`` (N, S).
+    config : CalibrationConfig
+    guess : Swarm or None
+        A nominal placement (by sensor id). It is one candidate start beside the coarse
+        initialisation, and sensors far from it are rejected.
+    progress : callable(fraction: float, message: str) or None
+
+    Returns
+    -------
+    CalibrationResult
+        ``success`` false (with IPOPT's ``status``) when the common solve failed.
+
+    Raises
+    ------
+    calibration.checks.CalibrationInputError
+        No reference, no overlap, too short or too gentle a drive.
+    """
+    t_start = time.perf_counter()
+    report = progress or (lambda fraction, message: None)
+    checks.check_drive(drive)
+    ids = list(drive.sensor_ids)
+    n_s = len(ids)
+    ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
+    win = split_windows(drive, ref, config)
+    t_id = drive.accel_t[win.ident]
+    x_id = np.asarray(drive.accel, float)[win.ident]
+    rate = float(drive.accel_rate_hz)
+    sigma_class = class_noise(drive, config)
+    timing = {}
+    report(0.05, "screening readings")
+
+    reasons: list[str | None] = [outliers.screen_readings(x_id[:, i], rate, drive.range_ms2,
+                                                          config.outliers) for i in range(n_s)]
+    masks = np.isfinite(x_id)
+    for i in range(n_s):
+        masks[:, i] &= ~outliers.clipped_mask(x_id[:, i], drive.range_ms2)
+
+    dt = float(config.time_offset_s)
+    rate_terms = config.estimate_time_offset
+    tic = time.perf_counter()
+    motion = ref.at(t_id, dt)
+    timing["motion_s"] = time.perf_counter() - tic
+    checks.check_excitation(motion.f_o, config.min_excitation_ms2)
+    tic = time.perf_counter()
+    stats = swarm_statistics(motion, x_id, masks, win.segment, win.n_bias, rate_terms)
+    timing["statistics_s"] = time.perf_counter() - tic
+    active = [i for i in range(n_s) if reasons[i] is None]
+    if not active:
+        return _failure("no_usable_sensor", "every sensor failed the reading checks", ids,
+                        t_start)
+    report(0.15, "coarse initialisation")
+
+    # step 4: coarse start (eq. I1), the guess as a second candidate
+    params: dict[int, SensorParameters] = {}
+    dts = []
+    for i in active:
+        p0, dti = coarse_parameters(stats[i])
+        cands = [p0]
+        if guess is not None and ids[i] in guess.ids:
+            g = guess.by_id(ids[i])
+            cands.append(guess_start(stats[i], g.position_m, g.axis))
+        params[i] = best_start(stats[i], cands)
+        dts.append(dti)
+    if rate_terms:
+        dt += float(np.clip(np.median(dts), -config.max_time_offset_s, config.max_time_offset_s))
+        motion = ref.at(t_id, dt)
+        stats = swarm_statistics(motion, x_id, masks, win.segment, win.n_bias, rate_terms)
+    report(0.3, "per-sensor solves")
+
+    # step 5: per-sensor NLPs at fixed offset, residual and pose tests
+    single = build_nlp(1, win.n_bias, False, config.ipopt_max_iter, config.ipopt_tol)
+    rw_var = _rw_variance(config, win, n_s)
+    rms = {}
+    ipopt_iters = 0
+    for i in active:
+        base = stats[i].without_rate() if rate_terms else stats[i]
+        sig0 = sigma_class or max(np.sqrt(base.reduced()[2] / max(base.count, 1)), 1e-9)
+        sol = single.solve([base], [params[i]], [sig0],
+                           None if rw_var is None else rw_var[i:i + 1])
+        ipopt_iters += sol.iterations
+        if not sol.success:
+            reasons[i] = f"solver failed on this sensor (IPOPT status {sol.status})"
+            continue
+        params[i] = sol.params[0]
+        rms[i] = base.rms(params[i].coefficients(with_rate=False))
+    active = [i for i in active if reasons[i] is None]
+    if active:
+        level = outliers.reference_level([rms[i] for i in active], sigma_class)
+        for i in active:
+            reasons[i] = outliers.residual_reason(rms[i], level, config.outliers)
+            if reasons[i] is None and guess is not None and ids[i] in guess.ids:
+                g = guess.by_id(ids[i])
+                reasons[i] = outliers.pose_reason(params[i].position, params[i].axis,
+                                                  g.position_m, g.axis, config.outliers)
+    active = [i for i in active if reasons[i] is None]
+    if not active:
+        return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
+    for i, r in enumerate(reasons):
+        if r is not None:
+            log.info("sensor %s rejected: %s", ids[i], r)
+
+    # step 6: common time offset, re-linearised
+    iterations = 0
+    status, success = "Solve_Succeeded", True
+    if rate_terms:
+        joint = build_nlp(len(active), win.n_bias, True, config.ipopt_max_iter, config.ipopt_tol)
+        for it in range(config.max_outer):
+            report(0.4 + 0.4 * it / config.max_outer, f"common solve {it + 1}")
+            sig = [max(rms[i], 1e-9) for i in active]
+            sol = joint.solve([stats[i] for i in active], [params[i] for i in active], sig,
+                              None if rw_var is None else rw_var[active],
+                              config.max_time_offset_s)
+            iterations += 1
+            ipopt_iters += sol.iterations
+            status, success = sol.status, sol.success
+            if not success:
+                return _failure(status, f"IPOPT failed in the common solve ({status})", ids,
+                                t_start, iterations=iterations)
+            for i, pa in zip(active, sol.params):
+                params[i] = pa
+            dt += sol.dt_step
+            if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
+                return _failure("offset_out_of_bounds", f"the time offset left its bound "
+                                f"(+-{config.max_time_offset_s} s)", ids, t_start)
+            motion = ref.at(t_id, dt)
+            sub = swarm_statistics(motion, x_id[:, active], masks[:, active], win.segment,
+                                   win.n_bias, True)
+            for i, st in zip(active, sub):
+                stats[i] = st
+                rms[i] = st.without_rate().rms(params[i].coefficients(with_rate=False))
+            if abs(sol.dt_step) < config.offset_tolerance_s:
+                break
+    report(0.85, "uncertainty and validation")
+
+    # step 7: uncertainty (eq. U1), validation, identifiability
+    act_stats = [stats[i] for i in active]
+    act_params = [params[i] for i in active]
+    lay = act_params[0].layout()
+    dof = lay.size
+    sig_hat = [rms[i] * np.sqrt(stats[i].count / max(stats[i].count - dof, 1)) for i in active]
+    sig_crb = [sigma_class or s for s in sig_hat]
+    rw_act = None if rw_var is None else 1.0 / rw_var[active]
+    cov_std = covariance(information_matrix(act_stats, act_params, sig_hat, rate_terms, rw_act))
+    cov_crb = covariance(information_matrix(act_stats, act_params, sig_crb, rate_terms, rw_act))
+
+    t_val = drive.accel_t[win.valid]
+    val_rms = {}
+    if len(win.valid):
+        mv = ref.at(t_val, dt)
+        x_val = np.asarray(drive.accel, float)[win.valid]
+        pred = readings_np(mv.f_o, mv.m, [params[i].position for i in active],
+                           [params[i].axis for i in active],
+                           [params[i].bias[-1] for i in active],
+                           [params[i].scale for i in active])
+        for k, i in enumerate(active):
+            ok = np.isfinite(x_val[:, i]) & ~outliers.clipped_mask(x_val[:, i], drive.range_ms2)
+            if ok.any():
+                val_rms[i] = float(np.sqrt(np.mean((x_val[ok, i] - pred[ok, k]) ** 2)))
+
+    sensors, flags = [], []
+    for i in range(n_s):
+        if i not in active:
+            pa = params.get(i)
+            est = SensorEstimate(ids[i], status="rejected", reason=reasons[i])
+            if pa is not None:
+                est.position, est.axis, est.scale, est.bias = (pa.position, pa.axis, pa.scale,
+                                                               pa.bias)
+            sensors.append(est)
+            continue
+        k = active.index(i)
+        sl = slice(k * dof, (k + 1) * dof)
+        pa = params[i]
+        crb = sigma_dict(cov_crb[sl, sl], lay)
+        flags += identifiability_flags(ids[i], crb, config.thresholds)
+        sensors.append(SensorEstimate(
+            ids[i], position=pa.position, axis=pa.axis, scale=pa.scale, bias=pa.bias,
+            bias_times=win.bias_times, std=sigma_dict(cov_std[sl, sl], lay), crb=crb,
+            noise_std_ms2=sigma_class, residual_rms_ms2=rms[i],
+            validation_rms_ms2=val_rms.get(i), n_identification=stats[i].count,
+            n_validation=int(len(win.valid))))
+    dt_std = dt_crb = None
+    if rate_terms:
+        dt_std, dt_crb = float(np.sqrt(cov_std[-1, -1])), float(np.sqrt(cov_crb[-1, -1]))
+        if dt_crb > config.thresholds.time_offset_s:
+            flags.append(IdentifiabilityFlag("", "time_offset", dt_crb,
+                                             config.thresholds.time_offset_s,
+                                             MANOEUVRES["time_offset"]))
+    n_rej = n_s - len(active)
+    timing["ipopt_iterations"] = ipopt_iters
+    result = CalibrationResult(
+        success, status, f"calibrated {len(active)} of {n_s} sensors"
+        + (f" ({n_rej} rejected)" if n_rej else ""), "known", sensors, dt, dt_std, dt_crb,
+        flags, (float(t_id[0]), float(t_id[-1])),
+        (float(t_val[0]), float(t_val[-1])) if len(t_val) else None, iterations,
+        time.perf_counter() - t_start, timing)
+    report(1.0, "done")
+    return result
+
+
+@dataclass
+class DataHistory:
+    """Estimates against the amount of identification data (the seed's Fig. 5).
+
+    Attributes
+    ----------
+    duration_s : (P,) s of data used
+    ids : list of S ids (usable sensors)
+    position, position_std : (P, S, 3) m
+    axis_angle, axis_std : (P, S, 2) rad, tangent angles relative to the final axis
+    bias, bias_std : (P, S) m/s^2;  scale, scale_std : (P, S)
+    """
+
+    duration_s: np.ndarray
+    ids: list
+    position: np.ndarray
+    position_std: np.ndarray
+    axis_angle: np.ndarray
+    axis_std: np.ndarray
+    bias: np.ndarray
+    bias_std: np.ndarray
+    scale: np.ndarray
+    scale_std: np.ndarray
+
+
+def estimates_vs_data(drive: Drive, result: CalibrationResult,
+                      config: CalibrationConfig = CalibrationConfig(), n_points: int = 12
+                      ) -> DataHistory:
+    """Re-solve each usable sensor on growing prefixes of the identification window (constant
+    bias, the result's time offset), with cumulative statistics: one pass over the data."""
+    from calibration.parameters import axis_error_in_chart
+    ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
+    win = split_windows(drive, ref, config)
+    t_id = drive.accel_t[win.ident]
+    motion = ref.at(t_id, result.time_offset_s)
+    edges = np.linspace(0, len(t_id), n_points + 1).astype(int)
+    dur = np.array([t_id[e - 1] - t_id[0] for e in edges[1:]])
+    usable = result.usable()
+    single = build_nlp(1, 1, False, config.ipopt_max_iter, config.ipopt_tol)
+    shape = (n_points, len(usable))
+    out = {k: np.full(shape + (3,), np.nan) for k in ("position", "position_std")}
+    out.update({k: np.full(shape + (2,), np.nan) for k in ("axis_angle", "axis_std")})
+    out.update({k: np.full(shape, np.nan) for k in ("bias", "bias_std", "scale", "scale_std")})
+    x_all = np.asarray(drive.accel, float)[win.ident]
+    for j, est in enumerate(usable):
+        col = drive.sensor_ids.index(est.id)
+        x = x_all[:, col]
+        mask = np.isfinite(x) & ~outliers.clipped_mask(x, drive.range_ms2)
+        chunks = chunk_statistics(motion, x, mask, n_points)
+        cum = chunks[0]
+        start = SensorParameters(est.position, est.axis, est.scale, est.bias[-1:])
+        for p in range(n_points):
+            if p:
+                cum = cum + chunks[p]
+            sig = est.residual_rms_ms2 or 1e-3
+            sol = single.solve([cum], [start], [sig])
+            if not sol.success:
+                continue
+            pa = sol.params[0]
+            cov = covariance(information_matrix([cum], [pa], [sig], False))
+            sd = sigma_dict(cov, pa.layout())
+            out["position"][p, j] = pa.position
+            out["position_std"][p, j] = sd["position_m"]
+            out["axis_angle"][p, j] = -axis_error_in_chart(pa.axis, est.axis)
+            out["axis_std"][p, j] = sd["axis_rad"]
+            out["bias"][p, j], out["bias_std"][p, j] = pa.bias[0], sd["bias_ms2"]
+            out["scale"][p, j], out["scale_std"][p, j] = pa.scale, sd["scale"]
+    return DataHistory(dur, [e.id for e in usable], **out)
+
+
+__all__ = ["calibrate_known_motion", "estimates_vs_data", "DataHistory", "class_noise",
+           "split_windows", "Windows", "MotionSamples", "feature_matrix"]

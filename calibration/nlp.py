@@ -1,0 +1,135 @@
+"""The known-motion NLP on sufficient statistics, built once per structure, solved by IPOPT.
+
+For S sensors with K bias segments each, and optionally the common time-offset step ``dt``::
+
+    min  sum_i 0.5 |R_i (w_i(theta_i, dt) - w_i*)|^2 / (sigma_i^2 N)
+         + sum_i 0.5 sum_k (b_i,k+1 - b_i,k)^2 / (q_i N)                                 (N1)
+
+with ``(R_i, w_i*)`` from eq. (S2), ``w_i`` from eq. (A2) and the gnomonic axis chart (A1),
+``q_i`` the variance of a step of the bias random walk between segment means and ``N`` the
+total sample count (it only scales the objective to O(1) for IPOPT's tolerances). Every datum
+(the statistics, the chart centres, the weights) is an NLP parameter, so one solver object
+serves every sensor set of that size and is warm-started from the previous solution.
+"""
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from calibration.parameters import SensorLayout, SensorParameters, axis_from_chart, coefficients
+from calibration.statistics import SensorStatistics, n_features
+
+POSITION_BOUND_M = 50.0      # |p| box, m (a van is a few metres)
+CHART_BOUND = 1.0            # |d| box of the axis chart (re-centred, so far inside pi/2)
+SCALE_BOUNDS = (0.1, 10.0)
+BIAS_BOUND_MS2 = 50.0
+
+
+@dataclass(frozen=True)
+class NlpSolution:
+    """One IPOPT solve: new parameters (re-centred), offset step, and the solver's verdict."""
+
+    params: list[SensorParameters]
+    dt_step: float
+    success: bool
+    status: str
+    iterations: int
+    objective: float
+    wall_s: float
+
+
+@dataclass(frozen=True)
+class KnownMotionNlp:
+    """Eq. (N1) for ``n_sensors`` x ``n_bias`` segments, with or without the offset step."""
+
+    n_sensors: int
+    n_bias: int
+    with_offset: bool
+    solver: ca.Function
+    n_theta: int
+    n_features: int
+    n_param_sensor: int
+
+    def solve(self, stats: list[SensorStatistics], params: list[SensorParameters], sigmas,
+              rw_variance=None, max_offset_step: float = 0.5) -> NlpSolution:
+        """Solve from ``params`` (the chart centres and the warm start).
+
+        Parameters
+        ----------
+        stats : S statistics with this layout (rate features iff ``with_offset``)
+        params : S starting parameters
+        sigmas : (S,) m/s^2, noise weights
+        rw_variance : (S,) (m/s^2)^2 or None, variance of a bias step between segments
+        max_offset_step : float, s, bound on ``dt``
+        """
+        if len(stats) != self.n_sensors or len(params) != self.n_sensors:
+            raise ValueError(f"this NLP is built for {self.n_sensors} sensors, got "
+                             f"{len(stats)} statistics and {len(params)} parameter sets")
+        total = float(sum(s.count for s in stats))
+        pvec, x0, lbx, ubx = [], [], [], []
+        for i, (st, pa) in enumerate(zip(stats, params)):
+            if st.with_rate != self.with_offset or st.n_bias != self.n_bias:
+                raise ValueError(f"statistics {i} have layout (K={st.n_bias}, rate="
+                                 f"{st.with_rate}); expected (K={self.n_bias}, "
+                                 f"rate={self.with_offset})")
+            r, w_star, _ = st.reduced()
+            rw = 0.0 if rw_variance is None else 1.0 / (rw_variance[i] * total)
+            pvec += [r.ravel(order="F"), w_star, pa.axis, pa.basis.ravel(order="F"),
+                     [1.0 / (sigmas[i] ** 2 * total), rw]]
+            x0.append(pa.theta())
+            lbx.append(np.concatenate([-POSITION_BOUND_M * np.ones(3), -CHART_BOUND * np.ones(2),
+                                       [SCALE_BOUNDS[0]], -BIAS_BOUND_MS2 * np.ones(self.n_bias)]))
+            ubx.append(-lbx[-1])
+            ubx[-1][5] = SCALE_BOUNDS[1]
+        if self.with_offset:
+            x0.append([0.0])
+            lbx.append([-max_offset_step])
+            ubx.append([max_offset_step])
+        start = time.perf_counter()
+        sol = self.solver(x0=np.concatenate(x0), p=np.concatenate(pvec),
+                          lbx=np.concatenate(lbx), ubx=np.concatenate(ubx))
+        wall = time.perf_counter() - start
+        st = self.solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        n = self.n_theta
+        new = [pa.from_theta(x[i * n:(i + 1) * n]) for i, pa in enumerate(params)]
+        return NlpSolution(new, float(x[-1]) if self.with_offset else 0.0,
+                           bool(st.get("success", False)), str(st.get("return_status", "?")),
+                           int(st.get("iter_count", -1)), float(sol["f"]), wall)
+
+
+@functools.lru_cache(maxsize=32)
+def build_nlp(n_sensors: int, n_bias: int = 1, with_offset: bool = False,
+              max_iter: int = 200, tol: float = 1e-10) -> KnownMotionNlp:
+    """Build (once per structure, cached) the IPOPT solver of eq. (N1)."""
+    lay = SensorLayout(n_bias)
+    nf = n_features(n_bias, with_offset)
+    dt = ca.SX.sym("dt") if with_offset else ca.SX(0)
+    xs, ps, obj = [], [], 0
+    for i in range(n_sensors):
+        theta = ca.SX.sym(f"theta_{i}", lay.size)
+        r = ca.SX.sym(f"r_{i}", nf, nf)
+        w_star = ca.SX.sym(f"w_star_{i}", nf)
+        axis0, basis = ca.SX.sym(f"axis0_{i}", 3), ca.SX.sym(f"basis_{i}", 3, 2)
+        weight, rw = ca.SX.sym(f"weight_{i}"), ca.SX.sym(f"rw_{i}")
+        axis = axis_from_chart(axis0, basis, theta[lay.axis])                    # (A1)
+        w = coefficients(theta[lay.position], axis, theta[lay.scale], theta[lay.bias], dt,
+                         with_offset)                                            # (A2)
+        obj += 0.5 * weight * ca.sumsqr(ca.mtimes(r, w - w_star))                # (N1)
+        if n_bias > 1:
+            b = theta[lay.bias]
+            obj += 0.5 * rw * ca.sumsqr(b[1:] - b[:-1])
+        xs.append(theta)
+        ps += [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw]
+    if with_offset:
+        xs.append(dt)
+    nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": ca.SX(0, 1)}
+    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol)}
+    solver = ca.nlpsol(f"cal_{n_sensors}_{n_bias}_{int(with_offset)}", "ipopt", nlp, opts)
+    n_param = nf * nf + nf + 3 + 6 + 2
+    return KnownMotionNlp(n_sensors, n_bias, with_offset, solver, lay.size, nf, n_param)

@@ -1,0 +1,137 @@
+"""Uncertainty of a calibration: Gauss-Newton information, standard deviations, the
+Cramer-Rao bound and the identifiability report (shared by every formulation).
+
+For a Gaussian measurement noise of variance ``sigma_i^2`` per sample of sensor ``i`` the
+Fisher information of the stacked parameters ``x = [theta_1 .. theta_S, dt]`` is, by the chain
+rule through the coefficient vector ``w_i(theta_i, dt)`` of eq. (A2) and eq. (S1)::
+
+    I = sum_i J_i^T G_i J_i / sigma_i^2 + H_prior,     J_i = d w_i / d [theta_i, dt]      (U1)
+
+``H_prior`` is the Hessian of the bias random-walk penalty. This is exactly the Gauss-Newton
+matrix of the NLP, so with ``sigma_i`` from the residuals ``I^-1`` gives the reported standard
+deviations, and with ``sigma_i`` from the sensor class' noise model it is the Cramer-Rao bound
+of the data (both at the estimate; the benchmark evaluates the bound at the truth as well).
+"""
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from calibration.config import Thresholds
+from calibration.parameters import SensorLayout, SensorParameters, axis_from_chart, coefficients
+from calibration.result import IdentifiabilityFlag
+from calibration.statistics import SensorStatistics
+
+EIGEN_FLOOR = 1e-14     # relative floor on the information's eigenvalues (unexcited directions)
+
+MANOEUVRES = {
+    "px": "turns and yaw acceleration (a slalom, tight turns both ways)",
+    "py": "turns and yaw acceleration (a slalom, tight turns both ways)",
+    "pz": "roll and pitch motion (speed bumps, hard braking, a ramp, a slalom that rolls the body)",
+    "axis": "braking and accelerating, and turning both ways (the specific force must swing in "
+            "two directions)",
+    "bias": "changes of the specific force along the sensor's axis (braking, ramps, turns) to "
+            "tell bias from scale",
+    "scale": "changes of the specific force along the sensor's axis (braking, ramps, turns) to "
+             "tell scale from bias",
+    "time_offset": "sharp changes of acceleration or rotation (hard braking, a quick slalom)",
+}
+
+
+@functools.lru_cache(maxsize=None)
+def _jacobian_function(n_bias: int, with_rate: bool) -> ca.Function:
+    lay = SensorLayout(n_bias)
+    theta, dt = ca.SX.sym("theta", lay.size), ca.SX.sym("dt")
+    axis0, basis = ca.SX.sym("axis0", 3), ca.SX.sym("basis", 3, 2)
+    axis = axis_from_chart(axis0, basis, theta[3:5])
+    w = coefficients(theta[0:3], axis, theta[5], theta[6:], dt, with_rate)
+    return ca.Function("jac_w", [theta, dt, axis0, basis],
+                       [ca.jacobian(w, ca.vertcat(theta, dt))])
+
+
+def coefficient_jacobian(params: SensorParameters, with_rate: bool = True) -> np.ndarray:
+    """``d w / d [theta, dt]`` (F, n_theta + 1) at the chart centre and zero offset step."""
+    f = _jacobian_function(len(params.bias), with_rate)
+    return np.asarray(f(params.theta(), 0.0, params.axis, params.basis))
+
+
+def random_walk_hessian(n_bias: int, weight: float) -> np.ndarray:
+    """Hessian (K, K) of ``0.5 weight sum (b_{k+1} - b_k)^2``."""
+    d = np.diff(np.eye(n_bias), axis=0)
+    return weight * d.T @ d
+
+
+def information_matrix(stats: list[SensorStatistics], params: list[SensorParameters],
+                       sigmas, with_offset: bool, rw_weights=None) -> np.ndarray:
+    """Eq. (U1) over S sensors: (S n_theta [+ 1]) square, offset last when ``with_offset``."""
+    n = params[0].layout().size
+    size = len(params) * n + (1 if with_offset else 0)
+    info = np.zeros((size, size))
+    for i, (st, pa, sig) in enumerate(zip(stats, params, sigmas)):
+        jac = coefficient_jacobian(pa, st.with_rate)
+        if not with_offset:
+            jac = jac[:, :n]
+        block = jac.T @ st.gram @ jac / sig ** 2
+        sl = slice(i * n, (i + 1) * n)
+        info[sl, sl] += block[:n, :n]
+        if with_offset:
+            info[sl, -1] += block[:n, n]
+            info[-1, sl] += block[n, :n]
+            info[-1, -1] += block[n, n]
+        if rw_weights is not None and len(pa.bias) > 1:
+            bs = slice(i * n + 6, (i + 1) * n)
+            info[bs, bs] += random_walk_hessian(len(pa.bias), rw_weights[i])
+    return info
+
+
+def covariance(info: np.ndarray) -> np.ndarray:
+    """Inverse of an information matrix; eigenvalues below ``EIGEN_FLOOR`` of the largest are
+    floored there, so an unexcited direction gets a huge (not a spuriously small) variance."""
+    scale = np.sqrt(np.clip(np.diag(info), 1e-300, None))
+    s = info / np.outer(scale, scale)
+    lam, vec = np.linalg.eigh(s)
+    lam = np.maximum(lam, EIGEN_FLOOR * max(lam[-1], 1e-300))
+    return (vec / lam) @ vec.T / np.outer(scale, scale)
+
+
+def sigma_dict(cov_block: np.ndarray, layout: SensorLayout) -> dict:
+    """FORMATS.md's ``std``/``crb`` object from one sensor's covariance block (bias: the last
+    segment's)."""
+    sd = np.sqrt(np.clip(np.diag(cov_block), 0, None))
+    return {"position_m": sd[layout.position].copy(), "axis_rad": sd[layout.axis].copy(),
+            "bias_ms2": float(sd[layout.bias][-1]), "scale": float(sd[layout.scale])}
+
+
+def identifiability_flags(sensor_id: str, crb: dict, thresholds: Thresholds = Thresholds()
+                          ) -> list[IdentifiabilityFlag]:
+    """The parameters whose bound exceeds its threshold, each with the manoeuvre to excite it."""
+    out = []
+    for name, value in zip(("px", "py", "pz"), crb["position_m"]):
+        if value > thresholds.position_m:
+            out.append(IdentifiabilityFlag(sensor_id, name, float(value), thresholds.position_m,
+                                           MANOEUVRES[name]))
+    for k, value in enumerate(crb["axis_rad"]):
+        if value > thresholds.axis_rad:
+            out.append(IdentifiabilityFlag(sensor_id, f"axis_{k + 1}", float(value),
+                                           thresholds.axis_rad, MANOEUVRES["axis"]))
+    if crb["bias_ms2"] > thresholds.bias_ms2:
+        out.append(IdentifiabilityFlag(sensor_id, "bias", crb["bias_ms2"], thresholds.bias_ms2,
+                                       MANOEUVRES["bias"]))
+    if crb["scale"] > thresholds.scale:
+        out.append(IdentifiabilityFlag(sensor_id, "scale", crb["scale"], thresholds.scale,
+                                       MANOEUVRES["scale"]))
+    return out
+
+
+def normalised_errors(estimate: SensorParameters, truth_position, truth_axis, truth_bias,
+                      truth_scale, std: dict) -> np.ndarray:
+    """(error / sigma) for ``[px, py, pz, axis_1, axis_2, bias, scale]`` (7,), the axis error
+    in the estimate's chart."""
+    from calibration.parameters import axis_error_in_chart
+    err = np.concatenate([np.asarray(truth_position) - estimate.position,
+                          axis_error_in_chart(estimate.axis, truth_axis),
+                          [truth_bias - estimate.bias[-1], truth_scale - estimate.scale]])
+    sig = np.concatenate([std["position_m"], std["axis_rad"], [std["bias_ms2"], std["scale"]]])
+    return err / sig
