@@ -103,3 +103,23 @@ def test_check_through_python_m(tmp_path):
 def test_check_missing_directory(tmp_path, capsys):
     assert main(["check", str(tmp_path / "nowhere")]) == 2
     assert "no such drive directory" in capsys.readouterr().err
+
+
+def test_check_single_rows_and_warnings(tmp_path, capsys):
+    drive = make_drive(seed=11, sensors=3, duration_s=0.01)       # one accelerometer sample
+    drive.gps = drive.gps.slice(np.arange(len(drive.gps)) < 1) if len(drive.gps) else None
+    drive.reference = make_drive(seed=12, sensors=3, duration_s=1.0).reference
+    drive.reference.t = drive.reference.t + 50.0                  # after the accelerometers
+    io.write_drive(drive, tmp_path / "d")
+    assert main(["check", str(tmp_path / "d")]) == 0
+    out = capsys.readouterr().out
+    assert "warning: accel.csv has a single sample" in out
+    assert "warning: reference.csv does not overlap the accelerometer span" in out
+
+
+def test_warning_on_rate_mismatch(tmp_path):
+    drive = make_drive(seed=13, sensors=3, duration_s=2.0, full=False)
+    drive.accel_rate_hz = 200.0
+    assert any("drive.json says 200 Hz" in w for w in io.summarize_drive(drive)["warnings"])
+    drive.accel_rate_hz = 100.0
+    assert io.summarize_drive(drive)["warnings"] == []

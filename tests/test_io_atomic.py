@@ -127,3 +127,12 @@ def test_drive_writer_fills_an_empty_directory(tmp_path):
     (tmp_path / "d").mkdir()
     io.write_drive(make_drive(seed=3, duration_s=2.0, full=False), tmp_path / "d")
     assert "drive.json" in leftovers(tmp_path / "d")
+
+
+def test_drive_writer_extra_json_in_the_same_step(tmp_path):
+    drive = make_drive(seed=6, duration_s=2.0, full=False)
+    io.write_drive(drive, tmp_path / "d", extra_json={"report.json": {"n": np.int64(3)}})
+    assert io.read_json(tmp_path / "d" / "report.json")[0] == {"n": 3}
+    with pytest.raises(ValueError, match="plain file name"):
+        io.write_drive(drive, tmp_path / "e", extra_json={"drive.json": {}})
+    assert leftovers(tmp_path) == ["d"]

@@ -30,12 +30,16 @@ def _windows(items, indent="    ") -> list[str]:
     return lines
 
 
+def _num(value, fmt: str = ".4g", unit: str = "") -> str:
+    return "n/a" if value is None else f"{value:{fmt}}{unit}"
+
+
 def _track_lines(name: str, tr) -> list[str]:
     if tr is None:
         return [f"{name}: absent"]
     ov = tr["overlap_with_accel"]
     return [f"{name}: {tr['rows']} rows, {tr['t_start_s']:.3f} .. {tr['t_end_s']:.3f} s, "
-            f"{tr['rate_hz']:.4g} Hz; overlaps the accelerometers for {ov['length_s']:.3f} s "
+            f"{_num(tr['rate_hz'], unit=' Hz')}; overlaps the accelerometers for {ov['length_s']:.3f} s "
             f"({100 * ov['fraction']:.1f} %)"]
 
 
@@ -48,7 +52,7 @@ def format_summary(path, s: dict) -> str:
            + (f"; epoch {s['epoch_gpst']} GPST" if s["epoch_gpst"] else ""),
            f"duration: {s['duration_s']:.3f} s ({a['t_start_s']:.3f} .. {a['t_end_s']:.3f} s)",
            f"accelerometers: {a['sensors']} ({', '.join(a['sensor_ids'])})",
-           f"  {a['samples']} samples, {a['rate_hz_measured']:.4g} Hz measured (median), "
+           f"  {a['samples']} samples, {_num(a['rate_hz_measured'], unit=' Hz')} measured (median), "
            f"{a['rate_hz_nominal']:.4g} Hz nominal",
            f"  gaps > 2.5 periods: {len(a['gaps'])}"
            + (f" ({a['gap_total_s']:.3f} s in all)" if a["gaps"] else "")]
@@ -61,7 +65,7 @@ def format_summary(path, s: dict) -> str:
         out.append("gps: absent")
     else:
         out.append(f"gps: {g['fixes']} fixes, {g['t_start_s']:.3f} .. {g['t_end_s']:.3f} s, "
-                   f"{g['rate_hz']:.4g} Hz, coverage {100 * g['coverage']:.1f} % of the "
+                   f"{_num(g['rate_hz'], unit=' Hz')}, coverage {100 * g['coverage']:.1f} % of the "
                    f"accelerometer span" + (", with velocities" if g["velocity"] else ""))
         out.append(f"  outages: {len(g['outages'])}")
         out += _windows(g["outages"])
@@ -69,6 +73,7 @@ def format_summary(path, s: dict) -> str:
     out += _track_lines("truth", s["truth"])
     st = s["swarm_truth"]
     out.append("swarm_truth: absent" if st is None else f"swarm_truth: {st['sensors']} sensors")
+    out += [f"warning: {w}" for w in s["warnings"]]
     return "\n".join(out)
 
 

@@ -152,7 +152,8 @@ def drive_json(drive: Drive) -> dict:
     return doc
 
 
-def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
+def write_drive(drive: Drive, path, overwrite: bool = False, extra_json: dict | None = None
+                ) -> Path:
     """Write a drive directory: every part the record has, in FORMATS.md's columns.
 
     A part with no rows (a GPS record without fixes) is left out, as FORMATS.md has no empty
@@ -162,12 +163,29 @@ def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
     and it holds a ``drive.json`` (then it is replaced as a whole; a directory of other files is
     never deleted).
 
+    Parameters
+    ----------
+    drive : Drive
+    path : str or Path
+        The drive directory to create.
+    overwrite : bool
+        Replace an existing drive directory.
+    extra_json : dict of str -> object, optional
+        More JSON files to write into the directory in the same atomic step (file name ->
+        JSON-ready object), e.g. an importer's report. The names must not be FORMATS.md files.
+
     Returns
     -------
     Path
         ``path``.
     """
     path = Path(path)
+    extra_json = dict(extra_json or {})
+    reserved = {DRIVE_JSON, ACCEL_CSV, GPS_CSV, REFERENCE_CSV, TRUTH_CSV, SWARM_TRUTH_JSON}
+    for name in extra_json:
+        if name in reserved or Path(name).name != name or not name:
+            raise ValueError(f"extra_json: {name!r} must be a plain file name other than the "
+                             f"drive's own files")
     if len(drive.accel_t) == 0:
         raise ValueError("cannot write a drive without accelerometer samples")
     if len(drive.sensor_ids) != np.shape(drive.accel)[1]:
@@ -184,4 +202,6 @@ def write_drive(drive: Drive, path, overwrite: bool = False) -> Path:
             write_navtrack(drive.truth, tmp / TRUTH_CSV, drive.origin_deg)
         if drive.swarm_truth is not None:
             write_swarm(drive.swarm_truth, tmp / SWARM_TRUTH_JSON)
+        for name, obj in extra_json.items():
+            write_json(obj, tmp / name)
     return path

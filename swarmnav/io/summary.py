@@ -6,6 +6,7 @@ import numpy as np
 from models.records import Drive, NavTrack
 
 GAP_FACTOR = 2.5  # a gap is an interval longer than this many nominal (or median) periods
+RATE_MISMATCH = 0.05  # warn when the measured accelerometer rate is this far from the nominal
 
 
 def find_gaps(t: np.ndarray, period_s: float, span=None) -> list[dict]:
@@ -96,7 +97,7 @@ def summarize_drive(drive: Drive) -> dict:
                "rate_hz": rate, "velocity": drive.gps.v_n is not None,
                "coverage": float(np.clip(1.0 - uncovered / full, 0.0, 1.0)) if full > 0 else 0.0,
                "outages": outages}
-    return {
+    summary = {
         "origin_deg": [float(x) for x in drive.origin_deg],
         "epoch_gpst": drive.epoch_gpst,
         "duration_s": span[1] - span[0],
@@ -107,3 +108,25 @@ def summarize_drive(drive: Drive) -> dict:
         "swarm_truth": (None if drive.swarm_truth is None
                         else {"sensors": len(drive.swarm_truth.sensors)}),
     }
+    summary["warnings"] = _warnings(summary)
+    return summary
+
+
+def _warnings(s: dict) -> list[str]:
+    """Things a valid drive may still get wrong (they do not make ``check`` fail)."""
+    out = []
+    a = s["accel"]
+    if a["samples"] < 2:
+        out.append("accel.csv has a single sample")
+    elif abs(a["rate_hz_measured"] / a["rate_hz_nominal"] - 1) > RATE_MISMATCH:
+        out.append(f"accel.csv is sampled at {a['rate_hz_measured']:.4g} Hz (median), "
+                   f"drive.json says {a['rate_hz_nominal']:.4g} Hz")
+    if a.get("saturated_samples"):
+        out.append(f"{sum(a['saturated_samples'].values())} accelerometer samples at the "
+                   f"sensors' range")
+    if s["gps"] is not None and s["gps"]["coverage"] == 0.0:
+        out.append("gps.csv has no fix inside the accelerometer span")
+    for name in ("reference", "truth"):
+        if s[name] is not None and s[name]["overlap_with_accel"]["length_s"] == 0.0:
+            out.append(f"{name}.csv does not overlap the accelerometer span in time")
+    return out
