@@ -14,7 +14,6 @@ column.
 from __future__ import annotations
 
 import csv
-import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -125,8 +124,9 @@ def _diagnose(path: Path, header_line: int, header, data_lines, text_columns, ca
             hint = (" (a truncated last line?)" if last and len(row) < n else
                     " (a ',' decimal separator or an unquoted ',' in a cell?)" if len(row) > n
                     else "")
+            first_missing = header[len(row)] if len(row) < n else None
             return InputError(path, f"expected {n} fields as in the header, found "
-                                    f"{len(row)}{hint}", line)
+                                    f"{len(row)}{hint}", line, first_missing)
         for j, cell in enumerate(row):
             if j in text_idx:
                 continue
@@ -283,8 +283,3 @@ def _quote(cell: str) -> str:
     if any(ch in cell for ch in ',"') or cell != cell.strip():
         return '"' + cell.replace('"', '""') + '"'
     return cell
-
-
-def finite_or_nan(value) -> float:
-    """``float(value)``, with None mapped to NaN."""
-    return math.nan if value is None else float(value)

@@ -11,7 +11,6 @@ import numpy as np
 from models import names
 from models.frames import enu_to_geodetic_np, geodetic_to_enu_np
 from models.records import GpsFixes, NavTrack
-from swarmnav.errors import InputError
 from swarmnav.io.columns import formats
 from swarmnav.io.csvtable import Table, check_increasing, read_table, write_table
 
