@@ -197,6 +197,17 @@ CASES = [
      "without a 'reason'"),
     ("swarm bad status", _status, "swarm_truth.json", ("a01", "status"), None,
      "expected 'ok' or 'rejected'"),
+    ("drive.json NaN", lambda d: put(d / "drive.json", [r.replace('"rate_hz": 100.0', '"rate_hz": NaN')
+                                                        for r in lines(d / "drive.json")]),
+     "drive.json", 10, 16, "NaN is not valid JSON"),
+    ("drive.json duplicate sensor", lambda d: edit_json(d / "drive.json", lambda doc:
+     doc["accel"]["sensors"].append("a03")), "drive.json", ("accel", "sensors"), None,
+     "'a03' appear(s) more than once"),
+    ("drive.json not an object", lambda d: (d / "drive.json").write_text("[1, 2]\n"),
+     "drive.json", None, None, "must be a JSON object"),
+    ("swarm missing axis", lambda d: edit_json(d / "swarm_truth.json", lambda doc:
+     doc["sensors"][3].pop("axis")), "swarm_truth.json", ("a03", "id"), None,
+     "missing required key 'axis' in 'sensors[3] (a03)'"),
     ("drive.json rate not a number", lambda d: edit_json(d / "drive.json", lambda doc:
      doc["accel"].update(rate_hz="100")), "drive.json", ("accel", "rate_hz"), None,
      "must be a finite number"),

@@ -61,8 +61,10 @@ def read_drive_json(path) -> dict:
                         "sensors")
     dup = sorted({s for s in sensors if sensors.count(s) > 1})
     if dup or names.TIME in sensors:
-        raise doc.error(f"accel.sensors must be unique names other than {names.TIME!r}; "
-                        f"found {', '.join(dup) or names.TIME} more than once", "sensors")
+        what = (f"{', '.join(repr(d) for d in dup)} appear(s) more than once" if dup
+                else f"{names.TIME!r} is the time column")
+        raise doc.error(f"accel.sensors must be unique names other than {names.TIME!r}; {what}",
+                        "sensors")
     out["sensors"] = list(sensors)
     out["noise_density_ms2_rthz"] = doc.number(accel, "noise_density_ms2_rthz", "accel",
                                                required=False, positive=True)

@@ -81,8 +81,14 @@ def read_json(path):
         value = json.loads(text, parse_constant=no_constants)
     except json.JSONDecodeError as err:
         raise InputError(path, f"malformed JSON: {err.msg}", err.lineno, err.colno) from None
-    except ValueError as err:
-        raise InputError(path, f"malformed JSON: {err}") from None
+    except ValueError as err:                  # NaN / Infinity: locate the first one
+        match = re.search(r"-?\b(NaN|Infinity)\b", text)
+        line = col = None
+        if match:
+            line = text.count("\n", 0, match.start()) + 1
+            col = match.start() - (text.rfind("\n", 0, match.start()) + 1) + 1
+        raise InputError(path, f"malformed JSON: {err}; expected a finite number", line,
+                         col) from None
     return value, text
 
 
