@@ -19,6 +19,7 @@ from swarmnav.errors import InputError, SolverError, UsageError
 COMMANDS = {
     "check": "check",
     "import": "import_",
+    "simulate": "simulate",
 }
 
 

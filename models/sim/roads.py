@@ -4,7 +4,10 @@ A road is described along its arclength ``s`` (m) by a piecewise-linear *curvatu
 clothoid transitions whose curvature is linear in ``s``, circular arcs), a piecewise-linear
 *grade* (constant grades joined by parabolic vertical curves, whose grade is linear in ``s``), a
 superelevation proportional to curvature (so it runs linearly through the clothoids) up to
-``e_max``, and ISO 8608 roughness on the two wheel tracks. :class:`Road` samples all of it on a
+``e_max``, and ISO 8608 roughness on the two wheel tracks. The corners of the piecewise-linear
+curvature and grade (where a clothoid meets an arc, say) are rounded over :data:`ROUNDING_M`
+(two passes of a moving average), as a built road is: so curvature and grade have continuous
+slopes and the yaw and pitch accelerations of a vehicle driving along them are continuous. :class:`Road` samples all of it on a
 fine grid and interpolates.
 
 Design rules (:class:`RoadDesign`)::
@@ -31,11 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+from scipy.ndimage import uniform_filter1d
 
 G = 9.81                                   # m/s^2, for the design rules only
 ISO8608_N0 = 0.1                           # cycle/m
 ISO8608_GD0 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6}   # m^3, class means
 ROAD_GRID_M = 0.05                         # m, the sampling step of a road
+ROUNDING_M = 2.0                           # m, corners of the curvature and grade are rounded
 
 
 @dataclass(frozen=True)
@@ -265,10 +270,13 @@ def build_road(curv_knots, grade_knots, *, start_heading: float, design: RoadDes
     """
     length = float(curv_knots[0][-1] if length_m is None else length_m)
     s = np.arange(0.0, length + ROAD_GRID_M / 2, ROAD_GRID_M)
-    kappa = knots_to_profile(*curv_knots, s)
-    grade = knots_to_profile(*grade_knots, s)
+    width = max(int(round(ROUNDING_M / ROAD_GRID_M)), 1)
+    kappa, grade = knots_to_profile(*curv_knots, s), knots_to_profile(*grade_knots, s)
+    for _ in range(2):
+        kappa = uniform_filter1d(kappa, width, mode="nearest")
+        grade = uniform_filter1d(grade, width, mode="nearest")
     ds = np.diff(s)
-    # heading = integral of curvature; exact for a piecewise-linear kappa between grid nodes
+    # heading = integral of curvature (trapezoid rule; kappa is smooth on the grid's scale)
     heading = start_heading + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
     # horizontal position: midpoint rule on the heading (local error ~ ds^3 kappa^2 / 24)
     mid = 0.5 * (heading[1:] + heading[:-1])

@@ -93,7 +93,8 @@ def mountain_road(length_m: float, rng: np.random.Generator, van: VanParameters)
 def calibration_road(length_m: float, rng: np.random.Generator,
                      van: VanParameters) -> roads.Road:
     """The ``calibration`` track: the manoeuvre block of the module docstring, repeated."""
-    design = roads.RoadDesign(design_speed_ms=12.0, grade_max=0.12, roughness_class="A")
+    design = roads.RoadDesign(design_speed_ms=12.0, e_max=0.0, grade_max=0.12,
+                              roughness_class="A")           # a flat test area: no bank
     ck_s, ck_v, gk_s, gk_v = [0.0], [0.0], [0.0], [0.0]
     speed, decel, bump_at = [], [], []
     s = 0.0
@@ -174,10 +175,11 @@ def drive_along(road: roads.Road, t_end: float, van: VanParameters = VanParamete
     wheels = np.stack([np.interp(front, road.s, left), np.interp(front, road.s, right),
                        np.interp(prof.s, road.s, left), np.interp(prof.s, road.s, right)])
     a_lat = prof.v ** 2 * kappa
-    body = body_motion(dt, a_lat, prof.a, wheels, van)
+    road_roll, road_pitch = -np.arctan(sup), -np.arctan(grade)
+    body = body_motion(dt, a_lat, prof.a, wheels, road_roll, road_pitch, van)
     euler = np.stack([heading + body.slip,
-                      -np.arctan(grade) + body.pitch,
-                      -np.arctan(sup) + body.roll], axis=1)
+                      road_pitch + body.pitch,
+                      road_roll + body.roll], axis=1)
     p_n = p_road.copy()
     p_n[:, 2] += van.axle_height_m + body.heave
     return prof.t, p_n, euler, dict(s=prof.s, v=prof.v, a=prof.a, a_lat=a_lat, body=body,

@@ -8,11 +8,18 @@ under the four wheels::
     theta'' + 2 z_p w_p theta' + w_p^2 theta = w_p^2 (-k_p a_lon + u_p) + 2 z_p w_p u_p'
     h''     + 2 z_h w_h h'     + w_h^2 h     = w_h^2 u_h + 2 z_h w_h u_h'
 
-with the roughness inputs (``z`` wheel elevations, ``L`` wheelbase, ``B`` track)::
+with the road inputs under the wheels (``z`` wheel elevations from roughness and bumps, ``L``
+wheelbase, ``B`` track, and the road's own bank and grade angles)::
 
-    u_r = (z_left - z_right) / B           left side higher: positive roll
-    u_p = (z_rear - z_front) / L           front higher: nose up, negative pitch
+    u_r = road_roll  + (z_left - z_right) / B      left side higher: positive roll
+    u_p = road_pitch + (z_rear - z_front) / L      front higher: nose up, negative pitch
     u_h = mean of the four wheels
+
+The wheel inputs first pass the unsprung masses and tyres, a second-order low-pass at the wheel
+hop frequency (about 10 Hz), so that what reaches the body is what a real suspension passes.
+``phi`` and ``theta`` are the body's total roll and pitch; :class:`BodyMotion` reports them
+relative to the road (the suspension's deflection), ``phi - road_roll`` and ``theta -
+road_pitch``.
 
 Signs (FLU, positive roll lifts the left side, positive pitch is nose-down): turning left
 (``a_lat > 0``) the body leans outwards, to the right, which lifts its left side: positive
@@ -50,6 +57,7 @@ class VanParameters:
     heave_frequency_hz, heave_damping : float
     slip_gradient_rad_per_ms2 : float, rad/(m/s^2), rear-axle side slip per lateral
         acceleration (0.2 deg at 3 m/s^2)
+    wheel_frequency_hz, wheel_damping : float, the unsprung masses' low-pass on road inputs
     """
 
     wheelbase_m: float = 3.3
@@ -64,6 +72,8 @@ class VanParameters:
     heave_frequency_hz: float = 1.3
     heave_damping: float = 0.35
     slip_gradient_rad_per_ms2: float = float(np.radians(0.2) / 3.0)
+    wheel_frequency_hz: float = 10.0
+    wheel_damping: float = 0.7
 
 
 def second_order_response(u, u_base, dt: float, frequency_hz: float, damping: float):
@@ -81,8 +91,9 @@ def second_order_response(u, u_base, dt: float, frequency_hz: float, damping: fl
 
 @dataclass(frozen=True)
 class BodyMotion:
-    """The body relative to the road on a time grid: ``roll``, ``pitch`` (rad), ``heave`` (m),
-    ``slip`` (rad, yaw minus course), each (K,)."""
+    """The body relative to the road on a time grid: ``roll``, ``pitch`` (rad, the suspension's
+    deflection: body minus road angle), ``heave`` (m), ``slip`` (rad, yaw minus course), each
+    (K,)."""
 
     roll: np.ndarray
     pitch: np.ndarray
@@ -90,7 +101,8 @@ class BodyMotion:
     slip: np.ndarray
 
 
-def body_motion(dt: float, a_lat, a_lon, wheels, van: VanParameters = VanParameters()) -> BodyMotion:
+def body_motion(dt: float, a_lat, a_lon, wheels, road_roll=0.0, road_pitch=0.0,
+                van: VanParameters = VanParameters()) -> BodyMotion:
     """Suspension response on a uniform time grid.
 
     Parameters
@@ -100,16 +112,21 @@ def body_motion(dt: float, a_lat, a_lon, wheels, van: VanParameters = VanParamet
     a_lon : (K,) m/s^2, longitudinal acceleration, positive speeding up
     wheels : (4, K) m, road elevation under the front-left, front-right, rear-left and
         rear-right wheels (roughness and bumps only)
+    road_roll, road_pitch : (K,) rad, the road's bank and grade angles under the van
     van : VanParameters
     """
+    def wheel(x):
+        x = np.broadcast_to(np.asarray(x, float), np.shape(a_lat))
+        return second_order_response(x, x, dt, van.wheel_frequency_hz, van.wheel_damping)
+
     fl, fr, rl, rr = wheels
-    u_r = ((fl + rl) - (fr + rr)) / (2 * van.track_m)
-    u_p = ((rl + rr) - (fl + fr)) / (2 * van.wheelbase_m)
-    u_h = (fl + fr + rl + rr) / 4
+    u_r = wheel(road_roll + ((fl + rl) - (fr + rr)) / (2 * van.track_m))
+    u_p = wheel(road_pitch + ((rl + rr) - (fl + fr)) / (2 * van.wheelbase_m))
+    u_h = wheel((fl + fr + rl + rr) / 4)
     roll = second_order_response(van.roll_gradient_rad_per_ms2 * a_lat + u_r, u_r, dt,
                                  van.roll_frequency_hz, van.roll_damping)
     pitch = second_order_response(-van.pitch_gradient_rad_per_ms2 * a_lon + u_p, u_p, dt,
                                   van.pitch_frequency_hz, van.pitch_damping)
     heave = second_order_response(u_h, u_h, dt, van.heave_frequency_hz, van.heave_damping)
-    return BodyMotion(roll=roll, pitch=pitch, heave=heave,
+    return BodyMotion(roll=roll - road_roll, pitch=pitch - road_pitch, heave=heave,
                       slip=van.slip_gradient_rad_per_ms2 * np.asarray(a_lat))

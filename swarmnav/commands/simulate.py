@@ -1,0 +1,159 @@
+"""``swarmnav simulate``: simulate a drive (accelerometers, GPS, reference, truth) and write it."""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+from swarmnav.errors import InputError, UsageError
+
+log = logging.getLogger(__name__)
+
+
+def add_parser(subparsers):
+    from models.sim import ACCEL_PRESETS, GPS_PRESETS, REFERENCE_PRESETS, SCENARIOS
+    p = subparsers.add_parser(
+        "simulate", help="simulate a drive and write it as a drive directory",
+        description="Simulate a van driving a road (plain, mountain, a calibration track, or a "
+                    "recorded track) with a swarm of accelerometers, GPS fixes with outages, "
+                    "and a tactical-grade reference GPS/INS, and write the drive directory "
+                    "(drive.json, accel.csv, gps.csv, reference.csv, truth.csv, "
+                    "swarm_truth.json).")
+    p.add_argument("--scenario", default="plain", help=f"one of {', '.join(SCENARIOS)} "
+                   "(default plain)")
+    p.add_argument("--duration", type=float, default=600.0, metavar="S",
+                   help="seconds to simulate (default 600)")
+    p.add_argument("--sensors", type=int, default=12, metavar="N",
+                   help="number of accelerometers (default 12; ignored with --placement)")
+    p.add_argument("--accel", default="adxl355",
+                   help=f"accelerometer preset: {', '.join(sorted(ACCEL_PRESETS))} "
+                        "(default adxl355)")
+    p.add_argument("--accel-file", metavar="SPEC", help="accelerometer spec as JSON or TOML "
+                   "(keys of AccelSpec; 'base' names a preset to start from)")
+    p.add_argument("--accel-rate", type=float, default=100.0, metavar="HZ",
+                   help="accelerometer sample rate (default 100)")
+    p.add_argument("--gps", default="rtk",
+                   help=f"GPS preset: {', '.join(sorted(GPS_PRESETS))} (default rtk)")
+    p.add_argument("--gps-rate", type=float, default=10.0, metavar="HZ",
+                   help="GPS fix rate (default 10)")
+    p.add_argument("--outage", action="append", default=[], metavar="START:LEN",
+                   help="a GPS outage from START for LEN seconds (repeatable)")
+    p.add_argument("--outage-period", type=float, metavar="S",
+                   help="repeat every outage with this period")
+    p.add_argument("--reference", default="tactical",
+                   help=f"reference GPS/INS: {', '.join(sorted(REFERENCE_PRESETS))} or none "
+                        "(default tactical)")
+    p.add_argument("--seed", type=int, default=1, help="random seed (default 1)")
+    p.add_argument("--no-earth-rotation", action="store_true",
+                   help="leave out the Earth-rotation terms (the seed's Earth-fixed frame)")
+    p.add_argument("--placement", metavar="SWARM_JSON",
+                   help="nominal sensor positions and axes (swarm.json) instead of random ones")
+    p.add_argument("--recorded", metavar="DRIVE",
+                   help="for --scenario recorded: a drive whose reference.csv becomes the road")
+    p.add_argument("--out", required=True, metavar="DRIVE", help="the drive directory to write")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing drive")
+    p.set_defaults(run=run)
+
+
+def parse_outage(text: str) -> tuple[float, float]:
+    """``"START:LEN"`` -> ``(start_s, length_s)``; raises UsageError."""
+    try:
+        start, length = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise UsageError(f"--outage expects START:LEN in seconds (e.g. 200:300), got {text!r}") \
+            from None
+    return start, length
+
+
+def _accel(args):
+    from models.sim import ACCEL_PRESETS, AccelSpec
+    if args.accel_file:
+        path = Path(args.accel_file)
+        try:
+            return AccelSpec.from_file(path)
+        except OSError as err:
+            raise InputError(path, f"cannot read: {err.strerror}") from None
+        except (ValueError, TypeError) as err:     # json.JSONDecodeError is a ValueError
+            line = getattr(err, "lineno", None)
+            raise InputError(path, str(err), line=line) from None
+    if args.accel not in ACCEL_PRESETS:
+        raise UsageError(f"--accel: unknown preset {args.accel!r}; presets: "
+                         f"{', '.join(sorted(ACCEL_PRESETS))}")
+    return args.accel
+
+
+def _recorded(args):
+    if args.scenario != "recorded":
+        if args.recorded:
+            raise UsageError("--recorded is only for --scenario recorded")
+        return None
+    if not args.recorded:
+        raise UsageError("--scenario recorded needs --recorded DRIVE (a drive with a "
+                         "reference.csv)")
+    from swarmnav.io import read_drive
+    drive = read_drive(args.recorded)
+    if drive.reference is None:
+        raise InputError(Path(args.recorded) / "reference.csv", "the recorded drive has no "
+                         "reference.csv to drive along")
+    return drive.reference, tuple(drive.origin_deg)
+
+
+def config_from_args(args):
+    """The :class:`models.sim.SimConfig` of the parsed arguments; UsageError on bad ones."""
+    from models.sim import GPS_PRESETS, REFERENCE_PRESETS, SCENARIOS, SimConfig
+    if args.scenario not in SCENARIOS:
+        raise UsageError(f"--scenario: unknown scenario {args.scenario!r}; scenarios: "
+                         f"{', '.join(SCENARIOS)}")
+    if args.gps not in GPS_PRESETS:
+        raise UsageError(f"--gps: unknown preset {args.gps!r}; presets: "
+                         f"{', '.join(sorted(GPS_PRESETS))}")
+    reference = None if args.reference == "none" else args.reference
+    if reference is not None and reference not in REFERENCE_PRESETS:
+        raise UsageError(f"--reference: unknown preset {args.reference!r}; presets: "
+                         f"{', '.join(sorted(REFERENCE_PRESETS))}, none")
+    if not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 s, got {args.duration:g}")
+    if args.sensors < 1 and not args.placement:
+        raise UsageError(f"--sensors must be >= 1, got {args.sensors}")
+    outages = tuple(parse_outage(o) for o in args.outage)
+    if args.outage_period is not None and not outages:
+        raise UsageError("--outage-period needs at least one --outage START:LEN")
+    placement = None
+    if args.placement:
+        from swarmnav.io import read_swarm
+        placement = read_swarm(args.placement)
+    recorded = _recorded(args)
+    accel = _accel(args)
+    try:
+        return SimConfig(scenario=args.scenario, duration_s=float(args.duration),
+                         n_sensors=int(args.sensors), accel=accel, gps=args.gps,
+                         outages=outages, outage_period_s=args.outage_period, seed=args.seed,
+                         accel_rate_hz=float(args.accel_rate), gps_rate_hz=float(args.gps_rate),
+                         reference=reference, earth_rotation=not args.no_earth_rotation,
+                         placement=placement, recorded=recorded)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
+def run(args) -> int:
+    from tqdm import tqdm
+
+    from models.sim import simulate
+    from swarmnav.io import write_drive
+    cfg = config_from_args(args)
+    with tqdm(total=100, desc="simulate", unit="%", leave=False,
+              bar_format="{desc}: {percentage:3.0f}% {bar} {postfix}") as bar:
+        def progress(fraction, message):
+            bar.n = int(round(100 * fraction))
+            bar.set_postfix_str(message)
+            bar.refresh()
+        try:
+            drive = simulate(cfg, progress=progress)
+        except ValueError as err:
+            raise UsageError(str(err)) from None
+    path = write_drive(drive, args.out, overwrite=args.overwrite)
+    gps = 0 if drive.gps is None else len(drive.gps)
+    log.info("wrote %s: %.1f s, %d accelerometers at %g Hz, %d GPS fixes", path,
+             drive.duration_s + 1.0 / drive.accel_rate_hz, len(drive.sensor_ids),
+             drive.accel_rate_hz, gps)
+    return 0
