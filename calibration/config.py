@@ -57,10 +57,13 @@ class CalibrationConfig:
     bias_random_walk : float or None, (m/s^2)/sqrt(s), the bias random-walk density tying the
         segments (required with ``bias_segment_s``)
     noise_std_ms2 : float or None, per-sample noise of the sensors; None: from the drive's
-        noise density (``density * sqrt(rate / 2)``), else from the residuals
+        noise density (``density * sqrt(rate)``), else from the residuals
     min_identification_s : float, s, shorter identification windows are refused
     min_excitation_ms2 : float, m/s^2, the specific force must vary at least this much in two
         directions (braking/accelerating and turning) or the drive is refused as too gentle
+    correlated_residuals : bool, widen the reported std for time-correlated residuals (the
+        Cramer-Rao bound keeps the white noise model)
+    correlation_lag_s : float, s, the longest correlation counted
     max_outer : int, re-linearisations of the time offset
     offset_tolerance_s : float, s, stop when the offset step is below this
     ipopt_max_iter : int;  ipopt_tol : float
@@ -76,6 +79,8 @@ class CalibrationConfig:
     noise_std_ms2: float | None = None
     min_identification_s: float = 10.0
     min_excitation_ms2: float = 0.05
+    correlated_residuals: bool = True
+    correlation_lag_s: float = 0.5
     max_outer: int = 6
     offset_tolerance_s: float = 1e-6
     ipopt_max_iter: int = 200

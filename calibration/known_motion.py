@@ -35,7 +35,8 @@ from calibration.nlp import build_nlp
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
 from calibration.statistics import chunk_statistics, feature_matrix, swarm_statistics
-from calibration.uncertainty import (MANOEUVRES, covariance, identifiability_flags,
+from calibration.uncertainty import (MANOEUVRES, correlation_inflation, covariance,
+                                     identifiability_flags,
                                      information_matrix, sigma_dict)
 from models.records import Drive, Swarm
 from models.swarm import readings_np
@@ -56,11 +57,12 @@ class Windows:
 
 def class_noise(drive: Drive, config: CalibrationConfig) -> float | None:
     """Per-sample noise (m/s^2) of the sensor class: the configured value, or the drive's noise
-    density over the Nyquist band ``density * sqrt(rate / 2)``, or None."""
+    density read as continuous white noise sampled at the rate, ``density * sqrt(rate)`` (the
+    simulator's convention, :func:`models.sim.sensors.white_noise_std`), or None."""
     if config.noise_std_ms2 is not None:
         return float(config.noise_std_ms2)
     if drive.noise_density_ms2_rthz:
-        return float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz / 2.0))
+        return float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz))
     return None
 
 
@@ -246,6 +248,17 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     lay = act_params[0].layout()
     dof = lay.size
     sig_hat = [rms[i] * np.sqrt(stats[i].count / max(stats[i].count - dof, 1)) for i in active]
+    if config.correlated_residuals:
+        # residuals of a smoothed reference are correlated in time: widen sigma (HAC, Bartlett)
+        pred = readings_np(motion.f_o, motion.m, [params[i].position for i in active],
+                           [params[i].axis for i in active], [0.0] * len(active),
+                           [params[i].scale for i in active])
+        lag = max(2, int(round(config.correlation_lag_s * rate)))
+        for k, i in enumerate(active):
+            res = np.where(masks[:, i], x_id[:, i] - pred[:, k], np.nan)
+            infl = correlation_inflation(res, lag)
+            log.debug("sensor %s: residual correlation inflation %.2f", ids[i], infl)
+            sig_hat[k] *= np.sqrt(infl)
     sig_crb = [sigma_class or s for s in sig_hat]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
     cov_std = covariance(information_matrix(act_stats, act_params, sig_hat, rate_terms, rw_act))

@@ -8,8 +8,13 @@ force ``f_O`` (3,) of ``O_B`` and ``M = [alpha_ib x] + [omega_ib x]^2`` (3, 3) (
   vehicle is and the Coriolis term), interpolated by a cubic spline;
 * ``omega`` is the reference body rate, interpolated by a cubic spline;
 * ``alpha = d omega / dt`` is *not* obtained by differencing the noisy rates: a local
-  polynomial (Savitzky-Golay, cubic over ``smoothing_s``) fit to the rates gives the smoothed
-  derivative, which a cubic spline then interpolates;
+  polynomial (Savitzky-Golay, cubic over ``smoothing_s``, one window per body axis) fit to the
+  rates gives the smoothed derivative, which a cubic spline then interpolates. Roll and pitch
+  rates carry road-roughness content up to ~20 Hz, yaw is driver-slow, hence a short window on
+  x/y and a longer one on z (on the simulator's tactical reference these windows gave the least
+  error against the exact alpha: about 0.017, 0.012, 0.003 rad/s^2 RMS; a raw spline
+  derivative gave 0.035 on every axis). That residual error of ``alpha``, times the lever arm,
+  is what limits the known-motion formulation with a noisy reference;
 * the Earth's rate is added as in :mod:`models.swarm`: ``omega_ib = omega + mat_bn Omega_n``,
   ``alpha_ib = alpha - omega x (mat_bn Omega_n)``.
 
@@ -38,14 +43,14 @@ class MotionConfig:
 
     Attributes
     ----------
-    smoothing_s : float, s
-        Window of the local cubic fit that gives the angular acceleration and the derivative
-        terms (0.2 s passes the body's roll/pitch modes, a few Hz, and averages gyro noise).
+    smoothing_s : (3,) float, s
+        Windows of the local cubic fits that give the angular acceleration about the body x, y,
+        z axes (and the derivative terms of the time-offset expansion).
     earth_rotation : bool
         Add the Earth's rate to the body rate (as :mod:`models.swarm` does by default).
     """
 
-    smoothing_s: float = 0.2
+    smoothing_s: tuple = (0.09, 0.09, 0.21)
     earth_rotation: bool = True
 
 
@@ -126,10 +131,12 @@ class ReferenceMotion:
         euler = np.column_stack([yaw, reference.euler[:, 1:]])
         raw = np.column_stack([reference.f_b, reference.omega_b, euler])
         tu, vals, h = _uniform(t, raw)
-        window = max(5, int(round(config.smoothing_s / h)) | 1)
-        f_rate = savgol_filter(vals[:, 0:3], window, 3, deriv=1, delta=h, axis=0)
-        alpha = savgol_filter(vals[:, 3:6], window, 3, deriv=1, delta=h, axis=0)
-        alpha_rate = savgol_filter(vals[:, 3:6], window, 3, deriv=2, delta=h, axis=0)
+        windows = [max(5, int(round(w / h)) | 1) for w in np.broadcast_to(config.smoothing_s, 3)]
+        wide = max(windows)
+        f_rate = savgol_filter(vals[:, 0:3], wide, 3, deriv=1, delta=h, axis=0)
+        alpha = np.column_stack([savgol_filter(vals[:, 3 + j], windows[j], 3, deriv=1, delta=h)
+                                 for j in range(3)])
+        alpha_rate = savgol_filter(vals[:, 3:6], wide, 3, deriv=2, delta=h, axis=0)
         self._f = CubicSpline(t, reference.f_b, axis=0)
         self._omega = CubicSpline(t, reference.omega_b, axis=0)
         self._smooth = CubicSpline(tu, np.column_stack([f_rate, alpha, alpha_rate]), axis=0)

@@ -57,6 +57,21 @@ def coefficient_jacobian(params: SensorParameters, with_rate: bool = True) -> np
     return np.asarray(f(params.theta(), 0.0, params.axis, params.basis))
 
 
+def correlation_inflation(residuals, max_lag: int) -> float:
+    """Variance inflation ``sum_{|k| < L} (1 - |k|/L) rho_k`` (Bartlett weights) of a residual
+    series (N,): the factor by which time-correlated errors (a smoothed reference's angular
+    acceleration, say) widen a white-noise standard deviation's square. At least 1."""
+    r = np.asarray(residuals, float)
+    r = r[np.isfinite(r)] - np.mean(r[np.isfinite(r)])
+    var = float(r @ r)
+    if var <= 0 or len(r) < 4 * max_lag:
+        return 1.0
+    total = 1.0
+    for k in range(1, max_lag):
+        total += 2.0 * (1 - k / max_lag) * float(r[k:] @ r[:-k]) / var
+    return max(total, 1.0)
+
+
 def random_walk_hessian(n_bias: int, weight: float) -> np.ndarray:
     """Hessian (K, K) of ``0.5 weight sum (b_{k+1} - b_k)^2``."""
     d = np.diff(np.eye(n_bias), axis=0)

@@ -18,8 +18,10 @@ from swarmnav.errors import InputError, SolverError, UsageError
 # sub-command name -> module in swarmnav.commands (in the order ``--help`` lists them)
 COMMANDS = {
     "check": "check",
+    "calibrate": "calibrate",
     "import": "import_",
     "simulate": "simulate",
+    "plot": "plot",
 }
 
 

@@ -112,7 +112,7 @@ def synthetic_drive(cfg: SynthConfig = SynthConfig(), swarm: Swarm | None = None
     reference = NavTrack(t.copy(), p_n.copy(), euler.copy(), v_n.copy(),
                          omega + cfg.gyro_noise_rads * rng.normal(size=omega.shape),
                          f_o + cfg.f_noise_ms2 * rng.normal(size=f_o.shape))
-    density = cfg.noise_ms2 / np.sqrt(cfg.rate_hz / 2)
+    density = cfg.noise_ms2 / np.sqrt(cfg.rate_hz)
     return Drive(ORIGIN, swarm.ids, t - cfg.time_offset_s, xi, cfg.rate_hz,
                  noise_density_ms2_rthz=density, reference=reference, truth=truth,
                  swarm_truth=swarm)
