@@ -1,0 +1,43 @@
+"""``swarmnav plot DRIVE``: the drive's figures as PNG files."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from swarmnav.io import read_drive, read_swarm
+
+NOMINAL_SWARM = "nominal_swarm.json"
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "plot", help="draw a drive's figures (PNG)",
+        description="Draw a drive: planimetry (east/north with the GPS fixes, outages and the "
+                    "truth/reference), altimetry (height against the distance travelled), speed "
+                    "against time, and a 3-D view of the sensor placement in the van (from "
+                    "--swarm, else the drive's swarm_truth.json, else its nominal_swarm.json).")
+    p.add_argument("drive", metavar="DRIVE", help="the drive directory")
+    p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default DRIVE/plots)")
+    p.add_argument("--swarm", metavar="SWARM_JSON",
+                   help="a swarm.json whose placement to draw (default: the drive's own)")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from swarmnav.plots.drive import plot_drive
+
+    drive = read_drive(args.drive)
+    swarm, title = None, None
+    if args.swarm:
+        swarm, title = read_swarm(args.swarm), f"Sensor placement: {Path(args.swarm).name}"
+    elif drive.swarm_truth is not None:
+        swarm, title = drive.swarm_truth, "Sensor placement (swarm_truth.json)"
+    elif (Path(args.drive) / NOMINAL_SWARM).is_file():
+        swarm = read_swarm(Path(args.drive) / NOMINAL_SWARM)
+        title = "Nominal sensor placement (nominal_swarm.json, positions guessed)"
+    out = Path(args.out) if args.out else Path(args.drive) / "plots"
+    for path in plot_drive(drive, out, swarm=swarm, swarm_title=title):
+        sys.stdout.write(f"wrote {path}\n")
+    if swarm is None:
+        sys.stdout.write("no sensor placement to draw (give --swarm swarm.json)\n")
+    return 0
