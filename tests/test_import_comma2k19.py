@@ -24,7 +24,7 @@ FIX_POSE_P95_M = 3.0
 POSITION_TOL_M = 1e-3       # reference.csv vs the raw ECEF poses (5 um CSV rounding)
 TIME_TOL_S = 2e-6           # t_s is written with 1 us resolution
 GRAVITY_REL_TOL = 0.03      # |accel| median within 3 % of normal gravity (phone-grade scale)
-AXIS_TOL_DEG = 8.0          # camera axes vs velocity / vertical: pitch 0.3-6.2 deg seen (mount + grade)
+AXIS_TOL_DEG = 8.0          # camera axes vs velocity / vertical (pitch 0.3-6.2 deg seen)
 MEAN_F_TOL_MS2 = 0.2        # accelerometer mean vs the pose-derived specific force mean
 GYRO_MIN_CORRELATION = 0.8  # gyro (FRD->FLU) vs the pose-derived body rates, per axis
 

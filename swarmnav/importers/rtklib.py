@@ -225,9 +225,10 @@ def read_rtklib_pos(path, geoid_sep_m: float | None = None, quality=None) -> Gns
         if {"vx", "vy", "vz"} <= col.keys():
             v_e = np.stack([col["vx"], col["vy"], col["vz"]], -1)
             v_enu = np.einsum("nij,nj->ni", mat_ne, v_e)
-    sol = GnssSolutions(gps_ns=gps_ns, lat_deg=np.asarray(lat, float), lon_deg=np.asarray(lon, float),
-                        alt_m=np.asarray(height, float), sigma_h=sigma_h, sigma_v=sigma_v,
-                        v_enu=v_enu, quality=col["Q"].astype(int), lines=lines)
+    sol = GnssSolutions(gps_ns=gps_ns, lat_deg=np.asarray(lat, float),
+                        lon_deg=np.asarray(lon, float), alt_m=np.asarray(height, float),
+                        sigma_h=sigma_h, sigma_v=sigma_v, v_enu=v_enu,
+                        quality=col["Q"].astype(int), lines=lines)
     counts = {QUALITY_NAMES.get(q, str(q)): int(np.sum(sol.quality == q))
               for q in np.unique(sol.quality)}
     log.info("%s: %d solutions (%s)", path, len(sol),

@@ -1,9 +1,10 @@
 """GNSS solutions as parsed from a receiver's file, and their conversion into a drive's fixes.
 
 The RTKLIB and NMEA parsers both produce a :class:`GnssSolutions`: geodetic positions with the
-height above the WGS84 ellipsoid, GPS time (integer nanoseconds), per-fix standard deviations and, where the file
-has them, velocities in the local ENU axes of each fix. :func:`to_gps_fixes` puts them into the
-drive's ENU frame (:class:`models.records.GpsFixes`) relative to an origin and an epoch.
+height above the WGS84 ellipsoid, GPS time (integer nanoseconds), per-fix standard deviations
+and, where the file has them, velocities in the local ENU axes of each fix.
+:func:`to_gps_fixes` puts them into the drive's ENU frame (:class:`models.records.GpsFixes`)
+relative to an origin and an epoch.
 
 ``sigma_h`` convention (all importers): the standard deviation of *each* horizontal axis, so
 that the east and north errors each have variance ``sigma_h**2`` and the horizontal error
@@ -118,6 +119,6 @@ def to_gps_fixes(sol: GnssSolutions, origin_deg=None, epoch_ns: int | None = Non
     v_n = None
     if sol.v_enu is not None:
         v_n = rotate_local_enu_to_origin(sol.v_enu, sol.lat_deg, sol.lon_deg, origin_deg)
-    gps = GpsFixes(t=gnss_time.seconds_since(sol.gps_ns, epoch_ns), p_n=p_n, sigma_h=sol.sigma_h.copy(),
-                   sigma_v=sol.sigma_v.copy(), v_n=v_n)
+    gps = GpsFixes(t=gnss_time.seconds_since(sol.gps_ns, epoch_ns), p_n=p_n,
+                   sigma_h=sol.sigma_h.copy(), sigma_v=sol.sigma_v.copy(), v_n=v_n)
     return gps, tuple(float(x) for x in origin_deg), int(epoch_ns)

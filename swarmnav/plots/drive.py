@@ -146,7 +146,8 @@ def _gps_speed(gps):
     dt = gps.t[lag:] - gps.t[:-lag]
     step = np.hypot(*(gps.p_n[lag:, :2] - gps.p_n[:-lag, :2]).T) / dt
     step[dt > (lag + 1.5) * period] = np.nan
-    return 0.5 * (gps.t[lag:] + gps.t[:-lag]), step, f"GPS fixes, differenced over {lag * period:.3g} s"
+    label = f"GPS fixes, differenced over {lag * period:.3g} s"
+    return 0.5 * (gps.t[lag:] + gps.t[:-lag]), step, label
 
 
 def speed_figure(drive: Drive, title: str | None = None):
