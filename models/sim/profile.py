@@ -112,7 +112,8 @@ def speed_profile(road: Road, t_end: float, dt: float, limits: DrivingLimits = D
     t = t_start + dt * np.arange(int(np.ceil((t_end - t_start) / dt)) + 1)
     pad = smooth_w + smooth_w2 + 1.0
     t_ext = t_start - pad + dt * np.arange(int(np.ceil((t_end - t_start + 2 * pad) / dt)) + 1)
-    tau = t_ext - limits.start_still_s
+    # the (centred) smoothing spreads the start by half its total width: delay by that much
+    tau = t_ext - limits.start_still_s - (smooth_w + smooth_w2) / 2
     v_t = np.where(tau > 0, np.interp(tau, t_of_s, v, right=0.0), 0.0)
     for width in (smooth_w, smooth_w2):
         v_t = uniform_filter1d(v_t, size=max(int(round(width / dt)), 1), mode="nearest")
@@ -120,6 +121,6 @@ def speed_profile(road: Road, t_end: float, dt: float, limits: DrivingLimits = D
     a_t = np.gradient(v_t, dt)
     keep = slice(int(round(pad / dt)), int(round(pad / dt)) + len(t))
     out = SpeedProfile(t=t, s=s_t[keep], v=v_t[keep], a=a_t[keep])
-    if out.s[-1] > road.length_m or t_end - limits.start_still_s > t_drive_end:
+    if out.s[-1] > road.length_m or np.max(tau) > t_drive_end:
         raise ValueError(f"the road ({road.length_m:.0f} m) is too short for {t_end:.0f} s")
     return out

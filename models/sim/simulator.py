@@ -9,8 +9,10 @@ a scenario; :func:`simulate` samples it into a :class:`~models.records.Drive`:
   instant, then bias random walk, white noise, saturation and quantisation
   (:mod:`models.sim.sensors`). The jittered instants ``t_k + d`` (``|d|`` of tens of
   microseconds) are reached by the second-order Taylor expansion of the noise-free reading
-  through a cubic spline in time of the readings at the time stamps: its error is below
-  ``d^2 |xi'''| ~ 1e-9 m/s^2``, and it avoids evaluating eq. (7) once per sensor and sample.
+  through a cubic spline in time of the readings at the time stamps. That avoids evaluating
+  eq. (7) once per sensor and sample; its error is that of the spline's derivative at the
+  sample rate, a few per cent of the jitter's own effect (3e-5 m/s^2 at 100 us of jitter over
+  the speed bumps of the calibration track, a thousandth of an MPU-6050's white noise).
 * ``gps`` at ``gps_rate_hz``: antenna position with the preset's errors, no rows in outages.
 * ``reference`` (the tactical GPS/INS) at its own rate, ``truth`` exact at the accelerometer
   time stamps (``f_b`` is eq. (7)'s ``f_O``: gravity where the vehicle is and the Coriolis term),
