@@ -140,3 +140,15 @@ def test_missing_array_is_named(tmp_path, capsys):
     with pytest.raises(InputError, match="no such segment"):
         from swarmnav.importers.comma2k19 import load_segment
         load_segment(tmp_path / "nowhere")
+
+
+def test_utc_fix_times_are_the_receiver_epochs(tmp_path, imported):
+    out = tmp_path / "utc"
+    assert main(["import", "comma2k19", str(SEGMENT), "--out", str(out), "--fix-time", "utc",
+                 "--gps-sigma-h", "0.8"]) == 0
+    boot, utc = read_drive(imported).gps, read_drive(out).gps
+    # UTC ms of the record, + 18 leap seconds, against the boot-time arrival: ~0.2 s earlier
+    latency = boot.t - utc.t
+    assert 0.1 < np.median(latency) < 0.3 and np.all(latency > 0)
+    np.testing.assert_allclose(utc.sigma_h, 0.8)
+    np.testing.assert_allclose(utc.p_n, boot.p_n)

@@ -6,6 +6,7 @@ directory. The parsing and the frame and clock conversions are in :mod:`swarmnav
 from __future__ import annotations
 
 import datetime as dt
+import logging
 import sys
 from pathlib import Path
 
@@ -16,6 +17,7 @@ from swarmnav.io import write_gps_csv, write_json
 
 COMMA_REPORT = "comma2k19_import.json"
 NOMINAL_SWARM = "nominal_swarm.json"
+log = logging.getLogger(__name__)
 
 
 def _origin(text):
@@ -118,6 +120,9 @@ def _write_fixes(args, sol, kind):
     out = Path(args.out)
     _check_out(out, args.overwrite)
     gps, origin, epoch_ns = to_gps_fixes(sol, _origin(args.origin), _epoch(args.epoch))
+    if gps.t[0] < 0:
+        log.warning("%s: %d fix(es) before --epoch have negative t_s (first %.3f s)", args.file,
+                    int((gps.t < 0).sum()), gps.t[0])
     write_gps_csv(gps, out, origin)
     sys.stdout.write(
         f"wrote {out}: {len(gps)} {kind} fixes, t_s {gps.t[0]:.3f} .. {gps.t[-1]:.3f}"
