@@ -17,6 +17,7 @@ from swarmnav.errors import InputError, SolverError, UsageError
 
 # sub-command name -> module in swarmnav.commands (in the order ``--help`` lists them)
 COMMANDS = {
+    "demo": "demo",
     "check": "check",
     "calibrate": "calibrate",
     "import": "import_",
