@@ -1,0 +1,191 @@
+"""The CasADi Functions a C export is generated from, built from a :class:`mhe.window.WindowSolver`.
+
+The window's NLP is rebuilt from the solver's own oracle (``(x, p) -> (f, g)``, the expanded
+SX graph ``build_window`` made) and its Gauss-Newton Hessian, so the exported NLP is the same
+problem, solved by one of two plugins:
+
+* ``"ipopt"``: IPOPT with the window's options (the generated C calls ``libipopt``'s C interface);
+* ``"sqp"``: CasADi's ``sqpmethod`` with the ``qrqp`` QP solver on the same Gauss-Newton
+  Hessian (the generated C is self-contained C99, libm only).
+
+Three Functions are exported:
+
+``step``
+    ``pre -> nlpsol -> post`` of the window (the inputs and outputs of ``WindowSolver.step``) plus
+    ``kkt = [primal infeasibility, stationarity]`` of the returned point: ``|grad f + J_g' lam_g
+    + lam_x|_inf`` (a solver-independent convergence check; sqpmethod's C code has no return
+    status).
+``arrival``
+    The EKF-style arrival update of :mod:`mhe.arrival` over the ``shift`` dropped stages,
+    linearised at the window's solution: ``(m, P, x_nodes, ws, data, dt, theta, sqrt_q, cpar,
+    huber_k) -> (m_next, P_next)``.
+``predict``
+    ``(x, dt, theta) -> x_next``: one stage with zero noise (the warm start's new tail).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+
+from mhe.arrival import PSEUDO_SIGMA
+from mhe.window import WindowSolver, _ipopt_options
+
+SOLVERS = ("ipopt", "sqp")
+SOLVER_IN = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0")
+SQP_TOL = 1e-10         # sqpmethod's primal and dual tolerances (scaled units)
+
+
+@dataclass(frozen=True)
+class StepFunctions:
+    """The Functions of one export (module docstring)."""
+
+    solver_name: str
+    shift: int
+    step: ca.Function
+    arrival: ca.Function
+    predict: ca.Function
+    nlpsol: ca.Function
+
+    def functions(self) -> tuple:
+        return (self.step, self.arrival, self.predict)
+
+
+def _nlp_of(win: WindowSolver):
+    oracle = win.solver.oracle()
+    x = ca.SX.sym("x", oracle.sparsity_in(0))
+    p = ca.SX.sym("p", oracle.sparsity_in(1))
+    f, g = oracle(x, p)
+    return {"x": x, "p": p, "f": f, "g": g}
+
+
+def _full_hessian(win: WindowSolver, nlp: dict) -> ca.Function:
+    """The window's Gauss-Newton Hessian (IPOPT's is upper-triangular) made symmetric."""
+    triu = win.solver.get_function("nlp_hess_l")
+    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].shape[0])
+    h = triu(nlp["x"], nlp["p"], lam_f, lam_g)
+    full = h + h.T - ca.diag(ca.diag(h))
+    return ca.Function("nlp_hess_l", [nlp["x"], nlp["p"], lam_f, lam_g], [full],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def solver_options(win: WindowSolver, solver: str) -> dict:
+    """The nlpsol options of an export (the window's own for IPOPT)."""
+    sp = win.spec
+    if solver == "ipopt":
+        opts = _ipopt_options(sp)
+        if sp.gauss_newton:
+            opts["hess_lag"] = win.solver.get_function("nlp_hess_l")
+        return opts
+    if solver == "sqp":
+        return {"qpsol": "qrqp", "expand": True, "error_on_fail": False, "print_time": False,
+                "print_header": False, "print_iteration": False, "print_status": False,
+                "max_iter": sp.max_iter, "tol_pr": SQP_TOL, "tol_du": SQP_TOL,
+                "qpsol_options": {"print_iter": False, "print_header": False,
+                                  "error_on_fail": False}}
+    raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+
+
+def build_nlpsol(win: WindowSolver, solver: str, name: str) -> ca.Function:
+    """The window NLP as an ``nlpsol`` of the given plugin (``ipopt`` or ``sqp``)."""
+    nlp = _nlp_of(win)
+    opts = solver_options(win, solver)
+    if solver == "sqp":
+        if win.spec.gauss_newton:
+            opts["hess_lag"] = _full_hessian(win, nlp)
+        return ca.nlpsol(name, "sqpmethod", nlp, opts)
+    return ca.nlpsol(name, "ipopt", nlp, opts)
+
+
+def _step_function(win: WindowSolver, solver: ca.Function, name: str) -> ca.Function:
+    ref = win.step
+    sym = [ca.MX.sym(ref.name_in(i), ref.sparsity_in(i)) for i in range(ref.n_in())]
+    args = dict(zip(SOLVER_IN, win.pre(*sym)))
+    sol = solver(**args)
+    post = win.post(sol["x"], sol["f"], sol["g"], args["p"], args["lbg"], args["ubg"])
+    # stationarity of the Lagrangian at the returned point (scaled units)
+    nlp = _nlp_of(win)
+    grad_l = ca.Function("grad_lag", [nlp["x"], nlp["p"], lam := ca.SX.sym("lam_g",
+                                                                          nlp["g"].shape[0])],
+                         [ca.gradient(nlp["f"], nlp["x"])
+                          + ca.mtimes(ca.jacobian(nlp["g"], nlp["x"]).T, lam)])
+    du = ca.mmax(ca.fabs(grad_l(sol["x"], args["p"], sol["lam_g"]) + sol["lam_x"]))
+    kkt = ca.vertcat(post[3][1], du)
+    return ca.Function(name, sym, [sol["x"], sol["lam_x"], sol["lam_g"], *post, kkt],
+                       list(ref.name_in()), list(ref.name_out()) + ["kkt"])
+
+
+def _arrival_function(win: WindowSolver, shift: int, name: str) -> ca.Function:
+    """The EKF-style update of :func:`mhe.arrival.stage_update` over ``shift`` stages (MX)."""
+    sp = win.spec
+    nx, nw = sp.nx, sp.nw
+    m, p = ca.MX.sym("m", nx), ca.MX.sym("P", nx, nx)
+    xl, wl = ca.MX.sym("x_nodes", nx, shift), ca.MX.sym("ws", nw, shift)
+    data, dt = ca.MX.sym("data", sp.n_data, shift), ca.MX.sym("dt", 1, shift)
+    theta, sqrt_q = ca.MX.sym("theta", sp.n_theta), ca.MX.sym("sqrt_q", nw)
+    cpar, huber_k = ca.MX.sym("cpar", sp.n_cpar), ca.MX.sym("huber_k")
+    ins = [m, p, xl, wl, data, dt, theta, sqrt_q, cpar, huber_k]
+    pseudo = None
+    if sp.nc and sp.equality_constraint:
+        xc = ca.SX.sym("x", nx)
+        c = sp.node_constraint(xc)
+        pseudo = ca.Function("pseudo", [xc], [c, ca.jacobian(c, xc)])
+    nz = nx + nw
+    for k in range(shift):
+        e, jx, jw, ew, xn, fx, fw = win.stage_lin(xl[:, k], wl[:, k], dt[0, k], data[:, k],
+                                                  theta, sqrt_q, cpar, huber_k)
+        jac = ca.horzcat(jx, jw)
+        r = 1.0 / ew
+        if pseudo is not None:
+            c, jc = pseudo(xl[:, k])
+            e = ca.vertcat(e, c / PSEUDO_SIGMA)
+            jac = ca.vertcat(jac, ca.horzcat(jc, ca.MX(jc.shape[0], nw)) / PSEUDO_SIGMA)
+            r = ca.vertcat(r, ca.DM.ones(c.shape[0]))
+        z_lin = ca.vertcat(xl[:, k], wl[:, k])
+        m_z = ca.vertcat(m, ca.DM.zeros(nw))
+        p_z = ca.diagcat(p, ca.DM.eye(nw))
+        innov = -(e + ca.mtimes(jac, m_z - z_lin))
+        pj = ca.mtimes(p_z, jac.T)
+        s_mat = ca.mtimes(jac, pj) + ca.diag(r)
+        gain = ca.solve(s_mat, pj.T, "qr").T                   # K = P_z J' S^-1
+        mu = m_z + ca.mtimes(gain, innov)
+        ikj = ca.DM.eye(nz) - ca.mtimes(gain, jac)
+        sigma = ca.mtimes([ikj, p_z, ikj.T]) + ca.mtimes(gain, ca.mtimes(ca.diag(r), gain.T))
+        sigma = 0.5 * (sigma + sigma.T)                         # Joseph form
+        phi = ca.horzcat(fx, fw)
+        m = xn + ca.mtimes(phi, mu - z_lin)
+        p = ca.mtimes([phi, sigma, phi.T])
+        p = 0.5 * (p + p.T)
+    return ca.Function(name, ins, [m, p],
+                       ["m", "P", "x_nodes", "ws", "data", "dt", "theta", "sqrt_q", "cpar",
+                        "huber_k"], ["m_next", "P_next"])
+
+
+def _predict_function(win: WindowSolver, name: str) -> ca.Function:
+    sp = win.spec
+    x, dt, theta = ca.SX.sym("x", sp.nx), ca.SX.sym("dt"), ca.SX.sym("theta", sp.n_theta)
+    return ca.Function(name, [x, dt, theta], [sp.step(x, ca.DM.zeros(sp.nw), dt, theta)],
+                       ["x", "dt", "theta"], ["x_next"])
+
+
+def step_functions(win: WindowSolver, solver: str = "sqp", shift: int = 1,
+                   prefix: str = "mhe") -> StepFunctions:
+    """Build the exported Functions of a window (module docstring).
+
+    Parameters
+    ----------
+    win : WindowSolver
+    solver : {"ipopt", "sqp"}
+    shift : int
+        Stages per MHE step (1..N; the arrival update covers this many).
+    prefix : str
+        C name prefix: ``<prefix>_window``, ``<prefix>_arrival``, ``<prefix>_predict``.
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    if not 1 <= shift <= win.spec.n_stages:
+        raise ValueError(f"shift must be in 1..{win.spec.n_stages}, got {shift}")
+    nlpsol = build_nlpsol(win, solver, f"{prefix}_nlp")
+    return StepFunctions(solver, shift, _step_function(win, nlpsol, f"{prefix}_window"),
+                         _arrival_function(win, shift, f"{prefix}_arrival"),
+                         _predict_function(win, f"{prefix}_predict"), nlpsol)
