@@ -3,7 +3,6 @@ import numpy as np
 import pytest
 from scipy.integrate import cumulative_simpson
 
-from models import frames
 from models.sim import SimConfig, simulate_motion, truth_track
 
 SEED = 3
@@ -75,10 +74,6 @@ def test_specific_force_agrees_with_the_swarm_model(earth_rotation):
     # at standstill the specific force is gravity alone (pointing up, ~9.806 m/s^2)
     still = t < 4.0
     assert np.allclose(np.linalg.norm(f_b[still], axis=1), 9.8063, atol=2e-3)
-
-
-def _left_turns(ev, info_at):
-    return (info_at["a_lat"] > 1.0)
 
 
 def test_sign_conventions():

@@ -39,7 +39,7 @@ from scipy.ndimage import uniform_filter1d
 G = 9.81                                   # m/s^2, for the design rules only
 ISO8608_N0 = 0.1                           # cycle/m
 ISO8608_GD0 = {"A": 16e-6, "B": 64e-6, "C": 256e-6, "D": 1024e-6}   # m^3, class means
-ROAD_GRID_M = 0.05                         # m, the sampling step of a road
+ROAD_GRID_M = 0.1                          # m, the sampling step of a road
 ROUNDING_M = 2.0                           # m, corners of the curvature and grade are rounded
 
 

@@ -1,7 +1,6 @@
 """``swarmnav simulate``: simulate a drive (accelerometers, GPS, reference, truth) and write it."""
 from __future__ import annotations
 
-import json
 import logging
 from pathlib import Path
 
