@@ -29,7 +29,7 @@ def coarse_parameters(stats: SensorStatistics) -> tuple[SensorParameters, float]
         return SensorParameters(np.zeros(3), np.array([0.0, 0.0, 1.0]), 1.0, w[N_BASE:N_BASE + k]), 0.0
     big_u = w[3:12].reshape(3, 3)
     position = big_u.T @ u / gain ** 2
-    dt = float(w[N_BASE + k:N_BASE + k + 3] @ u / gain ** 2) if stats.with_rate else 0.0
+    dt = coarse_offset(stats) if stats.with_rate else 0.0
     return SensorParameters(position, u / gain, gain, w[N_BASE:N_BASE + k]), dt
 
 
@@ -54,3 +54,14 @@ def guess_start(stats: SensorStatistics, position, axis) -> SensorParameters:
     sol, *_ = np.linalg.lstsq(t.T @ base.gram @ t, t.T @ base.moment, rcond=None)
     scale = float(sol[0]) if sol[0] > 0.1 else 1.0
     return SensorParameters(position, axis, scale, sol[1:])
+
+
+def coarse_offset(stats: SensorStatistics) -> float:
+    """The offset step (s) of the lever-arm-free model ``xi ~ u.f + b + dt u.f'``: the linear
+    least squares over ``[f, b, f']`` only, better conditioned than the full one (I1)."""
+    k = stats.n_bias
+    idx = np.r_[0:3, N_BASE:N_BASE + k, N_BASE + k:N_BASE + k + 3]
+    g = stats.gram[np.ix_(idx, idx)]
+    sol, *_ = np.linalg.lstsq(g, stats.moment[idx], rcond=None)
+    u, dtu = sol[0:3], sol[3 + k:6 + k]
+    return float(dtu @ u / max(float(u @ u), MIN_GAIN ** 2))

@@ -42,6 +42,7 @@ from models.records import Drive, Swarm
 from models.swarm import readings_np
 
 log = logging.getLogger(__name__)
+COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
 
 
 @dataclass
@@ -99,6 +100,29 @@ def _failure(status: str, message: str, ids, t0: float, **kw) -> CalibrationResu
     return CalibrationResult(False, status, message, "known",
                              [SensorEstimate(i, status="rejected", reason=message) for i in ids],
                              solve_time_s=time.perf_counter() - t0, **kw)
+
+
+def _alternating_step(single, stats, params, active, rms, rw_var, bound):
+    """Per-sensor solves at the current offset, then the offset step minimising the summed
+    weighted cost (S1) along the rate features: ``dt = sum (h.v - w0 G v) / sum v G v`` with
+    ``v`` the coefficients' derivative in ``dt`` (eq. A2). Returns ``(step, status, ok)``."""
+    num = den = 0.0
+    status = "Solve_Succeeded"
+    for i in active:
+        base = stats[i].without_rate()
+        sol = single.solve([base], [params[i]], [max(rms[i], 1e-9)],
+                           None if rw_var is None else rw_var[i:i + 1])
+        if not sol.success:
+            return 0.0, sol.status, False
+        params[i] = sol.params[0]
+        w0 = params[i].coefficients(0.0, True)
+        v = params[i].coefficients(1.0, True) - w0
+        g, h = stats[i].gram, stats[i].moment
+        wgt = 1.0 / max(rms[i], 1e-9) ** 2
+        num += wgt * (h @ v - w0 @ g @ v)
+        den += wgt * (v @ g @ v)
+    step = float(np.clip(num / den, -bound, bound)) if den > 0 else 0.0
+    return step, status, True
 
 
 def calibrate_known_motion(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
@@ -172,7 +196,9 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         params[i] = best_start(stats[i], cands)
         dts.append(dti)
     if rate_terms:
-        dt += float(np.clip(np.median(dts), -config.max_time_offset_s, config.max_time_offset_s))
+        # the first-order step is only trusted so far; the common solve iterates on
+        step = min(COARSE_OFFSET_STEP_S, config.max_time_offset_s)
+        dt += float(np.clip(np.median(dts), -step, step))
         motion = ref.at(t_id, dt)
         stats = swarm_statistics(motion, x_id, masks, win.segment, win.n_bias, rate_terms)
     report(0.3, "per-sensor solves")
@@ -182,6 +208,7 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     rw_var = _rw_variance(config, win, n_s)
     rms = {}
     ipopt_iters = 0
+    failed_status = None
     for i in active:
         base = stats[i].without_rate() if rate_terms else stats[i]
         sig0 = sigma_class or max(np.sqrt(base.reduced()[2] / max(base.count, 1)), 1e-9)
@@ -190,18 +217,18 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         ipopt_iters += sol.iterations
         if not sol.success:
             reasons[i] = f"solver failed on this sensor (IPOPT status {sol.status})"
+            failed_status = sol.status
             continue
         params[i] = sol.params[0]
         rms[i] = base.rms(params[i].coefficients(with_rate=False))
     active = [i for i in active if reasons[i] is None]
+    if not active and failed_status is not None:
+        return _failure(failed_status, f"IPOPT failed on every sensor ({failed_status})", ids,
+                        t_start)
     if active:
         level = outliers.reference_level([rms[i] for i in active], sigma_class)
         for i in active:
             reasons[i] = outliers.residual_reason(rms[i], level, config.outliers)
-            if reasons[i] is None and guess is not None and ids[i] in guess.ids:
-                g = guess.by_id(ids[i])
-                reasons[i] = outliers.pose_reason(params[i].position, params[i].axis,
-                                                  g.position_m, g.axis, config.outliers)
     active = [i for i in active if reasons[i] is None]
     if not active:
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
@@ -223,12 +250,21 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             iterations += 1
             ipopt_iters += sol.iterations
             status, success = sol.status, sol.success
-            if not success:
-                return _failure(status, f"IPOPT failed in the common solve ({status})", ids,
-                                t_start, iterations=iterations)
-            for i, pa in zip(active, sol.params):
-                params[i] = pa
-            dt += sol.dt_step
+            if success:
+                for i, pa in zip(active, sol.params):
+                    params[i] = pa
+                step = sol.dt_step
+            else:
+                # fall back on alternating: per-sensor solves at fixed offset, then the
+                # closed-form Gauss-Newton step of the offset (the common solve's own failure
+                # is logged; a failure here is reported)
+                log.info("common solve: %s; alternating instead", status)
+                step, status, success = _alternating_step(single, stats, params, active, rms,
+                                                          rw_var, config.max_time_offset_s)
+                if not success:
+                    return _failure(status, f"IPOPT failed in the common solve ({status})",
+                                    ids, t_start, iterations=iterations)
+            dt += step
             if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
                 return _failure("offset_out_of_bounds", f"the time offset left its bound "
                                 f"(+-{config.max_time_offset_s} s)", ids, t_start)
@@ -238,8 +274,19 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             for i, st in zip(active, sub):
                 stats[i] = st
                 rms[i] = st.without_rate().rms(params[i].coefficients(with_rate=False))
-            if abs(sol.dt_step) < config.offset_tolerance_s:
+            if abs(step) < config.offset_tolerance_s:
                 break
+    # the residual test again at the final offset (a wrong early offset inflates every residual)
+    level = outliers.reference_level([rms[i] for i in active], sigma_class)
+    for i in active:
+        reasons[i] = outliers.residual_reason(rms[i], level, config.outliers)
+        if reasons[i] is None and guess is not None and ids[i] in guess.ids:
+            g = guess.by_id(ids[i])
+            reasons[i] = outliers.pose_reason(params[i].position, params[i].axis,
+                                              g.position_m, g.axis, config.outliers)
+    active = [i for i in active if reasons[i] is None]
+    if not active:
+        return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
     report(0.85, "uncertainty and validation")
 
     # step 7: uncertainty (eq. U1), validation, identifiability

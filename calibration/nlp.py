@@ -7,7 +7,10 @@ For S sensors with K bias segments each, and optionally the common time-offset s
 
 with ``(R_i, w_i*)`` from eq. (S2), ``w_i`` from eq. (A2) and the gnomonic axis chart (A1),
 ``q_i`` the variance of a step of the bias random walk between segment means and ``N`` the
-total sample count (it only scales the objective to O(1) for IPOPT's tolerances). Every datum
+total sample count (it only scales the objective to O(1) for IPOPT's tolerances). A proximal
+term ``0.5 PROXIMAL |x - x_start|^2`` keeps a direction the drive did not excite (``p_z``
+without roll or pitch motion) at its start instead of leaving IPOPT a flat valley; its weight
+is some 1e-9 of an excited direction's curvature, so it moves no identified parameter. Every datum
 (the statistics, the chart centres, the weights) is an NLP parameter, so one solver object
 serves every sensor set of that size and is warm-started from the previous solution.
 """
@@ -27,6 +30,7 @@ POSITION_BOUND_M = 50.0      # |p| box, m (a van is a few metres)
 CHART_BOUND = 1.0            # |d| box of the axis chart (re-centred, so far inside pi/2)
 SCALE_BOUNDS = (0.1, 10.0)
 BIAS_BOUND_MS2 = 50.0
+PROXIMAL = 1e-6              # weight of the proximal term (objective units per unit^2)
 
 
 @dataclass(frozen=True)
@@ -79,7 +83,7 @@ class KnownMotionNlp:
             r, w_star, _ = st.reduced()
             rw = 0.0 if rw_variance is None else 1.0 / (rw_variance[i] * total)
             pvec += [r.ravel(order="F"), w_star, pa.axis, pa.basis.ravel(order="F"),
-                     [1.0 / (sigmas[i] ** 2 * total), rw]]
+                     [1.0 / (sigmas[i] ** 2 * total), rw], pa.theta()]
             x0.append(pa.theta())
             lbx.append(np.concatenate([-POSITION_BOUND_M * np.ones(3), -CHART_BOUND * np.ones(2),
                                        [SCALE_BOUNDS[0]], -BIAS_BOUND_MS2 * np.ones(self.n_bias)]))
@@ -116,20 +120,23 @@ def build_nlp(n_sensors: int, n_bias: int = 1, with_offset: bool = False,
         w_star = ca.SX.sym(f"w_star_{i}", nf)
         axis0, basis = ca.SX.sym(f"axis0_{i}", 3), ca.SX.sym(f"basis_{i}", 3, 2)
         weight, rw = ca.SX.sym(f"weight_{i}"), ca.SX.sym(f"rw_{i}")
+        theta0 = ca.SX.sym(f"theta0_{i}", lay.size)
         axis = axis_from_chart(axis0, basis, theta[lay.axis])                    # (A1)
         w = coefficients(theta[lay.position], axis, theta[lay.scale], theta[lay.bias], dt,
                          with_offset)                                            # (A2)
         obj += 0.5 * weight * ca.sumsqr(ca.mtimes(r, w - w_star))                # (N1)
+        obj += 0.5 * PROXIMAL * ca.sumsqr(theta - theta0)
         if n_bias > 1:
             b = theta[lay.bias]
             obj += 0.5 * rw * ca.sumsqr(b[1:] - b[:-1])
         xs.append(theta)
-        ps += [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw]
+        ps += [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw, theta0]
     if with_offset:
         xs.append(dt)
+        obj += 0.5 * PROXIMAL * dt ** 2
     nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": ca.SX(0, 1)}
     opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol)}
     solver = ca.nlpsol(f"cal_{n_sensors}_{n_bias}_{int(with_offset)}", "ipopt", nlp, opts)
-    n_param = nf * nf + nf + 3 + 6 + 2
+    n_param = nf * nf + nf + 3 + 6 + 2 + lay.size
     return KnownMotionNlp(n_sensors, n_bias, with_offset, solver, lay.size, nf, n_param)

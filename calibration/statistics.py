@@ -20,7 +20,10 @@ For the NLP (S1) is rewritten without the cancellation of ``c`` against ``w^T G 
     J(w) = |R (w - w*)|^2 + J*,   R^T R = G,   w* = G^+ h,   J* = c - h . w*            (S2)
 
 ``R`` comes from the eigen-decomposition of the column-equilibrated ``G``; directions the data
-did not excite (eigenvalues below ``RANK_TOLERANCE`` of the largest) get zero rows.
+did not excite (eigenvalues below ``RANK_TOLERANCE`` of the largest) get zero rows, and so do
+features whose RMS is below ``FEATURE_FLOOR_RMS`` (the Earth-rate-only entries of ``M`` on a
+drive without roll or pitch motion, say), which equilibration would otherwise inflate into
+spurious information.
 """
 from __future__ import annotations
 
@@ -32,7 +35,8 @@ from calibration.motion import MotionSamples
 
 N_BASE = 12                 # f_O (3) and M (9)
 N_RATE = 12                 # their time derivatives
-RANK_TOLERANCE = 1e-14      # relative eigenvalue below which a direction counts as unexcited
+RANK_TOLERANCE = 1e-12      # relative eigenvalue below which a direction counts as unexcited
+FEATURE_FLOOR_RMS = 1e-4    # a feature whose RMS is below this (SI units) counts as unexcited
 
 
 def n_features(n_bias: int, with_rate: bool = True) -> int:
@@ -99,16 +103,20 @@ class SensorStatistics:
 
     def reduced(self):
         """Eq. (S2): ``(R (F, F), w_star (F,), j_star)``; unexcited directions give zero rows."""
-        d = np.sqrt(np.diag(self.gram))
-        d[d <= 0] = 1.0
+        d = np.sqrt(np.clip(np.diag(self.gram), 0, None))
+        dead = d <= FEATURE_FLOOR_RMS * np.sqrt(max(self.count, 1))
+        d[dead] = 1.0
         gs = self.gram / np.outer(d, d)
+        gs[dead, :] = 0.0
+        gs[:, dead] = 0.0
         lam, vec = np.linalg.eigh(gs)
         keep = lam > RANK_TOLERANCE * max(lam[-1], 0.0)
         root = np.where(keep, np.sqrt(np.clip(lam, 0, None)), 0.0)
         r = (root[:, None] * vec.T) * d[None, :]          # R^T R = D Gs D = G
         inv = np.where(keep, 1.0 / np.where(keep, lam, 1.0), 0.0)
-        w_star = (vec @ (inv * (vec.T @ (self.moment / d)))) / d
-        j_star = float(self.sumsq - self.moment @ w_star)
+        moment = np.where(dead, 0.0, self.moment)
+        w_star = (vec @ (inv * (vec.T @ (moment / d)))) / d
+        j_star = float(self.sumsq - moment @ w_star)
         return r, w_star, max(j_star, 0.0)
 
     def linear_solution(self) -> np.ndarray:

@@ -32,6 +32,7 @@ class SynthConfig:
     roll_pitch_rad: float = 0.03       # amplitude of body roll/pitch motion
     yaw_amplitude_rad: float = 1.5
     speed_ms: float = 12.0
+    speed_variation: float = 0.25      # fraction of speed_ms
     seed: int = 0
 
 
@@ -66,7 +67,7 @@ def exact_motion(cfg: SynthConfig, rng, t):
     yaw = _Sines(rng, cfg.yaw_amplitude_rad, 0.1, 0.5)
     pitch = _Sines(rng, cfg.roll_pitch_rad, 0.5, 6.0)
     roll = _Sines(rng, cfg.roll_pitch_rad, 0.5, 6.0)
-    speed = _Sines(rng, 0.25 * cfg.speed_ms, 0.05, 0.4, offset=cfg.speed_ms)
+    speed = _Sines(rng, cfg.speed_variation * cfg.speed_ms, 0.05, 0.4, offset=cfg.speed_ms)
 
     def rates(tt):
         p, r = pitch(tt), roll(tt)

@@ -1,0 +1,83 @@
+"""``swarmnav calibrate`` end to end: a good drive writes swarm.json; every bad input is one
+line, exit status 2 and no file."""
+import dataclasses
+
+import numpy as np
+import pytest
+
+from swarmnav.cli import main
+from swarmnav.io import read_swarm, write_drive
+from test_calibration_factory import SynthConfig, synthetic_drive
+
+BAD_EXIT = 2
+SOLVER_EXIT = 1
+
+
+def _write(tmp_path, drive, name="drive"):
+    path = tmp_path / name
+    write_drive(drive, path)
+    return path
+
+
+def test_calibrate_writes_swarm_json(tmp_path):
+    drive = synthetic_drive(SynthConfig(duration_s=40.0, n_sensors=3, seed=81),
+                            faults={2: "dead"})
+    path = _write(tmp_path, drive)
+    out = tmp_path / "swarm.json"
+    assert main(["calibrate", str(path), "--out", str(out)]) == 0
+    sw = read_swarm(out)
+    assert [s.status for s in sw.sensors] == ["ok", "ok", "rejected"]
+    assert sw.sensors[2].reason.startswith("dead")
+    ok = sw.sensors[0]
+    assert ok.std is not None and ok.crb is not None and ok.validation_rms_ms2 is not None
+    truth = drive.swarm_truth.sensors[0]
+    assert np.linalg.norm(ok.position_m - truth.position_m) < 5 * np.linalg.norm(
+        ok.std["position_m"])
+
+
+def _bad(tmp_path, capsys, drive_path, *extra):
+    out = tmp_path / "swarm.json"
+    code = main(["calibrate", str(drive_path), "--out", str(out), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err, out
+
+
+def test_no_reference(tmp_path, capsys):
+    path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2)))
+    (path / "reference.csv").unlink()
+    code, err, out = _bad(tmp_path, capsys, path)
+    assert code == BAD_EXIT and len(err) == 1 and "reference.csv" in err[0] and not out.exists()
+
+
+def test_reference_not_overlapping(tmp_path, capsys):
+    drive = synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2))
+    drive.reference = dataclasses.replace(drive.reference, t=drive.reference.t + 1000.0)
+    code, err, out = _bad(tmp_path, capsys, _write(tmp_path, drive))
+    assert code == BAD_EXIT and len(err) == 1 and "overlap" in err[0] and not out.exists()
+
+
+def test_too_short(tmp_path, capsys):
+    path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=12.0, n_sensors=2)))
+    code, err, out = _bad(tmp_path, capsys, path)
+    assert code == BAD_EXIT and len(err) == 1 and "too short" in err[0] and not out.exists()
+
+
+def test_too_gentle(tmp_path, capsys):
+    cfg = SynthConfig(duration_s=40.0, n_sensors=2, yaw_amplitude_rad=0.0, roll_pitch_rad=0.0,
+                      speed_variation=0.0)
+    code, err, out = _bad(tmp_path, capsys, _write(tmp_path, synthetic_drive(cfg)))
+    assert code == BAD_EXIT and len(err) == 1 and "too gentle" in err[0] and not out.exists()
+
+
+def test_bad_split_and_joint_mode(tmp_path, capsys):
+    path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2)))
+    code, err, out = _bad(tmp_path, capsys, path, "--split", "1.5")
+    assert code == BAD_EXIT and "--split" in err[0] and not out.exists()
+    code, err, out = _bad(tmp_path, capsys, path, "--mode", "joint")
+    assert code == BAD_EXIT and "not available yet" in err[0] and not out.exists()
+
+
+def test_ipopt_failure_exit_1_no_file(tmp_path, capsys):
+    path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2)))
+    code, err, out = _bad(tmp_path, capsys, path, "--max-iter", "1")
+    assert code == SOLVER_EXIT and "Maximum_Iterations_Exceeded" in err[0] and not out.exists()
