@@ -242,3 +242,20 @@ def test_recorded_track_becomes_the_motion():
     assert np.abs(speed[20:-20] - 10.0 * np.sqrt(1 + 1e-4)).max() < 0.01
     assert np.abs(tru.omega_b[20:-20, 2] * np.cos(np.radians(1.0)) - 0.05).max() < 1e-3
     assert drive.accel.shape == (len(tru.t), 12)
+
+
+def test_same_sensors_keeps_the_true_parameters_of_an_earlier_drive():
+    from models.sim import SimConfig, simulate
+    first = simulate(SimConfig(scenario="plain", duration_s=20.0, n_sensors=4, seed=3))
+    again = simulate(SimConfig(scenario="plain", duration_s=20.0, seed=4,
+                               placement=first.swarm_truth, same_sensors=True))
+    nominal = simulate(SimConfig(scenario="plain", duration_s=20.0, seed=4,
+                                 placement=first.swarm_truth))
+    for a, b in ((first.swarm_truth, again.swarm_truth),):
+        np.testing.assert_array_equal(a.positions(), b.positions())
+        np.testing.assert_allclose(a.axes(), b.axes(), rtol=0, atol=1e-15)   # re-normalised
+        np.testing.assert_array_equal(a.biases(), b.biases())
+        np.testing.assert_array_equal(a.scales(), b.scales())
+    assert not np.array_equal(nominal.swarm_truth.biases(), first.swarm_truth.biases())
+    with pytest.raises(ValueError, match="same_sensors"):
+        SimConfig(same_sensors=True)

@@ -26,7 +26,7 @@ the reference, so changing e.g. the number of sensors leaves the road and the GP
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -73,6 +73,9 @@ class SimConfig:
     earth_rotation : bool, Coriolis and Earth-rate terms in the specific force
     placement : Swarm or None; None places ``n_sensors`` at random (seeded), a Swarm gives the
         nominal positions and axes (the misalignment is then applied)
+    same_sensors : bool, with ``placement``: its positions, axes, turn-on biases and scales are
+        the true ones (the same physical sensors on another drive, e.g. a calibration drive's
+        ``swarm_truth``); no new misalignment, bias or scale error is drawn
     recorded : NavTrack or (NavTrack, origin_deg), for ``recorded``
     origin_deg : (lat_deg, lon_deg, alt_m), the ENU origin (a recorded track's origin wins)
     antenna_b : (3,) m, GPS antenna in body FLU from ``O_B``
@@ -92,6 +95,7 @@ class SimConfig:
     reference: str | ReferenceSpec | None = "tactical"
     earth_rotation: bool = True
     placement: Swarm | None = None
+    same_sensors: bool = False
     recorded: object = None
     origin_deg: tuple = (45.4064, 11.8768, 12.0)
     antenna_b: tuple = (0.0, 0.0, 1.9)
@@ -106,6 +110,8 @@ class SimConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not np.isfinite(value) or value <= 0:
                 raise ValueError(f"{name} must be a positive number, got {value!r}")
+        if self.same_sensors and self.placement is None:
+            raise ValueError("same_sensors needs a placement (the Swarm of the true sensors)")
         if self.placement is None and (not isinstance(self.n_sensors, (int, np.integer))
                                        or self.n_sensors < 1):
             raise ValueError(f"n_sensors must be a positive integer, got {self.n_sensors!r}")
@@ -236,6 +242,9 @@ def simulate(cfg: SimConfig, progress=None) -> Drive:
     else:
         ids, positions, nominal_axes = placement_sim.nominal_placement(cfg.placement)
     errors = draw_errors(spec, nominal_axes, rng["errors"])
+    if cfg.same_sensors:
+        errors = replace(errors, axes=nominal_axes, bias0=cfg.placement.biases(),
+                         scale=cfg.placement.scales())
     clean = swarm_model.readings_np(terms["f_o"], terms["m"], positions, errors.axes,
                                     errors.bias0, errors.scale)              # eq. (7)
     jitter = rng["jitter"].normal(0.0, spec.jitter_sigma_s, size=clean.shape)

@@ -52,7 +52,7 @@ def steps(args) -> list[tuple[str, list[str]]]:
         ("simulate a survey drive on a plain road with a GPS outage",
          ["simulate", "--scenario", "plain", "--duration", str(args.duration), *common[:4],
           "--seed", str(args.seed + 1000), "--outage", args.outage, "--placement",
-          str(cal / "swarm_truth.json"), "--out", str(survey), *overwrite]),
+          str(cal / "swarm_truth.json"), "--same-sensors", "--out", str(survey), *overwrite]),
         ("draw the survey drive", ["plot", str(survey), "--out", str(out / "drive_plots")]),
     ]
 

@@ -47,6 +47,10 @@ def add_parser(subparsers):
                    help="leave out the Earth-rotation terms (the seed's Earth-fixed frame)")
     p.add_argument("--placement", metavar="SWARM_JSON",
                    help="nominal sensor positions and axes (swarm.json) instead of random ones")
+    p.add_argument("--same-sensors", action="store_true",
+                   help="with --placement: its positions, axes, biases and scales are the true "
+                        "ones (the same sensors as on an earlier drive, e.g. its "
+                        "swarm_truth.json); otherwise they are nominal and errors are drawn")
     p.add_argument("--recorded", metavar="DRIVE",
                    help="for --scenario recorded: a drive whose reference.csv becomes the road")
     p.add_argument("--out", required=True, metavar="DRIVE", help="the drive directory to write")
@@ -129,7 +133,8 @@ def config_from_args(args):
                          outages=outages, outage_period_s=args.outage_period, seed=args.seed,
                          accel_rate_hz=float(args.accel_rate), gps_rate_hz=float(args.gps_rate),
                          reference=reference, earth_rotation=not args.no_earth_rotation,
-                         placement=placement, recorded=recorded)
+                         placement=placement, same_sensors=args.same_sensors,
+                         recorded=recorded)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
