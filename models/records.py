@@ -141,7 +141,9 @@ class Drive:
     accel_rate_hz : float, nominal sample rate
     antenna_b : (3,) float, m, GPS antenna in body FLU from ``O_B``
     epoch_gpst : str or None, ISO time of ``t = 0``
-    noise_density_ms2_rthz, range_ms2 : float or None, the accelerometers' class
+    noise_density_ms2_rthz, range_ms2 : float or None, the accelerometers' class; a white-noise
+        density ``d`` (m/s^2/sqrt(Hz)) means a per-sample standard deviation ``d * sqrt(rate_hz)``
+        (the discrete equivalent of continuous white noise over one sample interval)
     gps, reference, truth : optional records
     swarm_truth : Swarm or None (simulated drives)
     """
