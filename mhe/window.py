@@ -33,6 +33,8 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from models.compiled import compiled
+
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -90,6 +92,14 @@ class WindowSpec:
     n_report : int
         How many of the newest nodes get a covariance (the nodes a shift hands out).
     max_iter, tol : IPOPT options.
+    gauss_newton : bool
+        Give IPOPT the Gauss-Newton Hessian (first derivatives only) instead of the exact one.
+    compile : bool
+        Build the Hessian as C (:func:`models.compiled.compiled`, cached by content hash).
+    expand : bool
+        Expand the NLP to SX (fast for windows; a long horizon stays MX with ``map``).
+    with_covariance : bool
+        Build the KKT covariance into the step (the full-horizon smoother uses RTS instead).
     """
 
     step: ca.Function
@@ -101,6 +111,10 @@ class WindowSpec:
     n_report: int = 1
     max_iter: int = 100
     tol: float = 1e-8
+    gauss_newton: bool = True
+    compile: bool = False
+    expand: bool = True
+    with_covariance: bool = True
     name: str = "mhe_window"
 
     def __post_init__(self):
@@ -153,7 +167,8 @@ class WindowSpec:
         return self.n_stages * (self.nx + self.nc) + self.nc
 
 
-def stage_terms(spec: WindowSpec, x, ws, vp, vm, dt, d, theta, sqrt_q, cpar, huber_k):
+def stage_terms(spec: WindowSpec, x, ws, vp, vm, dt, d, theta, sqrt_q, cpar, huber_k,
+                return_ls: bool = False):
     """Symbolic terms of one stage (physical state ``x``, scaled noise ``ws``).
 
     Returns
@@ -162,11 +177,13 @@ def stage_terms(spec: WindowSpec, x, ws, vp, vm, dt, d, theta, sqrt_q, cpar, hub
     cost : scalar, the stage's cost (noise + measurements, module docstring)
     res : (nr,) the normalised residuals ``[ws; e]`` (Gauss-Newton rows)
     res_w : (nr,) their IRLS weights (1, or ``min(1, k/|e|)`` on robust rows)
+    res_ls : (nr,) with ``return_ls``: the NLP's least-squares rows (``u`` on robust rows), whose
+        Gauss-Newton product is the Hessian given to IPOPT
     """
     w = ws * sqrt_q / ca.sqrt(dt)                       # held white noise: var = q / dt
     x_next = spec.step(x, w, dt, theta)
     cost = 0.5 * ca.sumsqr(ws)
-    res, res_w = [ws], [ca.DM.ones(spec.nw)]
+    res, res_w, res_ls = [ws], [ca.DM.ones(spec.nw)], [ws]
     d_off = c_off = v_off = 0
     for ch in spec.channels:
         s, ny = ch.slots, ch.ny
@@ -183,12 +200,16 @@ def stage_terms(spec: WindowSpec, x, ws, vp, vm, dt, d, theta, sqrt_q, cpar, hub
                 cost += 0.5 * ca.sumsqr(u) + huber_k * ca.sum1(vp[v_off:v_off + ny]
                                                                + vm[v_off:v_off + ny])
                 res_w.append(ca.fmin(1, huber_k / (ca.fabs(e) + 1e-12)))
+                res_ls.append(u)
                 v_off += ny
             else:
                 cost += 0.5 * ca.sumsqr(e)
                 res_w.append(ca.DM.ones(ny))
+                res_ls.append(e)
         d_off += ch.n_data
         c_off += ch.nc
+    if return_ls:
+        return x_next, cost, ca.vertcat(*res), ca.vertcat(*res_w), ca.vertcat(*res_ls)
     return x_next, cost, ca.vertcat(*res), ca.vertcat(*res_w)
 
 
@@ -225,14 +246,15 @@ def _stage_function(spec: WindowSpec) -> ca.Function:
     xs, xs_next = s["x"], ca.SX.sym("xs_next", spec.nx)
     scale = ca.DM(spec.x_scale)
     x = xs * scale
-    x_next, cost, res, res_w = stage_terms(spec, x, s["ws"], s["vp"], s["vm"], s["dt"], s["d"],
-                                           s["theta"], s["sqrt_q"], s["cpar"], s["huber_k"])
+    x_next, cost, res, res_w, res_ls = stage_terms(
+        spec, x, s["ws"], s["vp"], s["vm"], s["dt"], s["d"], s["theta"], s["sqrt_q"], s["cpar"],
+        s["huber_k"], return_ls=True)
     defect = x_next / scale - xs_next
     c = spec.node_constraint(x) if spec.nc else ca.SX(0, 1)
     ins = [xs, s["ws"], s["vp"], s["vm"], xs_next] + [s[k] for k in
                                                       ("dt", "d", "theta", "sqrt_q", "cpar",
                                                        "huber_k")]
-    return ca.Function(f"{spec.name}_stage", ins, [defect, cost, res, res_w, c])
+    return ca.Function(f"{spec.name}_stage", ins, [defect, cost, res, res_w, c, res_ls])
 
 
 @dataclass(frozen=True)
@@ -335,7 +357,7 @@ def build_window(spec: WindowSpec) -> WindowSolver:
                    ca.vec(prior_l))
 
     scale = ca.DM(spec.x_scale)
-    defect, cost, res, res_w, cnode = mapped(xs, ws, vp, vm, xs_next, dt, data,
+    defect, cost, res, res_w, cnode, res_ls = mapped(xs, ws, vp, vm, xs_next, dt, data,
                                              ca.repmat(theta, 1, n), ca.repmat(sqrt_q, 1, n),
                                              ca.repmat(cpar, 1, n), ca.repmat(huber_k, 1, n))
     arrival = ca.mtimes(prior_l, xs[:, 0] * scale - x_prior)
@@ -346,41 +368,58 @@ def build_window(spec: WindowSpec) -> WindowSolver:
     else:
         g = ca.vec(defect)
     nlp = {"x": z, "p": p, "f": f, "g": g}
-    solver = ca.nlpsol(f"{spec.name}_nlp", "ipopt", nlp, _ipopt_options(spec))
+    # Gauss-Newton Hessian of the Lagrangian: lam_f J'J of the least-squares rows (the cost is
+    # a sum of squares plus the linear Huber terms; constraint curvature is left out)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+    j_ls = ca.jacobian(ca.vertcat(ca.vec(res_ls), arrival), z)
+    hess_gn = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g],
+                          [ca.triu(lam_f * ca.mtimes(j_ls.T, j_ls))],
+                          ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    if spec.expand:
+        hess_gn = hess_gn.expand()
+    opts = _ipopt_options(spec)
+    opts["expand"] = spec.expand
+    if spec.gauss_newton:
+        opts["hess_lag"] = compiled(hess_gn) if spec.compile else hess_gn
+    solver = ca.nlpsol(f"{spec.name}_nlp", "ipopt", nlp, opts)
 
-    # Gauss-Newton KKT matrix at a point (for the covariance), expanded to SX
     zq, pq = ca.MX.sym("zq", z.shape[0]), ca.MX.sym("p", p.shape[0])
-    res_all = ca.vertcat(ca.vec(res), arrival)
-    w_all = ca.vertcat(ca.vec(res_w), ca.DM.ones(nx))
-    if nc and spec.equality_constraint:
-        geq = g
+    if spec.with_covariance:
+        # Gauss-Newton KKT matrix at a point (for the covariance), expanded to SX
+        res_all = ca.vertcat(ca.vec(res), arrival)
+        w_all = ca.vertcat(ca.vec(res_w), ca.DM.ones(nx))
+        if nc and spec.equality_constraint:
+            geq = g
+        else:
+            geq = ca.vec(defect)
+        jr = ca.jacobian(res_all, z)
+        jg = ca.jacobian(geq, z)
+        parts = ca.Function("gn_parts", [z, p], [jr, w_all, jg]).expand()
+        jr_q, w_q, jg_q = parts(zq, pq)
+        hess = ca.mtimes([jr_q.T, ca.diag(w_q), jr_q])
+        # the Huber auxiliaries carry no information: pin them with a unit diagonal
+        vmask = np.zeros(spec.nz)
+        for k in range(n):
+            o = k * spec.nz_stage + nx + nw
+            vmask[o:o + 2 * nv] = 1.0
+        hess = hess + ca.diag(ca.DM(vmask))
+        neq = jg_q.shape[0]
+        kkt = ca.vertcat(ca.horzcat(hess, jg_q.T), ca.horzcat(jg_q, ca.MX(neq, neq)))
+        # right-hand side: unit vectors of the reported nodes' (scaled) states
+        rows = []
+        for node in range(n + 1 - spec.n_report, n + 1):
+            base = node * spec.nz_stage
+            rows.extend(range(base, base + nx))
+        sel = ca.DM(np.eye(spec.nz + neq)[:, rows])
+        sol_cov = ca.solve(kkt, sel, "qr")[rows, :]
+        s_rep = np.tile(np.asarray(spec.x_scale), spec.n_report)
+        cov_phys = sol_cov * ca.DM(np.outer(s_rep, s_rep))
+        # keep only the diagonal blocks, side by side: (nx, nx * n_report)
+        blocks = [cov_phys[i * nx:(i + 1) * nx, i * nx:(i + 1) * nx] for i in range(spec.n_report)]
+        cov_fn = ca.Function("gn_cov", [zq, pq], [ca.horzcat(*blocks)])
+
     else:
-        geq = ca.vec(defect)
-    jr = ca.jacobian(res_all, z)
-    jg = ca.jacobian(geq, z)
-    parts = ca.Function("gn_parts", [z, p], [jr, w_all, jg]).expand()
-    jr_q, w_q, jg_q = parts(zq, pq)
-    hess = ca.mtimes([jr_q.T, ca.diag(w_q), jr_q])
-    # the Huber auxiliaries carry no information: pin them with a unit diagonal
-    vmask = np.zeros(spec.nz)
-    for k in range(n):
-        o = k * spec.nz_stage + nx + nw
-        vmask[o:o + 2 * nv] = 1.0
-    hess = hess + ca.diag(ca.DM(vmask))
-    neq = jg_q.shape[0]
-    kkt = ca.vertcat(ca.horzcat(hess, jg_q.T), ca.horzcat(jg_q, ca.MX(neq, neq)))
-    # right-hand side: unit vectors of the reported nodes' (scaled) states
-    rows = []
-    for node in range(n + 1 - spec.n_report, n + 1):
-        base = node * spec.nz_stage
-        rows.extend(range(base, base + nx))
-    sel = ca.DM(np.eye(spec.nz + neq)[:, rows])
-    sol_cov = ca.solve(kkt, sel, "qr")[rows, :]
-    s_rep = np.tile(np.asarray(spec.x_scale), spec.n_report)
-    cov_phys = sol_cov * ca.DM(np.outer(s_rep, s_rep))
-    # keep only the diagonal blocks, side by side: (nx, nx * n_report)
-    blocks = [cov_phys[i * nx:(i + 1) * nx, i * nx:(i + 1) * nx] for i in range(spec.n_report)]
-    cov_fn = ca.Function("gn_cov", [zq, pq], [ca.horzcat(*blocks)])
+        cov_fn = ca.Function("no_cov", [zq, pq], [ca.DM.zeros(nx, nx * spec.n_report)])
 
     # the step: bounds and warm start in, estimate, covariance, status out
     x_lb, x_ub = ca.MX.sym("x_lb", nx), ca.MX.sym("x_ub", nx)
