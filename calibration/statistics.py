@@ -142,9 +142,15 @@ class SensorStatistics:
                                 1, self.with_rate)
 
 
+def _gram(a: np.ndarray) -> np.ndarray:
+    """``a^T a`` for a tall, narrow ``a`` (einsum: several times faster here than a threaded
+    BLAS call on such shapes)."""
+    return np.einsum("ni,nj->ij", a, a, optimize=False)
+
+
 def sensor_statistics(phi: np.ndarray, readings, mask=None, n_bias: int = 1,
-                      with_rate: bool = True, gram_all: np.ndarray | None = None
-                      ) -> SensorStatistics:
+                      with_rate: bool = True, gram_all: np.ndarray | None = None,
+                      moment: np.ndarray | None = None) -> SensorStatistics:
     """Eq. (S1) for one sensor.
 
     Parameters
@@ -155,6 +161,7 @@ def sensor_statistics(phi: np.ndarray, readings, mask=None, n_bias: int = 1,
     n_bias, with_rate : the layout ``phi`` was built with
     gram_all : (F, F) or None, ``phi^T phi`` over all samples, to save work for sensors with
         few excluded samples
+    moment : (F,) or None, ``phi^T xi`` (masked samples zeroed) when already computed
     """
     xi = np.asarray(readings, float)
     if mask is None:
@@ -164,12 +171,12 @@ def sensor_statistics(phi: np.ndarray, readings, mask=None, n_bias: int = 1,
     x = np.where(mask, xi, 0.0)
     n_out = int(np.count_nonzero(~mask))
     if gram_all is not None and n_out < 0.5 * len(xi):
-        excl = phi[~mask]
-        gram = gram_all - excl.T @ excl
+        gram = gram_all - _gram(phi[~mask]) if n_out else gram_all.copy()
     else:
-        sel = phi[mask]
-        gram = sel.T @ sel
-    return SensorStatistics(gram, phi.T @ x, float(x @ x), int(np.count_nonzero(mask)),
+        gram = _gram(phi[mask])
+    if moment is None:
+        moment = phi.T @ x
+    return SensorStatistics(gram, moment, float(x @ x), int(np.count_nonzero(mask)),
                             n_bias, with_rate)
 
 
@@ -177,10 +184,12 @@ def swarm_statistics(motion: MotionSamples, readings, masks, segment, n_bias: in
                      with_rate: bool = True) -> list[SensorStatistics]:
     """Eq. (S1) for every sensor: ``readings`` and ``masks`` (N, S) -> S statistics."""
     phi = feature_matrix(motion, segment, n_bias, with_rate)
-    gram_all = phi.T @ phi
+    gram_all = _gram(phi)
     readings = np.asarray(readings, float)
-    return [sensor_statistics(phi, readings[:, i], masks[:, i], n_bias, with_rate, gram_all)
-            for i in range(readings.shape[1])]
+    masks = np.asarray(masks, bool) & np.isfinite(readings)
+    moments = phi.T @ np.where(masks, readings, 0.0)                  # (F, S), one product
+    return [sensor_statistics(phi, readings[:, i], masks[:, i], n_bias, with_rate, gram_all,
+                              moments[:, i]) for i in range(readings.shape[1])]
 
 
 def chunk_statistics(motion: MotionSamples, readings, mask, n_chunks: int
