@@ -1,0 +1,121 @@
+"""The C export against Python on the linear-Gaussian case: the generated window solve equals
+the same NLP solved by CasADi in Python, and the C sliding window reproduces the Kalman filter.
+
+Compiles both variants with the machine's gcc (skipped without gcc/make)."""
+import shutil
+
+import numpy as np
+import pytest
+
+from mhe.export.build import build
+from mhe.export.functions import step_functions
+from mhe.export.generate import Defaults, generate
+from mhe.export.load import CStep
+from mhe.linear import kalman_filter, linear_bundle, linear_case, linear_spec, transition
+from mhe.window import build_window
+
+pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
+                                reason="needs gcc and make")
+
+ATOL_C_PY = 1e-8        # m, m/s: C step vs Python step (the issue's figure)
+ATOL_KF = 1e-6          # m, m/s: C sliding window vs Kalman filter
+N_STAGES, SHIFT = 4, 2
+DT_S, SIGMA_M = 0.1, 0.3
+Q = np.array([0.5, 0.2])   # (m/s^2)^2 / Hz
+
+
+def _record(seed, k=24):
+    case = linear_case(2)
+    rng = np.random.default_rng(seed)
+    x, xs = np.array([0.0, 0.0, 1.0, -0.5]), []
+    for _ in range(k):
+        xs.append(x)
+        a, qd = transition(case, DT_S, Q)
+        x = a @ x + rng.multivariate_normal(np.zeros(4), qd)
+    t = np.arange(k + 1) * DT_S
+    y = np.array(xs)[:, :2] + SIGMA_M * rng.normal(size=(k, 2))
+    return case, t, y
+
+
+@pytest.fixture(scope="module", params=["sqp", "ipopt"])
+def exported(request, tmp_path_factory):
+    case, t, y = _record(seed=5)
+    win = build_window(linear_spec(case, N_STAGES, n_report=N_STAGES + 1))
+    bundle = linear_bundle(case, t, t[:-1], y, SIGMA_M, Q)
+    fs = step_functions(win, request.param, shift=SHIFT)
+    d = Defaults(bundle.cpar, bundle.theta, bundle.sqrt_q, bundle.huber_k, bundle.x_lb,
+                 bundle.x_ub, bundle.c_lb, bundle.c_ub)
+    out = tmp_path_factory.mktemp(f"lin_{request.param}")
+    gen = generate(win, fs, d, out)
+    build(gen, opt="-O1")
+    return case, t, y, win, bundle, fs, gen, CStep(out)
+
+
+def test_c_window_solve_equals_python(exported):
+    case, t, y, win, bundle, fs, gen, cstep = exported
+    rng = np.random.default_rng(11)
+    for k0 in (0, 6, 13, 20):
+        args = bundle.window(k0, N_STAGES)
+        args.update(x_prior=rng.normal(size=4), prior_sqrt_info=np.diag(rng.uniform(0.5, 2, 4)),
+                    z0=rng.normal(size=win.spec.nz) * 0.1, lam_x0=np.zeros(win.spec.nz),
+                    lam_g0=np.zeros(win.spec.ng))
+        ref = fs.step(**args)
+        out, flag = cstep.window_solve(**args)
+        assert flag == 0
+        for name in ("z", "lam_g", "x_nodes", "cov", "kkt"):
+            np.testing.assert_allclose(out[name], np.array(ref[name]), atol=ATOL_C_PY, rtol=0,
+                                       err_msg=name)
+        assert np.abs(out["x_nodes"]).max() > 0.1          # a real solution, not zeros
+        assert out["kkt"][0, 0] < 1e-8 and out["kkt"][1, 0] < 1e-6
+
+
+def test_python_export_step_equals_the_window_step(exported):
+    """The rebuilt IPOPT NLP is the window's own (sqp: the same optimum)."""
+    case, t, y, win, bundle, fs, gen, cstep = exported
+    args = bundle.window(6, N_STAGES)
+    args.update(x_prior=np.zeros(4), prior_sqrt_info=np.eye(4), z0=np.zeros(win.spec.nz),
+                lam_x0=np.zeros(win.spec.nz), lam_g0=np.zeros(win.spec.ng))
+    np.testing.assert_allclose(np.array(fs.step(**args)["x_nodes"]),
+                               np.array(win.step(**args)["x_nodes"]), atol=1e-8)
+
+
+def test_c_sliding_window_reproduces_the_kalman_filter(exported):
+    case, t, y, win, bundle, fs, gen, cstep = exported
+    x0, p0 = np.zeros(4), np.diag([4.0, 4.0, 1.0, 1.0])
+    _, pred = kalman_filter(case, t, y, SIGMA_M, Q, x0, p0)
+    filt = cstep.filter(cstep.params(x0=x0, p0=p0))
+    ends = []
+    for k in range(0, len(t) - 1, SHIFT):
+        res = filt.step(bundle.data[:, k:k + SHIFT], bundle.dt[k:k + SHIFT])
+        if res.status == 1:                     # filling the first window
+            continue
+        assert res.status == 0
+        x = np.array(res.x).reshape(N_STAGES + 1, 4)
+        end = k + SHIFT                         # the window's last node
+        ends.append(end)
+        np.testing.assert_allclose(x[-1], pred[end], atol=ATOL_KF)
+    filt.close()
+    assert len(ends) == (len(t) - 1 - N_STAGES) // SHIFT + 1
+
+
+def test_the_kalman_comparison_can_fail(exported):
+    case, t, y, win, bundle, fs, gen, cstep = exported
+    x0, p0 = np.zeros(4), np.diag([4.0, 4.0, 1.0, 1.0])
+    _, pred = kalman_filter(case, t, y, SIGMA_M, Q, x0, p0)
+    filt = cstep.filter(cstep.params(x0=x0 + 1.0, p0=p0))
+    for k in range(0, N_STAGES, SHIFT):
+        res = filt.step(bundle.data[:, k:k + SHIFT], bundle.dt[k:k + SHIFT])
+    x = np.array(res.x).reshape(N_STAGES + 1, 4)
+    assert np.abs(x[-1] - pred[N_STAGES]).max() > 100 * ATOL_KF
+
+
+def test_unchanged_problem_is_not_rebuilt_and_bad_input_is_refused(exported):
+    case, t, y, win, bundle, fs, gen, cstep = exported
+    assert not build(gen, opt="-O1").rebuilt
+    filt = cstep.filter(cstep.params(x0=np.zeros(4), p0=np.eye(4)))
+    bad = bundle.data[:, :SHIFT].copy()
+    bad[0, 0] = np.nan
+    assert filt.step(bad, bundle.dt[:SHIFT]).status == -1
+    assert filt.step(bundle.data[:, :SHIFT], -bundle.dt[:SHIFT]).status == -1
+    with pytest.raises(ValueError):
+        cstep.filter(cstep.params(x0=np.full(4, np.nan)))
