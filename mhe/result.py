@@ -61,3 +61,17 @@ class Estimate:
     @property
     def success(self) -> bool:
         return bool(np.all(self.status == "ok"))
+
+
+def to_trajectory(est: Estimate, gps_used: np.ndarray | None = None):
+    """The :class:`models.records.Trajectory` of an estimate (positions of ``O_B``)."""
+    from models import names
+    from models.records import Trajectory
+    sn = est.state_names
+    get = lambda *k: est.x[:, names.index(sn, *k)]                     # noqa: E731
+    sig = lambda *k: np.sqrt(np.maximum(est.var[:, names.index(sn, *k)], 0))  # noqa: E731
+    used = np.zeros(est.t.size, bool) if gps_used is None else np.asarray(gps_used, bool)
+    return Trajectory(est.t.copy(), get(*names.POSITION), get(*names.EULER),
+                      np.linalg.norm(get(*names.VELOCITY), axis=1), get(*names.RATE),
+                      sig(*names.POSITION), sig(*names.EULER), used,
+                      np.asarray(est.status, dtype=object))

@@ -23,6 +23,8 @@ COMMANDS = {
     "import": "import_",
     "simulate": "simulate",
     "plot": "plot",
+    "reconstruct": "reconstruct",
+    "evaluate": "evaluate",
 }
 
 

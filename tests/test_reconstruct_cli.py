@@ -1,0 +1,54 @@
+"""``swarmnav reconstruct`` / ``evaluate``: bad input gives one clear line and exit 2."""
+import json
+
+import numpy as np
+import pytest
+
+from mhe.synthetic import SyntheticDrive, synthesise
+from swarmnav.cli import main
+from swarmnav.io import write_drive, write_swarm
+
+
+@pytest.fixture(scope="module")
+def drive_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("recon")
+    drive = synthesise(SyntheticDrive(duration_s=4.0, n_sensors=3, seed=5))
+    path = write_drive(drive, root / "drive")
+    write_swarm(drive.swarm_truth, root / "swarm.json")
+    return root
+
+
+def _run(capsys, *argv):
+    code = main(["reconstruct", *map(str, argv)])
+    return code, capsys.readouterr().err
+
+
+def test_outage_beyond_the_drive_is_refused(drive_dir, capsys):
+    code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                     "--out", drive_dir / "t.csv", "--outage", "3:100")
+    assert code == 2 and "not inside the drive" in err
+
+
+def test_malformed_outage_is_refused(drive_dir, capsys):
+    code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                     "--out", drive_dir / "t.csv", "--outage", "abc")
+    assert code == 2 and "START:LEN" in err
+
+
+def test_swarm_not_matching_the_drive_is_refused(drive_dir, capsys):
+    doc = json.loads((drive_dir / "swarm.json").read_text())
+    doc["sensors"][0]["id"] = "zz99"
+    bad = drive_dir / "bad_swarm.json"
+    bad.write_text(json.dumps(doc))
+    code, err = _run(capsys, drive_dir / "drive", "--swarm", bad, "--out", drive_dir / "t.csv")
+    assert code == 2 and "zz99" in err
+
+
+def test_drive_without_gps_is_refused(drive_dir, capsys, tmp_path):
+    import shutil
+    copy = tmp_path / "nogps"
+    shutil.copytree(drive_dir / "drive", copy)
+    (copy / "gps.csv").unlink()
+    code, err = _run(capsys, copy, "--swarm", drive_dir / "swarm.json", "--out", tmp_path / "t.csv")
+    assert code == 2 and "gps.csv" in err
+    assert not (tmp_path / "t.csv").exists()
