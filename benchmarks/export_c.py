@@ -1,0 +1,86 @@
+"""C export speed: the generated window step against the same step in Python (CasADi), and the
+C sliding window's real-time factor. Linear-Gaussian case (the vehicle window's expanded C is
+too large to compile quickly; see the export notes). Prints the machine; JSON to
+benchmarks/results/export_c.json."""
+import json
+import os
+import platform
+import tempfile
+import time
+
+import numpy as np
+
+from mhe.export.build import build
+from mhe.export.functions import step_functions
+from mhe.export.generate import Defaults, generate
+from mhe.export.load import CStep
+from mhe.linear import linear_bundle, linear_case, transition
+from mhe.linear import linear_spec
+from mhe.window import build_window
+
+N_STAGES, SHIFT, DT_S, SIGMA_M = 10, 5, 0.1, 0.3
+Q = np.array([0.5, 0.2])
+REPEAT = 200
+
+
+def _record(k=600, seed=1):
+    case = linear_case(2)
+    rng = np.random.default_rng(seed)
+    x, xs = np.array([0.0, 0.0, 1.0, -0.5]), []
+    for _ in range(k):
+        xs.append(x)
+        a, qd = transition(case, DT_S, Q)
+        x = a @ x + rng.multivariate_normal(np.zeros(4), qd)
+    t = np.arange(k + 1) * DT_S
+    return case, t, np.array(xs)[:, :2] + SIGMA_M * rng.normal(size=(k, 2))
+
+
+def main():
+    case, t, y = _record()
+    win = build_window(linear_spec(case, N_STAGES, n_report=N_STAGES + 1))
+    bundle = linear_bundle(case, t, t[:-1], y, SIGMA_M, Q)
+    d = Defaults(bundle.cpar, bundle.theta, bundle.sqrt_q, bundle.huber_k, bundle.x_lb,
+                 bundle.x_ub, bundle.c_lb, bundle.c_ub)
+    machine = dict(platform=platform.platform(), processor=platform.processor(),
+                   cpus=os.cpu_count(), python=platform.python_version())
+    print("machine:", machine)
+    out = dict(machine=machine, window_stages=N_STAGES, shift=SHIFT, case="linear-gaussian",
+               results={})
+    for solver in ("sqp", "ipopt"):
+        fs = step_functions(win, solver, shift=SHIFT)
+        folder = tempfile.mkdtemp(prefix=f"export_c_{solver}_")
+        gen = generate(win, fs, d, folder)
+        tic = time.perf_counter()
+        build(gen, opt="-O2")
+        t_build = time.perf_counter() - tic
+        cs = CStep(folder)
+        args = bundle.window(20, N_STAGES)
+        args.update(x_prior=np.zeros(4), prior_sqrt_info=np.eye(4), z0=np.zeros(win.spec.nz),
+                    lam_x0=np.zeros(win.spec.nz), lam_g0=np.zeros(win.spec.ng))
+        tic = time.perf_counter()
+        for _ in range(REPEAT):
+            fs.step(**args)
+        t_py = (time.perf_counter() - tic) / REPEAT
+        tic = time.perf_counter()
+        for _ in range(REPEAT):
+            cs.window_solve(**args)
+        t_c = (time.perf_counter() - tic) / REPEAT
+        filt = cs.filter(cs.params(x0=np.zeros(4), p0=np.diag([4.0, 4, 1, 1])))
+        tic = time.perf_counter()
+        for k in range(0, bundle.n_stages - SHIFT + 1, SHIFT):
+            filt.step(bundle.data[:, k:k + SHIFT], bundle.dt[k:k + SHIFT])
+        t_run = time.perf_counter() - tic
+        rtf = (t[-1] - t[0]) / t_run
+        r = dict(python_step_s=t_py, c_step_s=t_c, ratio=t_py / t_c, build_s=t_build,
+                 c_filter_real_time_factor=rtf, goal_ratio=3.0, goal_real_time_factor=100.0)
+        out["results"][solver] = r
+        print(f"{solver}: python step {t_py * 1e3:.3f} ms, C step {t_c * 1e3:.3f} ms, "
+              f"ratio {t_py / t_c:.1f}x (goal >= 3x); C sliding window {rtf:.0f}x real time "
+              f"(goal >= 100x); build {t_build:.1f} s")
+    os.makedirs("benchmarks/results", exist_ok=True)
+    with open("benchmarks/results/export_c.json", "w") as f:
+        json.dump(out, f, indent=2)
+
+
+if __name__ == "__main__":
+    main()
