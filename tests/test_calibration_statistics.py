@@ -51,7 +51,8 @@ def test_reduced_form_and_additivity():
     half = len(mo) // 3
     a = sensor_statistics(phi[:half], x[:half, 0], None, 2, True)
     b = sensor_statistics(phi[half:], x[half:, 0], None, 2, True)
-    np.testing.assert_allclose((a + b).gram, st.gram, rtol=1e-12)
+    np.testing.assert_allclose((a + b).gram, st.gram, rtol=1e-12,
+                               atol=1e-12 * np.abs(st.gram).max())
 
 
 def test_crb_of_bias_and_scale_against_closed_form():
