@@ -168,8 +168,13 @@ class SlidingWindow:
             ok, ipopt_status, iters, out = False, "not solved", 0, None
             tic = time.perf_counter()
             for attempt, (kind, zz, lx, lg) in enumerate(tries):
-                out, st = win.solve(**args, z0=zz, lam_x0=lx, lam_g0=lg)
+                try:
+                    out, st = win.solve(**args, z0=zz, lam_x0=lx, lam_g0=lg)
+                except RuntimeError as err:     # e.g. the covariance of a non-finite point
+                    ipopt_status = f"evaluation failed ({str(err).splitlines()[-1][:60]})"
+                    continue
                 ipopt_status = str(st.get("return_status", "unknown"))
+                ipopt_status = ipopt_status if ipopt_status else "unknown"
                 iters += int(st.get("iter_count", 0))
                 zsol = np.array(out["z"]).ravel()
                 infeas = float(np.array(out["status"])[1, 0])

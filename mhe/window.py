@@ -325,9 +325,10 @@ def _ipopt_options(spec: WindowSpec, print_level: int = 0) -> dict:
             "ipopt.print_level": print_level, "ipopt.sb": "yes",
             "ipopt.max_iter": spec.max_iter, "ipopt.tol": spec.tol,
             "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 5,
-            "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-8,
-            "ipopt.warm_start_slack_bound_push": 1e-8, "ipopt.warm_start_mult_bound_push": 1e-8,
-            "ipopt.mu_init": 1e-3, "ipopt.bound_relax_factor": 0.0}
+            "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+            "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+            "ipopt.mu_init": 1e-2, "ipopt.mu_strategy": "adaptive",
+            "ipopt.nlp_scaling_method": "none"}
 
 
 def build_window(spec: WindowSpec) -> WindowSolver:
