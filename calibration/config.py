@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from calibration.constraints import ConstraintSet
 from calibration.motion import MotionConfig
 
 
@@ -68,6 +69,8 @@ class CalibrationConfig:
     offset_tolerance_s : float, s, stop when the offset step is below this
     ipopt_max_iter : int;  ipopt_tol : float
     motion : MotionConfig;  outliers : OutlierConfig;  thresholds : Thresholds
+    constraints : ConstraintSet or None, what is known of the mounting
+        (:mod:`calibration.constraints`), enforced in the common solve
     """
 
     split: float = 0.5
@@ -88,6 +91,7 @@ class CalibrationConfig:
     motion: MotionConfig = field(default_factory=MotionConfig)
     outliers: OutlierConfig = field(default_factory=OutlierConfig)
     thresholds: Thresholds = field(default_factory=Thresholds)
+    constraints: ConstraintSet | None = None
 
     def __post_init__(self):
         if not 0.0 < self.split <= 1.0:

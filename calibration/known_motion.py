@@ -23,20 +23,22 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from calibration import checks, outliers
 from calibration.config import CalibrationConfig
+from calibration.constraints import check as check_constraints
+from calibration.constraints_layer import ConstraintLayer
 from calibration.initial import best_start, coarse_parameters, guess_start
 from calibration.motion import MotionSamples, ReferenceMotion
-from calibration.nlp import build_nlp
+from calibration.nlp import build_constrained_nlp, build_nlp
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
 from calibration.statistics import chunk_statistics, feature_matrix, swarm_statistics
-from calibration.uncertainty import (MANOEUVRES, correlation_inflation, covariance,
-                                     identifiability_flags,
+from calibration.uncertainty import (MANOEUVRES, constrained_covariance,
+                                     correlation_inflation, covariance, identifiability_flags,
                                      information_matrix, sigma_dict)
 from models.records import Drive, Swarm
 from models.swarm import readings_np
@@ -125,6 +127,78 @@ def _alternating_step(single, stats, params, active, rms, rw_var, bound):
     return step, status, True
 
 
+def manifold_covariance(info: np.ndarray, layer: ConstraintLayer, params, poses,
+                        with_offset: bool) -> np.ndarray:
+    """Eq. (U2) for ``info`` over ``[theta_1 .. theta_S, (dt)]`` (eq. U1): the board variables
+    (no information of their own) appended, the covariance on the manifold of the layer's
+    active constraints, and the ``[theta, dt]`` block returned."""
+    n = info.shape[0]
+    full = np.zeros((n + layer.n_extra, n + layer.n_extra))
+    full[:n, :n] = info
+    jac = layer.active_jacobian(params, poses)             # columns [theta, z]
+    n_theta = len(params) * layer.n_theta
+    a = np.zeros((len(jac), n + layer.n_extra))
+    a[:, :n_theta] = jac[:, :n_theta]
+    a[:, n:] = jac[:, n_theta:]
+    return constrained_covariance(full, a)[:n, :n]
+
+
+def _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active, rms,
+                        rw_var, dt, ids):
+    """The common solve under ``config.constraints`` over the ``active`` sensors: the offset
+    re-linearised as in the unconstrained loop (or held, without offset estimation). Updates
+    ``stats``, ``params`` and ``rms`` in place; returns ``(dt, layer, poses, status,
+    iterations, ipopt_iterations)`` or a failed :class:`CalibrationResult` (an infeasible set
+    names the constraints it leaves violated)."""
+    rate_terms = config.estimate_time_offset
+    act_ids = [ids[i] for i in active]
+    layer = ConstraintLayer(config.constraints.resolved(act_ids), act_ids, win.n_bias)
+    nlp = build_constrained_nlp(layer, rate_terms, config.ipopt_max_iter, config.ipopt_tol)
+    start, poses = layer.start([params[i] for i in active])
+    for i, pa in zip(active, start):
+        params[i] = pa
+    iterations = ipopt_iters = 0
+    status = "Solve_Succeeded"
+    for _ in range(config.max_outer if rate_terms else 1):
+        sig = [max(rms[i], 1e-9) for i in active]
+        use = [stats[i] if rate_terms else stats[i].without_rate() for i in active]
+        sol = nlp.solve(use, [params[i] for i in active], poses, sig,
+                        None if rw_var is None else rw_var[active], config.max_time_offset_s)
+        iterations += 1
+        ipopt_iters += sol.iterations
+        status = sol.status
+        if not sol.success or sol.violated:
+            bind = ", ".join(repr(v) for v in sol.violated) or "none reported"
+            kind = ("infeasible" if "Infeasible" in sol.status or sol.violated
+                    else "failed")
+            msg = (f"IPOPT: the constrained problem is {kind} ({sol.status}); constraints "
+                   f"left violated: {bind}")
+            fail = _failure(sol.status if sol.status != "Solve_Succeeded" else "infeasible",
+                            msg, ids, 0.0, iterations=iterations,
+                            stats={"violated_constraints": list(sol.violated)})
+            return fail
+        for i, pa in zip(active, sol.params):
+            params[i] = pa
+        poses = sol.poses
+        if not rate_terms:
+            break
+        dt += sol.dt_step
+        if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
+            return _failure("offset_out_of_bounds", f"the time offset left its bound "
+                            f"(+-{config.max_time_offset_s} s)", ids, 0.0)
+        motion = ref.at(t_id, dt)
+        sub = swarm_statistics(motion, x_id[:, active], masks[:, active], win.segment,
+                               win.n_bias, True)
+        for i, st in zip(active, sub):
+            stats[i] = st
+        if abs(sol.dt_step) < config.offset_tolerance_s:
+            break
+    for i in active:
+        rms[i] = stats[i].without_rate().rms(params[i].coefficients(with_rate=False)) \
+            if stats[i].with_rate else stats[i].rms(params[i].coefficients(with_rate=False))
+    return dt, layer, poses, status, iterations, ipopt_iters
+
+
 def calibrate_known_motion(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
                            guess: Swarm | None = None, progress=None) -> CalibrationResult:
     """Calibrate every sensor of a drive against its reference (the known-motion formulation).
@@ -153,6 +227,9 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     report = progress or (lambda fraction, message: None)
     checks.check_drive(drive)
     ids = list(drive.sensor_ids)
+    constraints = config.constraints
+    if constraints:
+        check_constraints(constraints, ids)
     n_s = len(ids)
     ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
     win = split_windows(drive, ref, config)
@@ -236,10 +313,22 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         if r is not None:
             log.info("sensor %s rejected: %s", ids[i], r)
 
-    # step 6: common time offset, re-linearised
+    # step 6: common time offset, re-linearised (with the constraints: one constrained NLP)
     iterations = 0
     status, success = "Solve_Succeeded", True
-    if rate_terms:
+    layer = poses = None
+    if constraints:
+        report(0.4, "constrained common solve")
+        out = _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active,
+                                  rms, rw_var, dt, ids)
+        if isinstance(out, CalibrationResult):
+            out.solve_time_s = time.perf_counter() - t_start
+            return out
+        dt, layer, poses, status, iters, its = out
+        iterations += iters
+        ipopt_iters += its
+        motion = ref.at(t_id, dt)
+    elif rate_terms:
         joint = build_nlp(len(active), win.n_bias, True, config.ipopt_max_iter, config.ipopt_tol)
         for it in range(config.max_outer):
             report(0.4 + 0.4 * it / config.max_outer, f"common solve {it + 1}")
@@ -284,9 +373,19 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             g = guess.by_id(ids[i])
             reasons[i] = outliers.pose_reason(params[i].position, params[i].axis,
                                               g.position_m, g.axis, config.outliers)
+    dropped = [i for i in active if reasons[i] is not None]
     active = [i for i in active if reasons[i] is None]
     if not active:
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
+    if constraints and dropped:
+        # the constraints over the remaining sensors, at the final offset
+        out = _constrained_common(replace(config, estimate_time_offset=False), ref, t_id, x_id,
+                                  masks, win, stats, params, active, rms, rw_var, dt, ids)
+        if isinstance(out, CalibrationResult):
+            out.solve_time_s = time.perf_counter() - t_start
+            return out
+        _, layer, poses, status, iters, its = out
+        ipopt_iters += its
     report(0.85, "uncertainty and validation")
 
     # step 7: uncertainty (eq. U1), validation, identifiability
@@ -308,8 +407,14 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             sig_hat[k] *= np.sqrt(infl)
     sig_crb = [sigma_class or s for s in sig_hat]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
-    cov_std = covariance(information_matrix(act_stats, act_params, sig_hat, rate_terms, rw_act))
-    cov_crb = covariance(information_matrix(act_stats, act_params, sig_crb, rate_terms, rw_act))
+    info_std = information_matrix(act_stats, act_params, sig_hat, rate_terms, rw_act)
+    info_crb = information_matrix(act_stats, act_params, sig_crb, rate_terms, rw_act)
+    if layer is None:
+        cov_std, cov_crb = covariance(info_std), covariance(info_crb)
+    else:
+        # eq. (U2): on the constraint manifold, the board variables appended
+        cov_std = manifold_covariance(info_std, layer, act_params, poses, rate_terms)
+        cov_crb = manifold_covariance(info_crb, layer, act_params, poses, rate_terms)
 
     t_val = drive.accel_t[win.valid]
     val_rms = {}
@@ -355,6 +460,11 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
                                              MANOEUVRES["time_offset"]))
     n_rej = n_s - len(active)
     timing["ipopt_iterations"] = ipopt_iters
+    if layer is not None:
+        timing["constraints"] = config.constraints.name
+        timing["boards"] = {c.name: {"position_m": p.position, "rotation": p.rotation}
+                            for c, p in zip(layer.boards, poses)}
+        timing["violated_constraints"] = layer.violated(act_params, poses)
     result = CalibrationResult(
         success, status, f"calibrated {len(active)} of {n_s} sensors"
         + (f" ({n_rej} rejected)" if n_rej else ""), "known", sensors, dt, dt_std, dt_crb,

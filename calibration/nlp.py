@@ -106,6 +106,30 @@ class KnownMotionNlp:
                            int(st.get("iter_count", -1)), float(sol["f"]), wall)
 
 
+def _sensor_objective(theta, dt, lay: SensorLayout, nf: int, with_offset: bool, tag: str):
+    """One sensor's terms of eq. (N1) and its NLP parameters ``[vec R, w*, a0, vec E, weight,
+    rw, theta0]``; returns ``(objective, parameters, axis0, basis)``."""
+    r = ca.SX.sym(f"r_{tag}", nf, nf)
+    w_star = ca.SX.sym(f"w_star_{tag}", nf)
+    axis0, basis = ca.SX.sym(f"axis0_{tag}", 3), ca.SX.sym(f"basis_{tag}", 3, 2)
+    weight, rw = ca.SX.sym(f"weight_{tag}"), ca.SX.sym(f"rw_{tag}")
+    theta0 = ca.SX.sym(f"theta0_{tag}", lay.size)
+    axis = axis_from_chart(axis0, basis, theta[lay.axis])                        # (A1)
+    w = coefficients(theta[lay.position], axis, theta[lay.scale], theta[lay.bias], dt,
+                     with_offset)                                                # (A2)
+    obj = 0.5 * weight * ca.sumsqr(ca.mtimes(r, w - w_star))                     # (N1)
+    obj += 0.5 * PROXIMAL * ca.sumsqr(theta - theta0)
+    if lay.n_bias > 1:
+        b = theta[lay.bias]
+        obj += 0.5 * rw * ca.sumsqr(b[1:] - b[:-1])
+    return obj, [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw, theta0], axis0, basis
+
+
+def _ipopt_options(max_iter: int, tol: float) -> dict:
+    return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol)}
+
+
 @functools.lru_cache(maxsize=32)
 def build_nlp(n_sensors: int, n_bias: int = 1, with_offset: bool = False,
               max_iter: int = 200, tol: float = 1e-10) -> KnownMotionNlp:
@@ -116,27 +140,133 @@ def build_nlp(n_sensors: int, n_bias: int = 1, with_offset: bool = False,
     xs, ps, obj = [], [], 0
     for i in range(n_sensors):
         theta = ca.SX.sym(f"theta_{i}", lay.size)
-        r = ca.SX.sym(f"r_{i}", nf, nf)
-        w_star = ca.SX.sym(f"w_star_{i}", nf)
-        axis0, basis = ca.SX.sym(f"axis0_{i}", 3), ca.SX.sym(f"basis_{i}", 3, 2)
-        weight, rw = ca.SX.sym(f"weight_{i}"), ca.SX.sym(f"rw_{i}")
-        theta0 = ca.SX.sym(f"theta0_{i}", lay.size)
-        axis = axis_from_chart(axis0, basis, theta[lay.axis])                    # (A1)
-        w = coefficients(theta[lay.position], axis, theta[lay.scale], theta[lay.bias], dt,
-                         with_offset)                                            # (A2)
-        obj += 0.5 * weight * ca.sumsqr(ca.mtimes(r, w - w_star))                # (N1)
-        obj += 0.5 * PROXIMAL * ca.sumsqr(theta - theta0)
-        if n_bias > 1:
-            b = theta[lay.bias]
-            obj += 0.5 * rw * ca.sumsqr(b[1:] - b[:-1])
+        o, p, _, _ = _sensor_objective(theta, dt, lay, nf, with_offset, str(i))
+        obj += o
         xs.append(theta)
-        ps += [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw, theta0]
+        ps += p
     if with_offset:
         xs.append(dt)
         obj += 0.5 * PROXIMAL * dt ** 2
     nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": ca.SX(0, 1)}
-    opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol)}
-    solver = ca.nlpsol(f"cal_{n_sensors}_{n_bias}_{int(with_offset)}", "ipopt", nlp, opts)
+    solver = ca.nlpsol(f"cal_{n_sensors}_{n_bias}_{int(with_offset)}", "ipopt", nlp,
+                       _ipopt_options(max_iter, tol))
     n_param = nf * nf + nf + 3 + 6 + 2 + lay.size
     return KnownMotionNlp(n_sensors, n_bias, with_offset, solver, lay.size, nf, n_param)
+
+
+@dataclass(frozen=True)
+class ConstrainedSolution:
+    """One constrained solve: as :class:`NlpSolution` plus the board poses and the
+    constraints left violated (names; empty when feasible)."""
+
+    params: list[SensorParameters]
+    poses: list
+    dt_step: float
+    success: bool
+    status: str
+    iterations: int
+    objective: float
+    wall_s: float
+    violated: list
+
+
+@dataclass(frozen=True)
+class ConstrainedNlp:
+    """Eq. (N1) over the layer's sensors with the layer's bounds and rows
+    (:mod:`calibration.constraints_layer`): ``x = [theta_1 .. theta_S, z, dt]``."""
+
+    layer: object
+    with_offset: bool
+    solver: ca.Function
+
+    def solve(self, stats: list[SensorStatistics], params: list[SensorParameters], poses,
+              sigmas, rw_variance=None, max_offset_step: float = 0.5) -> ConstrainedSolution:
+        """Solve from ``params`` and board ``poses`` (the chart and rotation centres and the
+        start; take them from ``layer.start`` the first time)."""
+        layer = self.layer
+        total = float(sum(s.count for s in stats))
+        pvec = []
+        for i, (st, pa) in enumerate(zip(stats, params)):
+            r, w_star, _ = st.reduced()
+            rw = 0.0 if rw_variance is None else 1.0 / (rw_variance[i] * total)
+            pvec += [r.ravel(order="F"), w_star, pa.axis, pa.basis.ravel(order="F"),
+                     [1.0 / (sigmas[i] ** 2 * total), rw], pa.theta()]
+        pvec.append(layer.pose_parameters(poses))
+        lbx, ubx = layer.bounds(params)
+        x0 = [np.concatenate([pa.theta() for pa in params]), layer.pose_start(poses)]
+        if self.with_offset:
+            lbx, ubx = np.append(lbx, -max_offset_step), np.append(ubx, max_offset_step)
+            x0.append([0.0])
+        x0 = np.clip(np.concatenate(x0), lbx, ubx)
+        args = dict(x0=x0, p=np.concatenate(pvec), lbx=lbx, ubx=ubx)
+        if layer.n_rows:
+            args.update(lbg=layer.lbg, ubg=layer.ubg)
+        start = time.perf_counter()
+        sol = self.solver(**args)
+        wall = time.perf_counter() - start
+        st = self.solver.stats()
+        x = np.asarray(sol["x"]).ravel()
+        n, s = layer.n_theta, len(params)
+        new = [pa.from_theta(x[i * n:(i + 1) * n]) for i, pa in enumerate(params)]
+        z = x[s * n:s * n + layer.n_extra]
+        new_poses = layer.update_poses(poses, z)
+        violated = layer.violated(new, new_poses)
+        success = bool(st.get("success", False))
+        return ConstrainedSolution(new, new_poses, float(x[-1]) if self.with_offset else 0.0,
+                                   success, str(st.get("return_status", "?")),
+                                   int(st.get("iter_count", -1)), float(sol["f"]), wall,
+                                   violated)
+
+
+@functools.lru_cache(maxsize=16)
+def _constrained_solver(key, layer, n_bias: int, with_offset: bool, max_iter: int, tol: float):
+    lay = SensorLayout(n_bias)
+    nf = n_features(n_bias, with_offset)
+    dt = ca.SX.sym("dt") if with_offset else ca.SX(0)
+    thetas, axis0s, bases, ps, obj = [], [], [], [], 0
+    for i in range(len(layer.ids)):
+        theta = ca.SX.sym(f"theta_{i}", lay.size)
+        o, p, a0, e = _sensor_objective(theta, dt, lay, nf, with_offset, str(i))
+        obj += o
+        thetas.append(theta)
+        axis0s.append(a0)
+        bases.append(e)
+        ps += p
+    z = ca.SX.sym("z", layer.n_extra)
+    pose = ca.SX.sym("pose", layer.n_pose_param)
+    ps.append(pose)
+    xs = thetas + [z]
+    if with_offset:
+        xs.append(dt)
+        obj += 0.5 * PROXIMAL * dt ** 2
+    g = layer.expressions(thetas, axis0s, bases, z, pose) if layer.n_rows else ca.SX(0, 1)
+    nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": g}
+    return ca.nlpsol(f"cal_constrained_{len(layer.ids)}_{n_bias}_{int(with_offset)}", "ipopt",
+                     nlp, _ipopt_options(max_iter, tol))
+
+
+def build_constrained_nlp(layer, with_offset: bool = False, max_iter: int = 200,
+                          tol: float = 1e-10) -> ConstrainedNlp:
+    """Build (cached per constraint set, sensors and structure) eq. (N1) with the constraint
+    layer's rows ``g`` and bounds. ``layer``: a :class:`calibration.constraints_layer.
+    ConstraintLayer`."""
+    key = (layer.constraints, tuple(layer.ids), layer.layout.n_bias)
+    solver = _constrained_solver(key, _Keyed(key, layer), layer.layout.n_bias, with_offset,
+                                 int(max_iter), float(tol))
+    return ConstrainedNlp(layer, with_offset, solver)
+
+
+class _Keyed:
+    """A layer hashed by its key (the solver cache must not hold on to equal layers twice)."""
+
+    def __init__(self, key, layer):
+        self.key, self.layer = key, layer
+
+    def __hash__(self):
+        return hash(self.key)
+
+    def __eq__(self, other):
+        return isinstance(other, _Keyed) and other.key == self.key
+
+    def __getattr__(self, name):
+        return getattr(self.layer, name)

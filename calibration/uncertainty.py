@@ -25,6 +25,7 @@ from calibration.result import IdentifiabilityFlag
 from calibration.statistics import SensorStatistics
 
 EIGEN_FLOOR = 1e-14     # relative floor on the information's eigenvalues (unexcited directions)
+NULL_SPACE_TOL = 1e-10  # relative singular value below which a constraint direction is dependent
 
 MANOEUVRES = {
     "px": "turns and yaw acceleration (a slalom, tight turns both ways)",
@@ -109,6 +110,29 @@ def covariance(info: np.ndarray) -> np.ndarray:
     lam, vec = np.linalg.eigh(s)
     lam = np.maximum(lam, EIGEN_FLOOR * max(lam[-1], 1e-300))
     return (vec / lam) @ vec.T / np.outer(scale, scale)
+
+
+def constrained_covariance(info: np.ndarray, jacobian: np.ndarray | None) -> np.ndarray:
+    """The covariance on the constraint manifold (the constrained Cramer-Rao bound)::
+
+        C = N (N^T I N)^-1 N^T,    N a basis of the null space of the active constraints'
+                                   Jacobian A (m, n)                                     (U2)
+
+    (the inverse with :func:`covariance`'s eigenvalue floor). A parameter the constraints fix
+    gets variance 0; without constraints (``jacobian`` None or no rows) this is
+    :func:`covariance`.
+    """
+    if jacobian is None or not len(jacobian):
+        return covariance(info)
+    a = np.asarray(jacobian, float)
+    # rows scaled to unit norm so the rank decision does not depend on units
+    a = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-300)
+    _, sv, vt = np.linalg.svd(a)
+    rank = int(np.count_nonzero(sv > NULL_SPACE_TOL * max(sv[0], 1e-300)))
+    basis = vt[rank:].T
+    if basis.shape[1] == 0:
+        return np.zeros_like(info)
+    return basis @ covariance(basis.T @ info @ basis) @ basis.T
 
 
 def sigma_dict(cov_block: np.ndarray, layout: SensorLayout) -> dict:
