@@ -8,15 +8,23 @@ one line and exit status 2 with nothing written; an IPOPT failure is reported wi
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
+
+import numpy as np
 
 from tqdm import tqdm
 
 import calibration
 from calibration import CalibrationConfig, CalibrationInputError
+from calibration.constraints import ConstraintError
+from calibration.constraints import check as check_constraints
+from calibration.parameters import axis_error_in_chart
+from swarmnav.constraints_file import read_constraints
 from swarmnav.errors import InputError, SolverError, UsageError
 from swarmnav.io import read_drive, read_swarm, write_swarm
+from swarmnav.io.jsonfile import write_json
 
 log = logging.getLogger(__name__)
 PART_FILES = {"reference": "reference.csv", "accel": "accel.csv"}
@@ -31,7 +39,8 @@ def add_parser(subparsers):
                     "swarm.json with standard deviations, Cramer-Rao bounds and validation "
                     "residuals. Faulty sensors are written 'rejected' with a reason.")
     p.add_argument("drive", metavar="DRIVE", help="the drive directory")
-    p.add_argument("--out", required=True, metavar="FILE", help="the swarm.json to write")
+    p.add_argument("--out", metavar="FILE",
+                   help="the swarm.json to write (with --compare: the comparison as JSON)")
     p.add_argument("--split", type=float, default=0.5,
                    help="fraction of the overlap used for identification (default 0.5)")
     p.add_argument("--mode", choices=("known", "joint"), default="known",
@@ -48,6 +57,14 @@ def add_parser(subparsers):
     p.add_argument("--no-time-offset", action="store_true",
                    help="do not estimate the accelerometer-to-reference time offset")
     p.add_argument("--max-iter", type=int, default=200, help="IPOPT iteration limit")
+    p.add_argument("--constraints", metavar="FILE",
+                   help="a TOML file of what is known of the mounting (fixed parameters, "
+                        "boxes, rigid boards, triads, planes, cones, common scale/bias; see "
+                        "the README), enforced in the NLP")
+    p.add_argument("--compare", nargs="+", metavar="FILE",
+                   help="calibrate the drive without constraints and under each constraints "
+                        "file and print one table (estimate and sigma per parameter, "
+                        "validation residuals); with --plot, a figure of it")
     p.set_defaults(run=run)
 
 
@@ -64,12 +81,44 @@ def _config(args) -> CalibrationConfig:
                              ipopt_max_iter=args.max_iter)
 
 
+def _calibrate(drive, drive_dir, config, guess, mode, cfile=None):
+    """One calibration with the progress bar; bad input and refused constraints raise
+    :class:`InputError` (a constraint's file and line), an IPOPT infeasibility too (with the
+    constraints it leaves violated), another solver failure :class:`SolverError`."""
+    with tqdm(total=100, desc="calibrate", unit="%", leave=False,
+              disable=not log.isEnabledFor(logging.INFO)) as bar:
+        def progress(fraction, message):
+            bar.set_postfix_str(message)
+            bar.update(max(0, int(100 * fraction) - bar.n))
+        try:
+            result = calibration.calibrate(drive, config, guess, mode, progress)
+        except CalibrationInputError as err:
+            raise InputError(drive_dir / PART_FILES.get(err.part, ""), str(err)) from None
+        except ConstraintError as err:
+            if cfile is None:
+                raise
+            raise cfile.error(err) from None
+    if not result.success:
+        violated = result.stats.get("violated_constraints") or []
+        if cfile is not None and violated:
+            first = violated[0]
+            raise InputError(cfile.path, f"constraint {first!r}: {result.message}",
+                             cfile.lines.get(first))
+        raise SolverError(result.message, result.status)
+    return result
+
+
 def run(args) -> int:
     if args.mode == "joint" and "joint" not in calibration.FORMULATIONS:
         raise UsageError("--mode joint is not available yet; use --mode known")
+    if args.out is None and not args.compare:
+        raise UsageError("--out FILE is needed (or --compare FILE ...)")
+    if args.compare and args.constraints:
+        raise UsageError("give the constraints files to --compare, not --constraints")
     config = _config(args)
     drive_dir = Path(args.drive)
-    out = Path(args.out)
+    cfiles = [read_constraints(f) for f in (args.compare or [])]
+    cfile = read_constraints(args.constraints) if args.constraints else None
     drive = read_drive(drive_dir)
     if drive.reference is None:
         raise InputError(drive_dir / PART_FILES["reference"],
@@ -80,17 +129,21 @@ def run(args) -> int:
         if unknown:
             raise InputError(args.guess, f"sensor(s) {', '.join(unknown)} are not in the drive "
                              f"(it has {', '.join(drive.sensor_ids)})")
-    with tqdm(total=100, desc="calibrate", unit="%", leave=False,
-              disable=not log.isEnabledFor(logging.INFO)) as bar:
-        def progress(fraction, message):
-            bar.set_postfix_str(message)
-            bar.update(max(0, int(100 * fraction) - bar.n))
+    for cf in cfiles + ([cfile] if cfile else []):
+        if args.mode != "known" and not getattr(calibration.FORMULATIONS.get(args.mode),
+                                                "supports_constraints", False):
+            raise UsageError(f"--mode {args.mode} does not take constraints yet; use "
+                             "--mode known")
         try:
-            result = calibration.calibrate(drive, config, guess, args.mode, progress)
-        except CalibrationInputError as err:
-            raise InputError(drive_dir / PART_FILES.get(err.part, ""), str(err)) from None
-    if not result.success:
-        raise SolverError(result.message, result.status)
+            check_constraints(cf.constraints, drive.sensor_ids)
+        except ConstraintError as err:
+            raise cf.error(err) from None
+    if args.compare:
+        return _compare(args, drive, drive_dir, config, guess, cfiles)
+    if cfile is not None:
+        config = dataclasses.replace(config, constraints=cfile.constraints)
+    result = _calibrate(drive, drive_dir, config, guess, args.mode, cfile)
+    out = Path(args.out)
     write_swarm(result.to_swarm(), out)
     log.info("%s", result.summary())
     log.info("wrote %s", out)
@@ -99,3 +152,93 @@ def run(args) -> int:
         for path in plot_calibration(drive, result, args.plot, config):
             log.info("wrote %s", path)
     return 0
+
+
+def _compare(args, drive, drive_dir, config, guess, cfiles) -> int:
+    names, results = ["none"], []
+    results.append(_calibrate(drive, drive_dir, config, guess, args.mode))
+    for cf in cfiles:
+        name = cf.constraints.name
+        while name in names:
+            name += "'"
+        names.append(name)
+        results.append(_calibrate(drive, drive_dir,
+                                  dataclasses.replace(config, constraints=cf.constraints),
+                                  guess, args.mode, cf))
+    table = comparison(results, names)
+    print(format_comparison(table, names))
+    if args.out:
+        write_json({"sets": names, "files": [None] + [str(c.path) for c in cfiles],
+                    "rows": table}, args.out)
+        log.info("wrote %s", args.out)
+    if args.plot:
+        from swarmnav.plots.calibration import comparison_figure
+        from swarmnav.plots.style import save
+        path = Path(args.plot) / "calibration_compare.png"
+        save(comparison_figure(table, names), path)
+        log.info("wrote %s", path)
+    return 0
+
+
+PARAMETERS = [("px", "position_m", 0, 1e3, "mm"), ("py", "position_m", 1, 1e3, "mm"),
+              ("pz", "position_m", 2, 1e3, "mm"), ("axis_1", "axis_rad", 0, 1e3, "mrad"),
+              ("axis_2", "axis_rad", 1, 1e3, "mrad"), ("bias", "bias_ms2", None, 1e3, "mm/s^2"),
+              ("scale-1", "scale", None, 1e6, "ppm")]
+
+
+def comparison(results, names) -> list[dict]:
+    """One row per sensor and parameter: estimate, std and CRB under each set (SI; axis
+    estimates as the axis vector's components are not comparable across charts, so the axis
+    rows give the angle (rad) of each set's axis from the first set's), then one row per
+    sensor of validation residual RMS (m/s^2). Rejected sensors give None."""
+    rows = []
+    base = results[0]
+    for sid in base.ids:
+        for label, key, comp, _, unit in PARAMETERS:
+            row = {"sensor": sid, "parameter": label, "unit": unit, "estimate": [], "std": [],
+                   "crb": []}
+            for res in results:
+                est = res.by_id(sid)
+                if not est.ok:
+                    row["estimate"].append(None), row["std"].append(None), row["crb"].append(None)
+                    continue
+                if key == "position_m":
+                    value = float(est.position[comp])
+                elif key == "axis_rad":
+                    ref = base.by_id(sid).axis
+                    value = float(axis_error_in_chart(ref, est.axis)[comp])
+                elif key == "bias_ms2":
+                    value = est.bias_ms2
+                else:
+                    value = float(est.scale) - 1.0
+                pick = (lambda d: float(np.asarray(d[key])[comp]) if comp is not None
+                        else float(d[key]))
+                row["estimate"].append(value)
+                row["std"].append(pick(est.std))
+                row["crb"].append(pick(est.crb))
+            rows.append(row)
+        rows.append({"sensor": sid, "parameter": "validation_rms", "unit": "mm/s^2",
+                     "estimate": [r.by_id(sid).validation_rms_ms2 if r.by_id(sid).ok else None
+                                  for r in results], "std": None, "crb": None})
+    return rows
+
+
+def format_comparison(rows, names) -> str:
+    """The comparison as a text table (mm, mrad, mm/s^2, ppm: estimate +- sigma per set)."""
+    mult = {p[0]: p[3] for p in PARAMETERS}
+    mult["validation_rms"] = 1e3
+    head = f"{'sensor':<8} {'parameter':<15}" + "".join(f" {n:>24}" for n in names)
+    lines = [head, "-" * len(head)]
+    for row in rows:
+        k = mult[row["parameter"]]
+        cells = []
+        for j, value in enumerate(row["estimate"]):
+            if value is None:
+                cells.append(f" {'rejected':>24}")
+            elif row["std"] is None:
+                cells.append(f" {value * k:>24.4f}")
+            else:
+                cells.append(f" {value * k:>12.4f} +- {row['std'][j] * k:<8.4f}")
+        lines.append(f"{row['sensor']:<8} {row['parameter'] + ' [' + row['unit'] + ']':<15}"
+                     + "".join(cells))
+    return "\n".join(lines)

@@ -118,3 +118,41 @@ def plot_calibration(drive: Drive, result: CalibrationResult, out_dir,
              save(validation_figure(result), out / "calibration_residuals.png"),
              save(placement_figure(result, drive.swarm_truth), out / "calibration_placement.png")]
     return paths
+
+
+def comparison_figure(rows, names) -> Figure:
+    """The ``--compare`` table as a figure: per sensor and parameter, each constraint set's
+    sigma (log scale) beside its Cramer-Rao bound, and the validation residuals."""
+    params = [r["parameter"] for r in rows if r["std"] is not None]
+    kinds = list(dict.fromkeys(params))
+    fig = Figure(figsize=(13, 7), layout="constrained")
+    units = {r["parameter"]: r["unit"] for r in rows}
+    mult = {"mm": 1e3, "mrad": 1e3, "mm/s^2": 1e3, "ppm": 1e6}
+    sensors = list(dict.fromkeys(r["sensor"] for r in rows))
+    palette = [COLORS[c] for c in ("body", "estimate", "reference", "gps", "outage", "sensor")]
+    width = 0.8 / max(len(names), 1)
+    x = np.arange(len(sensors))
+    for k, kind in enumerate(kinds + ["validation_rms"]):
+        ax = fig.add_subplot(2, 4, k + 1)
+        ax.grid(True, color="#dddddd", linewidth=0.6, axis="y")
+        sel = {r["sensor"]: r for r in rows if r["parameter"] == kind}
+        m = mult[units[kind]]
+        for j, name in enumerate(names):
+            key = "estimate" if kind == "validation_rms" else "std"
+            vals = [sel[s][key][j] for s in sensors]
+            vals = np.array([np.nan if v is None else max(v * m, 1e-12) for v in vals])
+            ax.bar(x + (j - (len(names) - 1) / 2) * width, vals, width,
+                   color=palette[j % len(palette)], label=name)
+            if kind != "validation_rms":
+                crb = np.array([np.nan if sel[s]["crb"][j] is None else sel[s]["crb"][j] * m
+                                for s in sensors])
+                ax.plot(x + (j - (len(names) - 1) / 2) * width, crb, "k_", markersize=8,
+                        label="CRB" if j == 0 else None)
+        if kind != "validation_rms":
+            ax.set_yscale("log")
+        ax.set_xticks(x, sensors, rotation=90, fontsize=7)
+        ax.set_title(f"{'sigma of ' if kind != 'validation_rms' else ''}{kind} "
+                     f"[{units[kind]}]", fontsize=9)
+        if k == 0:
+            ax.legend(fontsize=7)
+    return fig
