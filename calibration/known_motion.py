@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -378,14 +378,15 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     if not active:
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
     if constraints and dropped:
-        # the constraints over the remaining sensors, at the final offset
-        out = _constrained_common(replace(config, estimate_time_offset=False), ref, t_id, x_id,
-                                  masks, win, stats, params, active, rms, rw_var, dt, ids)
+        # the constraints over the remaining sensors (the offset re-estimated without them)
+        out = _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active,
+                                  rms, rw_var, dt, ids)
         if isinstance(out, CalibrationResult):
             out.solve_time_s = time.perf_counter() - t_start
             return out
-        _, layer, poses, status, iters, its = out
+        dt, layer, poses, status, iters, its = out
         ipopt_iters += its
+        motion = ref.at(t_id, dt)
     report(0.85, "uncertainty and validation")
 
     # step 7: uncertainty (eq. U1), validation, identifiability

@@ -174,6 +174,7 @@ def _compare(args, drive, drive_dir, config, guess, cfiles) -> int:
     if args.plot:
         from swarmnav.plots.calibration import comparison_figure
         from swarmnav.plots.style import save
+        Path(args.plot).mkdir(parents=True, exist_ok=True)
         path = Path(args.plot) / "calibration_compare.png"
         save(comparison_figure(table, names), path)
         log.info("wrote %s", path)
