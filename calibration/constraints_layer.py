@@ -78,15 +78,19 @@ def cayley(r):
 
 def fit_board_pose(positions, axes, offsets, board_axes, length_m: float = 0.1) -> BoardPose:
     """Least-squares board pose (Wahba's problem by SVD) from the sensors' current positions
-    (n, 3) and axes (n, 3) and their known board offsets and axes; position differences weigh
-    as axes over ``length_m``."""
+    (n, 3) and axes (n, 3) and their known board offsets and axes. The rotation comes from the
+    axes alone when they span at least two directions (the axes are identified by any drive,
+    positions not always: a p_z metres off must not tilt the board); otherwise position
+    differences weigh in as axes over ``length_m``."""
     p, a = np.asarray(positions, float), np.asarray(axes, float)
     o, b = np.asarray(offsets, float), np.asarray(board_axes, float)
     pc, oc = p - p.mean(axis=0), o - o.mean(axis=0)
-    m = a.T @ b + pc.T @ oc / length_m ** 2
+    m = a.T @ b
+    if np.linalg.matrix_rank(b, tol=1e-3) < 2:
+        m = m + pc.T @ oc / length_m ** 2
     u, _, vt = np.linalg.svd(m)
     rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-    return BoardPose(p.mean(axis=0) - rot @ o.mean(axis=0), rot)
+    return BoardPose(np.median(p - o @ rot.T, axis=0), rot)
 
 
 class ConstraintLayer:
