@@ -25,6 +25,7 @@ COMMANDS = {
     "plot": "plot",
     "reconstruct": "reconstruct",
     "evaluate": "evaluate",
+    "montecarlo": "montecarlo",
 }
 
 

@@ -1,0 +1,80 @@
+"""``swarmnav montecarlo``: the seed's Table I over simulated realisations (JSON, Markdown and
+the outage-error figure)."""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from tqdm import tqdm
+
+from swarmnav.errors import UsageError
+
+log = logging.getLogger(__name__)
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "montecarlo", help="Table I over simulated realisations: max errors through an outage",
+        description="Simulate RUNS realisations of a drive with one GPS outage, reconstruct each "
+                    "with every method, and report the mean and standard deviation over "
+                    "realisations of the maximum planimetric, altimetric, roll, pitch and yaw "
+                    "errors during the outage (the seed's Table I), for the filtered and the "
+                    "smoothed outputs. Failed runs are listed and left out of the statistics.")
+    p.add_argument("--scenario", default="plain", help="simulated road (default plain)")
+    p.add_argument("--runs", type=int, default=50, help="realisations (default 50)")
+    p.add_argument("--duration", type=float, default=600.0, metavar="S",
+                   help="length of each drive (default 600)")
+    p.add_argument("--outage", type=float, default=300.0, metavar="LEN",
+                   help="length of the GPS outage in seconds (default 300)")
+    p.add_argument("--outage-start", type=float, default=None, metavar="S",
+                   help="start of the outage (default: centred in the drive)")
+    p.add_argument("--sensors", type=int, default=12, help="accelerometers (default 12)")
+    p.add_argument("--accel", default="adxl355", help="accelerometer preset (default adxl355)")
+    p.add_argument("--gps", default="rtk", help="GPS preset (default rtk)")
+    p.add_argument("--methods", default="smoother,ekf",
+                   help="comma-separated: mhe, smoother (gives the MHE too), ekf (gives EKF and "
+                        "EKF+RTS); default smoother,ekf")
+    p.add_argument("--swarm", choices=("truth", "calibrated"), default="truth",
+                   help="reconstruct with the true sensors, or calibrate them first on a "
+                        "simulated calibration drive (default truth)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the first realisation")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="writes montecarlo.json, table1.md and outage_error.png here")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    from swarmnav import montecarlo
+    from swarmnav.io import atomic_output, write_json
+    from swarmnav.plots import style
+    from swarmnav.plots.outage import outage_figure
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    try:
+        config = montecarlo.MonteCarloConfig(
+            scenario=args.scenario, runs=args.runs, duration_s=args.duration,
+            outage_s=args.outage, outage_start_s=args.outage_start, sensors=args.sensors,
+            accel=args.accel, gps=args.gps, methods=tuple(m.strip() for m in args.methods.split(",")),
+            swarm=args.swarm, seed=args.seed)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tqdm(total=config.runs, desc="montecarlo", unit="run",
+              disable=not log.isEnabledFor(logging.INFO)) as bar:
+        result = montecarlo.run(config, workers=args.workers,
+                                progress=lambda done, total: bar.update(done - bar.n))
+    series = result["runs"][0].pop("series", {})
+    write_json(result, out / "montecarlo.json")
+    table = montecarlo.markdown(result)
+    with atomic_output(out / "table1.md") as fh:
+        fh.write(table)
+    if series:
+        style.save(outage_figure(series, config.outage,
+                                 f"Planimetric error, run 0 (seed {config.seed})"),
+                   out / "outage_error.png")
+    print(table)
+    log.info("wrote %s", out)
+    ok = any(row["runs_ok"] for row in result["table"].values())
+    return 0 if ok else 1
