@@ -33,6 +33,7 @@ from pathlib import Path
 from calibration.constraints import (AxisInCone, AxisInPlane, Bounds, Common, ConstraintError,
                                      ConstraintSet, Fix, Orthogonal, RigidBoard)
 from swarmnav.errors import InputError
+from swarmnav.io.text import read_text
 
 KEYS = {
     "fix": (Fix, {"name", "sensors", "position_m", "px_m", "py_m", "pz_m", "axis", "scale",
@@ -166,11 +167,7 @@ def read_constraints(path) -> ConstraintsFile:
         constraint.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise InputError(path, f"cannot read the constraints file: {err.strerror or err}") \
-            from None
+    text = read_text(path, "a constraints file (TOML)")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

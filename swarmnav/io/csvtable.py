@@ -22,6 +22,7 @@ import numpy as np
 
 from swarmnav.errors import InputError
 from swarmnav.io.atomic import atomic_output
+from swarmnav.io.text import read_text
 
 # A number as written by this package or any sane tool (no "_" digit groups, no hex).
 _NUMBER = re.compile(r"^\s*[+-]?(\d+\.?\d*([eE][+-]?\d+)?|\.\d+([eE][+-]?\d+)?|nan|inf|infinity)\s*$",
@@ -164,14 +165,7 @@ def read_table(path, required=(), optional=(), extra: str = "error", text_column
         One line naming the file, the line and the column, and what was expected.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "is a directory; expected a CSV file") from None
-    except UnicodeDecodeError as err:
-        raise InputError(path, f"not UTF-8 text (byte {err.start})") from None
+    text = read_text(path, "a CSV file")
     header_line, header, data_lines = _split_header(path, text)
     _check_header(path, header_line, header, required, optional, extra, text_columns)
     if not data_lines:

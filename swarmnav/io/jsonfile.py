@@ -10,6 +10,7 @@ import numpy as np
 
 from swarmnav.errors import InputError
 from swarmnav.io.atomic import atomic_output
+from swarmnav.io.text import read_text
 
 
 def _plain(obj):
@@ -63,14 +64,7 @@ def read_json(path):
         The parsed value and the file's text (to locate keys in later error messages).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except IsADirectoryError:
-        raise InputError(path, "is a directory; expected a JSON file") from None
-    except UnicodeDecodeError as err:
-        raise InputError(path, f"not UTF-8 text (byte {err.start})") from None
+    text = read_text(path, "a JSON file")
     if not text.strip():
         raise InputError(path, "the file is empty; expected a JSON object")
 
