@@ -74,16 +74,29 @@ def forward_backward(stage_lin, bundle: Bundle, x0, p0, pseudo=None, x_lin=None,
     return xs_f, var_f, np.array(x_s[::-1]), np.array(v_s[::-1]), np.array([u.nis for u in ups])
 
 
+def stage_model(problem):
+    """The compiled stage model (:class:`mhe.kalman.StageModel`) of a problem, built once per
+    structure."""
+    from mhe.kalman import StageModel
+    key = ("model", problem.key)
+    if key not in _LIN:
+        _LIN[key] = StageModel(_stage_lin(problem), _pseudo(problem))
+    return _LIN[key]
+
+
 def ekf_rts(problem, bundle: Bundle, x0, p0, progress=None) -> tuple[Estimate, Estimate]:
     """The EKF (``method="ekf"``) and its RTS smoother (``method="rts"``) over a bundle."""
-    win_lin = _stage_lin(problem)
-    xf, vf, xs, vs, nis = forward_backward(win_lin, bundle, x0, p0, _pseudo(problem),
-                                           progress=progress)
+    from mhe.kalman import forward_backward as fb
+    res = fb(stage_model(problem), bundle, x0, p0, progress=progress)
     names = problem.model.state_names
     ok = np.full(bundle.t_nodes.size, "ok", dtype=object)
-    info = {"nis_mean": float(np.nanmean(nis))}
-    return (Estimate("ekf", bundle.t_nodes.copy(), xf, vf, ok.copy(), names, info=info),
-            Estimate("rts", bundle.t_nodes.copy(), xs, vs, ok.copy(), names, info=info))
+    info = {"nis_mean": float(np.nanmean(res.nis[res.n_meas > 0]) if np.any(res.n_meas) else
+                              float("nan")),
+            "nis_per_row": float(np.nansum(res.nis) / max(1, res.n_meas.sum()))}
+    return (Estimate("ekf", bundle.t_nodes.copy(), res.x_filt, res.var_filt, ok.copy(), names,
+                     info=info),
+            Estimate("rts", bundle.t_nodes.copy(), res.x_smooth, res.var_smooth, ok.copy(),
+                     names, info=info))
 
 
 _LIN: dict = {}
@@ -91,7 +104,7 @@ _LIN: dict = {}
 
 def _stage_lin(problem):
     from mhe.window import stage_linearisation
-    key = (problem.vehicle, problem.accel_slots, problem.gps_slots)
+    key = (problem.key)
     if key not in _LIN:
         _LIN[key] = stage_linearisation(problem.spec(1, n_report=1))
     return _LIN[key]

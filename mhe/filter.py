@@ -6,11 +6,20 @@ carried over the ``shift`` dropped stages by the EKF-style update of :mod:`mhe.a
 linearised at the solution, and the solution, primal and dual, is shifted to warm-start the
 next window (the new tail is predicted with zero noise).
 
-A failed solve (IPOPT status not a success, non-finite numbers, or a primal infeasibility above
-``FEASIBILITY_TOL``) is retried once from a cold start (the prediction of the prior). If that
-fails too, the window's nodes come from the EKF through the window (a prediction corrected by
-the window's measurements), the next prior's covariance is inflated by ``inflate``, and the
-nodes carry the status ``"recovered: <IPOPT status>"``. A failed solve is never used silently.
+The window NLP is solved by IPOPT (``solver="ipopt"``: the built :class:`WindowSolver`, the
+Function a C export takes) or by Gauss-Newton (``solver="gauss-newton"``: each iteration one
+forward Kalman and one RTS pass over the window about the current iterate,
+:mod:`mhe.kalman`; the same optimum where the NLP's bounds are inactive, several times faster).
+The variances of the nodes handed out are the marginals of the window's Gauss-Newton
+information at its solution, from the same pass (the arrival prior included), and the arrival
+update is that pass's forward part over the dropped stages.
+
+A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasibility above
+``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
+through the window). If that fails too, the window's nodes come from the EKF through the window
+(a prediction corrected by the window's measurements), the next prior's covariance is inflated
+by ``inflate``, and the nodes carry the status ``"recovered: <status>"``. A failed solve is
+never used silently.
 """
 from __future__ import annotations
 
@@ -20,7 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mhe.arrival import constraint_jacobian, sqrt_information, stage_update
+from mhe.arrival import constraint_jacobian, sqrt_information
+from mhe.kalman import StageModel, forward_backward
 from mhe.result import Estimate, WindowRecord
 from mhe.stages import Bundle
 from mhe.window import IPOPT_SUCCESS, WindowSolver
@@ -28,6 +38,27 @@ from mhe.window import IPOPT_SUCCESS, WindowSolver
 log = logging.getLogger(__name__)
 
 FEASIBILITY_TOL = 1e-5      # scaled units (shooting defects / x_scale)
+
+
+SOLVERS = ("ipopt", "gauss-newton")
+MIN_DAMPING = 0.125
+
+
+def normalised_step(res, x: np.ndarray, scale: np.ndarray) -> float:
+    """The largest change ``|x_new - x| / sigma`` of any state at any node, ``sigma`` the
+    posterior standard deviation of the new pass (floored at 1e-6 of the state's typical size):
+    a flat direction (the yaw at a standstill) has a large sigma and may keep moving a little
+    without that being a lack of convergence."""
+    sig = np.sqrt(np.maximum(res.var_smooth, (1e-6 * scale) ** 2))
+    return float(np.max(np.abs(res.x_smooth - x) / sig))
+
+
+def damped(alpha: float, step: float, previous: float) -> float:
+    """The Gauss-Newton step fraction: halved (down to ``MIN_DAMPING``) whenever a step did not
+    shrink to half the previous one (a flat direction, e.g. the yaw at a standstill, makes the
+    full step cycle), else kept."""
+    return max(alpha / 2, MIN_DAMPING) if step > 0.5 * previous else alpha
+GN_SUCCESS = "Solve_Succeeded"
 
 
 @dataclass(frozen=True)
@@ -42,11 +73,22 @@ class FilterConfig:
         Retry a failed solve once from a cold start before falling back to the prediction.
     inflate : float
         Factor on the arrival covariance after a window was recovered by prediction.
+    solver : {"ipopt", "gauss-newton"}
+    gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
+    gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
+        of its own posterior sigma (:func:`normalised_step`)
     """
 
-    shift: int = 5
+    shift: int = 50
     retry: bool = True
     inflate: float = 4.0
+    solver: str = "ipopt"
+    gn_max_iter: int = 10
+    gn_tol: float = 0.02
+
+    def __post_init__(self):
+        if self.solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
 
 
 def _window_starts(n_total: int, n: int, shift: int) -> list[int]:
@@ -56,14 +98,11 @@ def _window_starts(n_total: int, n: int, shift: int) -> list[int]:
     return starts
 
 
-def _predict(win: WindowSolver, bundle: Bundle, k0: int, x0: np.ndarray,
-             count: int | None = None) -> np.ndarray:
-    """Nodes ``(count+1, nx)`` (default ``N+1``) predicted from ``x0`` at node ``k0`` with zero
-    noise."""
-    sp = win.spec
+def _predict(step, nw: int, bundle: Bundle, k0: int, x0: np.ndarray, count: int) -> np.ndarray:
+    """Nodes ``(count+1, nx)`` predicted from ``x0`` at node ``k0`` with zero noise."""
     xs = [np.asarray(x0, float)]
-    for k in range(k0, k0 + (sp.n_stages if count is None else count)):
-        xs.append(np.array(sp.step(xs[-1], np.zeros(sp.nw), bundle.dt[k], bundle.theta)).ravel())
+    for k in range(k0, k0 + count):
+        xs.append(np.array(step(xs[-1], np.zeros(nw), bundle.dt[k], bundle.theta)).ravel())
     return np.vstack(xs)
 
 
@@ -85,45 +124,91 @@ def _shift_duals(win: WindowSolver, lam_x: np.ndarray, lam_g: np.ndarray, s: int
 
 
 class SlidingWindow:
-    """Run a built window over a bundle (configured once; :meth:`run` per record).
+    """Run a window over a bundle (configured once; :meth:`run` per record).
 
     Parameters
     ----------
     win : WindowSolver
+        The built window (its spec gives the window length, the scaling and the stage model).
     config : FilterConfig
+    stage_model : StageModel or None
+        The compiled stage linearisation (default: built from ``win.stage_lin``).
     """
 
-    def __init__(self, win: WindowSolver, config: FilterConfig = FilterConfig()):
+    def __init__(self, win: WindowSolver, config: FilterConfig = FilterConfig(),
+                 stage_model: StageModel | None = None):
         if not 1 <= config.shift <= win.spec.n_stages:
             raise ValueError(f"shift must be in 1..{win.spec.n_stages} (the window's stages), "
                              f"got {config.shift}")
-        if win.spec.n_report < config.shift:
-            raise ValueError(f"the window reports covariances of {win.spec.n_report} nodes; "
-                             f"a shift of {config.shift} needs at least that many")
         self.win = win
         self.config = config
         sp = win.spec
-        self._pseudo = (constraint_jacobian(sp.node_constraint)
-                        if sp.nc and sp.equality_constraint else None)
+        pseudo = (constraint_jacobian(sp.node_constraint)
+                  if sp.nc and sp.equality_constraint else None)
+        self.model = stage_model or StageModel(win.stage_lin, pseudo)
 
-    def _ekf_through(self, bundle, k0, n, m, p, x_lin=None, ws_lin=None):
-        """EKF over stages ``k0..k0+n-1``: nodes ``(n+1, nx)``, variances, covariances, and
-        the per-stage updates. Linearised at ``x_lin/ws_lin`` when given, else iterated about
-        its own estimate."""
-        sp = self.win.spec
-        xs, covs, ups = [m], [p], []
-        for j, k in enumerate(range(k0, k0 + n)):
-            if x_lin is None:
-                xl, wl, it = m, np.zeros(sp.nw), True
+    # --- one window --------------------------------------------------------------------------
+    def _ipopt(self, bundle, k0, args, m, warm):
+        """IPOPT on one window: ``(ok, status, iterations, x_nodes, ws, z, lam_x, lam_g)``."""
+        win, sp, cfg = self.win, self.win.spec, self.config
+        n = sp.n_stages
+        cold_x = forward_backward(self.model, bundle, m, args["_p"], k0=k0, n=n,
+                                  smooth=False).x_filt
+        cold = win.pack(cold_x, np.zeros((n, sp.nw)))
+        tries = [("warm", *warm)] if warm is not None else []
+        if cfg.retry or not tries:
+            tries.append(("cold", cold, np.zeros(sp.nz), np.zeros(sp.ng)))
+        status, iters = "not solved", 0
+        inputs = {k: v for k, v in args.items() if not k.startswith("_")}
+        for attempt, (_, zz, lx, lg) in enumerate(tries):
+            try:
+                out, st = win.solve(**inputs, z0=zz, lam_x0=lx, lam_g0=lg)
+            except RuntimeError as err:     # e.g. a non-finite evaluation
+                status = f"evaluation failed ({str(err).splitlines()[-1][:60]})"
+                continue
+            status = str(st.get("return_status", "unknown")) or "unknown"
+            iters += int(st.get("iter_count", 0))
+            zsol = np.array(out["z"]).ravel()
+            infeas = float(np.array(out["status"])[1, 0])
+            if (status in IPOPT_SUCCESS and np.all(np.isfinite(zsol)) and np.isfinite(infeas)
+                    and infeas < FEASIBILITY_TOL):
+                x_nodes, ws = win.unpack(zsol)
+                return (True, status, iters, attempt, x_nodes, ws, zsol,
+                        np.array(out["lam_x"]).ravel(), np.array(out["lam_g"]).ravel())
+        return False, status, iters, len(tries) - 1, None, None, None, None, None
+
+    def _gauss_newton(self, bundle, k0, m, p, guess):
+        """Gauss-Newton on one window from ``guess = (x (n+1, nx), ws (n, nw))`` or from the
+        EKF through the window: ``(ok, status, iterations, attempt, x_nodes, ws, pass)``."""
+        cfg, sp = self.config, self.win.spec
+        n, scale = sp.n_stages, np.asarray(sp.x_scale)
+        starts = [guess] if guess is not None else []
+        if cfg.retry or not starts:
+            starts.append(None)
+        iters, status = 0, "not solved"
+        for attempt, start in enumerate(starts):
+            if start is None:
+                x = forward_backward(self.model, bundle, m, p, k0=k0, n=n, smooth=False).x_filt
+                ws = np.zeros((n, sp.nw))
             else:
-                xl, wl, it = x_lin[j], ws_lin[j], False
-            up = stage_update(self.win.stage_lin, m, p, xl, wl, *bundle.stage_args(k),
-                              pseudo=self._pseudo, relinearise=it)
-            ups.append(up)
-            m, p = up.m_next, up.p_next
-            xs.append(m)
-            covs.append(p)
-        return np.vstack(xs), np.array(covs), ups
+                x, ws = start
+            alpha, previous = 1.0, np.inf
+            for _ in range(cfg.gn_max_iter):
+                res = forward_backward(self.model, bundle, m, p, x, ws, k0=k0, n=n,
+                                       cov_at=self._shift)
+                iters += 1
+                if not np.all(np.isfinite(res.x_smooth)):
+                    status = "non-finite step"
+                    break
+                step = normalised_step(res, x, scale)
+                if step < cfg.gn_tol:
+                    return True, GN_SUCCESS, iters, attempt, res.x_smooth, res.ws_smooth, res
+                alpha = damped(alpha, step, previous)
+                x = x + alpha * (res.x_smooth - x)
+                ws = ws + alpha * (res.ws_smooth - ws)
+                previous = step
+                status = f"not converged (step {step:.2g})"
+        return False, status, iters, len(starts) - 1, None, None, None
 
     def run(self, bundle: Bundle, x0: np.ndarray, p0: np.ndarray, progress=None) -> Estimate:
         """Filter a whole bundle.
@@ -154,85 +239,68 @@ class SlidingWindow:
         status = np.full(total + 1, "ok", dtype=object)
         records = []
         m, p = np.asarray(x0, float), np.asarray(p0, float)
-        z0 = lam_x = lam_g = None
+        warm = guess = None
         starts = _window_starts(total, n, cfg.shift)
         t_solve = 0.0
         for i, k0 in enumerate(starts):
             s_next = (starts[i + 1] - k0) if i + 1 < len(starts) else n
-            args = bundle.window(k0, n)
-            args.update(x_prior=m, prior_sqrt_info=sqrt_information(p, scale))
-            cold = win.pack(_predict(win, bundle, k0, m), np.zeros((n, sp.nw)))
-            tries = [("warm", z0, lam_x, lam_g)] if z0 is not None else []
-            if cfg.retry or not tries:
-                tries.append(("cold", cold, np.zeros(sp.nz), np.zeros(sp.ng)))
-            ok, ipopt_status, iters, out = False, "not solved", 0, None
+            shift = min(s_next, n)
+            self._shift = shift
             tic = time.perf_counter()
-            for attempt, (kind, zz, lx, lg) in enumerate(tries):
-                try:
-                    out, st = win.solve(**args, z0=zz, lam_x0=lx, lam_g0=lg)
-                except RuntimeError as err:     # e.g. the covariance of a non-finite point
-                    ipopt_status = f"evaluation failed ({str(err).splitlines()[-1][:60]})"
-                    continue
-                ipopt_status = str(st.get("return_status", "unknown"))
-                ipopt_status = ipopt_status if ipopt_status else "unknown"
-                iters += int(st.get("iter_count", 0))
-                zsol = np.array(out["z"]).ravel()
-                infeas = float(np.array(out["status"])[1, 0])
-                cov = np.array(out["cov"])
-                ok = (ipopt_status in IPOPT_SUCCESS and np.all(np.isfinite(zsol))
-                      and np.isfinite(infeas) and infeas < FEASIBILITY_TOL
-                      and np.all(np.isfinite(cov)))
-                if ok:
-                    break
+            if cfg.solver == "ipopt":
+                args = bundle.window(k0, n)
+                args.update(x_prior=m, prior_sqrt_info=sqrt_information(p, scale), _p=p)
+                ok, st, iters, attempt, x_nodes, ws, zsol, lx, lg = self._ipopt(
+                    bundle, k0, args, m, warm)
+                res = (forward_backward(self.model, bundle, m, p, x_nodes, ws, k0=k0, n=n,
+                                        cov_at=shift) if ok else None)
+            else:
+                ok, st, iters, attempt, x_nodes, ws, res = self._gauss_newton(bundle, k0, m, p,
+                                                                              guess)
             elapsed = time.perf_counter() - tic
             t_solve += elapsed
             # nodes not handed out yet: all of the first window, then the newest ones
             rep_nodes = range(0, n + 1) if i == 0 else range(n + 1 - (k0 - starts[i - 1]), n + 1)
-            shift = min(s_next, n)
             recovered = None
             if ok:
-                x_nodes, ws = win.unpack(zsol)
-                cov = cov.reshape(nx, sp.n_report, nx).transpose(1, 0, 2)  # (n_report, nx, nx)
-                count = n if i == 0 else shift
-                _, covs, ups = self._ekf_through(bundle, k0, count, m, p, x_nodes, ws)
-                variances = np.full((n + 1, nx), np.nan)
-                variances[:count + 1] = [np.diag(c) for c in covs]
-                for j in range(sp.n_report):
-                    variances[n + 1 - sp.n_report + j] = np.diag(cov[j])
-                if attempt > 0 and len(tries) > 1:
+                variances = res.var_smooth
+                if attempt > 0:
                     recovered = "retry"
-                m, p = ups[shift - 1].m_next, ups[shift - 1].p_next
+                m, p = res.at
                 if i + 1 < len(starts):
-                    tail = _predict(win, bundle, k0 + n, x_nodes[-1], shift)[1:]
-                    vp, vm = win.huber_parts(zsol)
-                    pad = np.zeros((shift, sp.nv))
-                    z0 = win.pack(np.vstack([x_nodes[shift:], tail]),
-                                  np.vstack([ws[shift:], np.zeros((shift, sp.nw))]),
-                                  np.vstack([vp[shift:], pad]), np.vstack([vm[shift:], pad]))
-                    lam_x, lam_g = _shift_duals(win, np.array(out["lam_x"]).ravel(),
-                                                np.array(out["lam_g"]).ravel(), shift)
+                    nxt = starts[i + 1] - k0
+                    tail = _predict(sp.step, sp.nw, bundle, k0 + n, x_nodes[-1], nxt)[1:]
+                    x_w = np.vstack([x_nodes[nxt:], tail])
+                    ws_w = np.vstack([ws[nxt:], np.zeros((nxt, sp.nw))])
+                    guess = (x_w, ws_w)
+                    if cfg.solver == "ipopt":
+                        vp, vm = win.huber_parts(zsol)
+                        pad = np.zeros((nxt, sp.nv))
+                        z0 = win.pack(x_w, ws_w, np.vstack([vp[nxt:], pad]),
+                                      np.vstack([vm[nxt:], pad]))
+                        warm = (z0, *_shift_duals(win, lx, lg, nxt))
                 rec_status = "ok"
             else:
                 log.warning("window at t=%.2f s failed (%s); using the prediction",
-                            bundle.t_nodes[k0], ipopt_status)
-                x_nodes, covs, ups = self._ekf_through(bundle, k0, n, m, p)
-                variances = np.array([np.diag(c) for c in covs])
+                            bundle.t_nodes[k0], st)
+                ekf = forward_backward(self.model, bundle, m, p, k0=k0, n=n, smooth=False,
+                                       cov_at=shift)
+                x_nodes, variances = ekf.x_filt, ekf.var_filt
                 recovered = "prediction"
-                m = ups[shift - 1].m_next
-                p = ups[shift - 1].p_next * cfg.inflate
-                z0 = lam_x = lam_g = None
-                rec_status = f"recovered: {ipopt_status}"
+                m, p = ekf.at[0], ekf.at[1] * cfg.inflate
+                warm = guess = None
+                rec_status = f"recovered: {st}"
             for j in rep_nodes:
                 x_out[k0 + j] = x_nodes[j]
                 var_out[k0 + j] = variances[j]
                 status[k0 + j] = rec_status
-            records.append(WindowRecord(k0, ipopt_status, ok, iters, elapsed, recovered))
+            records.append(WindowRecord(k0, st, ok, iters, elapsed, recovered))
             if progress is not None:
                 progress(min(k0 + n, total), total)
         info = dict(windows=len(records), failed=sum(not r.success for r in records),
                     iterations_mean=float(np.mean([r.iterations for r in records])),
                     iterations_max=int(max(r.iterations for r in records)),
                     solve_s=t_solve, duration_s=float(bundle.t_nodes[-1] - bundle.t_nodes[0]),
-                    window_stages=n, shift=cfg.shift)
+                    window_stages=n, shift=cfg.shift, solver=cfg.solver)
         return Estimate("mhe", bundle.t_nodes.copy(), x_out, var_out, status,
                         tuple(), records, info)

@@ -103,6 +103,9 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
     x0[names.block(sn, names.POSITION)] = p_ant - mat @ np.asarray(drive.antenna_b, float)
     sd = np.array([sig.get(k, 0.0) for k in sn])
     sd[b_idx] = problem.bias_sigma
+    g_idx = [i for i, k in enumerate(sn) if k.startswith("gps_")]
+    if g_idx:
+        sd[g_idx] = problem.gps_error_sigma(drive)
     log.info("initialised %s at t=%.2f s: speed %.2f m/s, yaw %.1f deg", mode, t0, speed,
              np.degrees(yaw))
     return x0, np.diag(sd ** 2)

@@ -29,34 +29,137 @@ BIAS_SIGMA_UNKNOWN_MS2 = 2e-3   # a calibration without std: a MEMS turn-on bias
 
 @dataclass(frozen=True)
 class NoiseIntensities:
-    """Square roots of the process-noise intensities (white-noise densities).
+    """Square roots of the process-noise intensities (white-noise densities ``sqrt(q)``).
 
-    Defaults are tuned to a panel van on ordinary roads (see benchmarks/reconstruction.py for
-    how they were measured).
+    Measured on the simulator's truth (``benchmarks/noise_intensities.py``): the truth states
+    sampled at 100 Hz, the discrete process residual of each noise input reconstructed from
+    them (jerk ``d a_b/dt``, angular jerk ``d alpha/dt`` minus the suspension law, the soft
+    mode's residual ``a_b' + 2 z w a_b + w^2 v_b``, the road's ``d^2 angle/dt^2``), and
+    ``sqrt(q) = std(residual over a lag h) * sqrt(h)`` taken at the lag (0.01 .. 5 s) and
+    scenario (plain, mountain) where it is largest, with a margin of about 1.25. Measured
+    (plain / mountain, worst lag): jerk x 0.31 / 0.16 (at 5 s: the driver's slow
+    accelerations), y 0.017 / 0.031, z (heave) 1.23 / 1.58; angular jerk x 1.38 / 1.82,
+    y 0.90 / 1.18 (road roughness, content up to ~20 Hz), z 0.012 / 0.024; suspension-law
+    residual x 1.26 / 1.67, y 0.82 / 1.10; road curvature 0.0007 / 0.0026 rad/s^2/sqrt(Hz).
 
     Parameters
     ----------
-    jerk_x : m/s^3/sqrt(Hz), longitudinal jerk
-    jerk_yz : m/s^3/sqrt(Hz), lateral/vertical body jerk (soft nonholonomic mode)
-    alpha_xy : rad/s^3/sqrt(Hz), roll/pitch angular jerk (model error of the suspension law)
-    alpha_z : rad/s^3/sqrt(Hz), yaw angular jerk
-    road : rad/s^2/sqrt(Hz), road bank/grade curvature
-    bias_walk : m/s^2/sqrt(s) or None, bias random walk (None: 1e-5, a MEMS figure)
+    jerk_x : float, m/s^3/sqrt(Hz), longitudinal jerk
+    jerk_y, jerk_z : float, m/s^3/sqrt(Hz), lateral / vertical body jerk (soft nonholonomic
+        mode: the residual of its damped lateral/vertical law)
+    alpha_x, alpha_y : float, rad/s^3/sqrt(Hz), roll / pitch angular jerk (model error of the
+        suspension law, or the random walk of the kinematic model)
+    alpha_z : float, rad/s^3/sqrt(Hz), yaw angular jerk
+    road : float, rad/s^2/sqrt(Hz), road bank/grade curvature
+    bias_walk : float or None, m/s^2/sqrt(s), bias random walk (None: 1e-5, a MEMS figure)
     """
 
-    jerk_x: float = 1.5
-    jerk_yz: float = 0.3
-    alpha_xy: float = 0.5
-    alpha_z: float = 0.3
-    road: float = 0.01
+    jerk_x: float = 0.4
+    jerk_y: float = 0.04
+    jerk_z: float = 2.0
+    alpha_x: float = 2.3
+    alpha_y: float = 1.5
+    alpha_z: float = 0.03
+    road: float = 0.003
     bias_walk: float | None = None
 
     def vector(self, config: VehicleConfig) -> np.ndarray:
         """``sqrt_q`` in the order of :func:`models.vehicle.noise_names`, (nw,)."""
         walk = 1e-5 if self.bias_walk is None else self.bias_walk
         road = [self.road, self.road] if config.suspension else []
-        return np.array([self.jerk_x, self.jerk_yz, self.jerk_yz, self.alpha_xy, self.alpha_xy,
+        return np.array([self.jerk_x, self.jerk_y, self.jerk_z, self.alpha_x, self.alpha_y,
                          self.alpha_z] + road + [walk] * config.n_sensors, float)
+
+
+ESTIMATOR_PARAMETERS = VehicleParameters(lateral_frequency_hz=0.1)
+"""The van's parameters with a soft lateral/vertical mode of 0.1 Hz instead of 1 Hz: the
+simulator's rear-axle side slip (``v_by = -v k_slip a_lat``, steady in a steady turn) and body
+pitch (``v_bz``) are held for seconds, and a 1-Hz spring pulled them to zero, which put their
+steady part into the yaw (0.08 deg, 10 sigma after an outage, seeds 1-3 of a 60-s plain drive);
+at 0.1 Hz the yaw's normalised errors are 0.5-0.9 RMS."""
+
+
+@dataclass(frozen=True)
+class GpsErrorModel:
+    """How the estimator models the errors of the fixes.
+
+    A fix's error is white plus a first-order Gauss-Markov part per axis (the slowly wandering
+    part of real GNSS errors); the correlated part is three more states ``gps_e, gps_n, gps_u``
+    (``b' = -b / tau + w``), so that averaging many fixes does not make the estimator
+    overconfident. The ``sigma_h_m`` / ``sigma_v_m`` of ``gps.csv`` are the total sigmas:
+    ``correlated_fraction`` of them (as a standard deviation) is the Gauss-Markov part and
+    ``sqrt(1 - fraction^2)`` the white part.
+
+    Parameters
+    ----------
+    correlated_fraction : float in [0, 1), 0 switches the states off (white fixes)
+    tau_s : float, s, correlation time
+
+    The defaults match the simulator's RTK preset (1.7 of 2.0 cm horizontal, 30 s).
+    """
+
+    correlated_fraction: float = 0.85
+    tau_s: float = 30.0
+
+    def __post_init__(self):
+        if not 0 <= self.correlated_fraction < 1:
+            raise ValueError(f"correlated_fraction must be in [0, 1), got "
+                             f"{self.correlated_fraction}")
+        if not self.tau_s > 0:
+            raise ValueError(f"tau_s must be positive, got {self.tau_s}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.correlated_fraction > 0
+
+
+GPS_ERROR_STATES = ("gps_e", "gps_n", "gps_u")
+
+
+@functools.lru_cache(maxsize=None)
+def estimator_model(config: VehicleConfig, gps_tau_s: float | None) -> VehicleModel:
+    """The vehicle model, with the Gauss-Markov GPS error states appended when ``gps_tau_s``
+    is given (``x = [x_vehicle; b_gps]``, ``w = [w_vehicle; w_gps]``)::
+
+        b(t + dt) = exp(-dt / tau) b + tau (1 - exp(-dt / tau)) w     (w held over dt)
+        fix = p_n + mat_nb antenna_b + b
+    """
+    base = vehicle_model(config)
+    if gps_tau_s is None:
+        return base
+    nx, nw = base.nx, base.nw
+    x, w = ca.SX.sym("x", nx + 3), ca.SX.sym("w", nw + 3)
+    dt, theta = ca.SX.sym("dt"), ca.SX.sym("theta", base.step.numel_in(3))
+    xv, b = x[:nx], x[nx:]
+    decay = ca.exp(-dt / gps_tau_s)
+    x_next = ca.vertcat(base.step(xv, w[:nw], dt, theta),
+                        decay * b + gps_tau_s * (1 - decay) * w[nw:])
+    xdot = ca.vertcat(base.ode(xv, w[:nw], theta), -b / gps_tau_s + w[nw:])
+    ode = ca.Function("vehicle_ode", [x, w, theta], [xdot], ["x", "w", "theta"], ["xdot"])
+    step = ca.Function("vehicle_step", [x, w, dt, theta], [x_next],
+                       ["x", "w", "dt", "theta"], ["x_next"])
+    step_jac = ca.Function("vehicle_step_jacobian", [x, w, dt, theta],
+                           [ca.jacobian(x_next, x), ca.jacobian(x_next, w)],
+                           ["x", "w", "dt", "theta"], ["jac_x", "jac_w"])
+    s = config.n_sensors
+    origin = ca.SX.sym("origin", 3)
+    positions, axes = ca.SX.sym("positions", 3, s), ca.SX.sym("axes", 3, s)
+    scale = ca.SX.sym("scale", s)
+    xi = base.accel(xv, origin, positions, axes, scale)
+    a_in = [x, origin, positions, axes, scale]
+    a_names = ["x", "origin", "positions", "axes", "scale"]
+    accel = ca.Function("vehicle_accel", a_in, [xi], a_names, ["xi"])
+    accel_jac = ca.Function("vehicle_accel_jacobian", a_in, [ca.jacobian(xi, x)], a_names,
+                            ["jac_x"])
+    ant = ca.SX.sym("antenna_b", 3)
+    fix = base.gps(xv, ant) + b
+    gps = ca.Function("vehicle_gps", [x, ant], [fix], ["x", "antenna_b"], ["p_ant_n"])
+    gps_jac = ca.Function("vehicle_gps_jacobian", [x, ant], [ca.jacobian(fix, x)],
+                          ["x", "antenna_b"], ["jac_x"])
+    nh = ca.Function("vehicle_nonholonomic", [x], [base.nonholonomic(xv)], ["x"], ["c"])
+    return VehicleModel(config, base.state_names + GPS_ERROR_STATES,
+                        base.noise_names + ("w_gps_e", "w_gps_n", "w_gps_u"), ode, step,
+                        step_jac, accel, accel_jac, gps, gps_jac, nh)
 
 
 @dataclass(frozen=True)
@@ -66,35 +169,43 @@ class ProblemConfig:
     Parameters
     ----------
     nonholonomic, attitude, earth_rotation : see :class:`models.vehicle.VehicleConfig`
-    node_rate_hz : float, nodes of the multiple shooting (default 10 Hz)
-    window_stages : int, stages of an MHE window (default 10, 1 s)
-    shift : int, stages per MHE solve (default 5)
+    node_rate_hz : float or None, nodes of the multiple shooting; None (the default): a node
+        at every accelerometer time stamp (the swarm sees the angular acceleration almost
+        instantly, so the model must let it vary at the sample rate)
+    window_stages : int, stages of an MHE window (default 100, 1 s at 100 Hz)
+    shift : int, stages per MHE solve (default 50)
     noise : NoiseIntensities
     huber_k : float, Huber threshold on GPS residuals, in sigmas
     bias_k : float, bias bound in calibration sigmas
-    nonholonomic_bound_ms : float, soft mode's bound on ``|v_by|``, ``|v_bz|``
+    nonholonomic_bound_ms : float, soft mode's bound on ``|v_by|``, ``|v_bz|`` (the simulator's
+        plain road: RMS 0.009 / 0.031 m/s, max 0.035 / 0.14 m/s over 300 s; heave)
     accel_sigma_ms2 : float or None, per-sample accelerometer sigma (None: the drive's noise
         density times sqrt(rate), or ACCEL_SIGMA_UNKNOWN)
     max_iter : int, IPOPT iterations per window
-    parameters : VehicleParameters
+    parameters : VehicleParameters, default :data:`ESTIMATOR_PARAMETERS`
+    gps_error : GpsErrorModel, the correlated part of the fixes' errors as states
+    compile : bool, build the window's stage derivatives as C (a one-off compile of some
+        seconds per configuration, cached; evaluation then ~10x faster)
     """
 
     nonholonomic: str = "soft"
     attitude: str = "suspension"
     earth_rotation: bool = True
-    node_rate_hz: float = 10.0
-    window_stages: int = 10
-    shift: int = 5
+    node_rate_hz: float | None = None
+    window_stages: int = 100
+    shift: int = 50
     noise: NoiseIntensities = field(default_factory=NoiseIntensities)
     huber_k: float = 2.0
     bias_k: float = 4.0
-    nonholonomic_bound_ms: float = 0.2
+    nonholonomic_bound_ms: float = 0.3
     accel_sigma_ms2: float | None = None
     max_iter: int = 50
-    parameters: VehicleParameters = field(default_factory=VehicleParameters)
+    parameters: VehicleParameters = field(default_factory=lambda: ESTIMATOR_PARAMETERS)
+    gps_error: GpsErrorModel = field(default_factory=GpsErrorModel)
+    compile: bool = True
 
     def __post_init__(self):
-        if self.node_rate_hz <= 0:
+        if self.node_rate_hz is not None and not self.node_rate_hz > 0:
             raise ValueError(f"node_rate_hz must be positive, got {self.node_rate_hz}")
         if self.window_stages < 1 or not 1 <= self.shift <= self.window_stages:
             raise ValueError(f"need 1 <= shift <= window_stages, got shift={self.shift}, "
@@ -110,13 +221,13 @@ def state_scale(model: VehicleModel) -> np.ndarray:
                "roll": 0.01, "vx": 1.0, "vy": 0.01, "vz": 0.01, "ax": 0.3, "ay": 0.1, "az": 0.1,
                "wx": 0.01, "wy": 0.01, "wz": 0.05, "alx": 0.1, "aly": 0.1, "alz": 0.05,
                "road_roll": 0.01, "road_pitch": 0.01, "road_roll_rate": 0.01,
-               "road_pitch_rate": 0.01}
+               "road_pitch_rate": 0.01, "gps_e": 0.01, "gps_n": 0.01, "gps_u": 0.01}
     return np.array([typical.get(n, 1e-3) for n in model.state_names])
 
 
 @functools.lru_cache(maxsize=None)
-def _channel_functions(config: VehicleConfig):
-    model = vehicle_model(config)
+def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None):
+    model = estimator_model(config, gps_tau_s)
     s = config.n_sensors
     x = ca.SX.sym("x", model.nx)
     c = ca.SX.sym("c", 3 + 7 * s)
@@ -153,21 +264,39 @@ class VehicleProblem:
     accel_slots: int
     gps_slots: int
 
+    @property
+    def gps_tau_s(self) -> float | None:
+        """The GPS error states' correlation time, None without them."""
+        ge = self.config.gps_error
+        return float(ge.tau_s) if ge.enabled else None
+
+    @property
+    def key(self) -> tuple:
+        """What determines the structure of every built function of this problem."""
+        return (self.vehicle, self.gps_tau_s, self.accel_slots, self.gps_slots)
+
     def channels(self) -> tuple:
-        accel, gps, _, _ = _channel_functions(self.vehicle)
+        accel, gps, _, _ = _channel_functions(self.vehicle, self.gps_tau_s)
         return (Channel("swarm", accel, self.accel_slots, robust=False),
                 Channel("gps", gps, self.gps_slots, robust=True))
 
     def spec(self, n_stages: int, n_report: int | None = None, max_iter: int | None = None,
-             name: str = "mhe_window", compile_: bool = False) -> WindowSpec:
-        """The window spec of ``n_stages`` (default the config's window)."""
-        _, _, hard, soft = _channel_functions(self.vehicle)
+             name: str = "mhe_window", compile_: bool | None = None, expand: bool = False,
+             with_covariance: bool = False) -> WindowSpec:
+        """The window spec of ``n_stages``: by default the structured NLP (``map`` over the
+        stage Functions, compiled to C, no expansion; :mod:`mhe.window`) without the KKT
+        covariance in the step (the driver takes the covariances from the Kalman pass about
+        the solution, :mod:`mhe.filter`)."""
+        _, _, hard, soft = _channel_functions(self.vehicle, self.gps_tau_s)
         is_hard = self.vehicle.nonholonomic == "hard"
         return WindowSpec(self.model.step, self.channels(), n_stages,
                           tuple(state_scale(self.model)), hard if is_hard else soft, is_hard,
-                          n_report=self.config.shift if n_report is None else n_report,
+                          n_report=1 if n_report is None else n_report,
                           max_iter=self.config.max_iter if max_iter is None else max_iter,
-                          tol=1e-6, compile=compile_, name=name)
+                          tol=1e-6,
+                          compile=self.config.compile if compile_ is None else compile_,
+                          expand=expand,
+                          with_covariance=with_covariance, name=name)
 
     def node_grid(self, drive: Drive, gps_t: np.ndarray) -> np.ndarray:
         """Uniform node times (K+1,) s: see :func:`node_grid`."""
@@ -180,6 +309,19 @@ class VehicleProblem:
             return float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz))
         return ACCEL_SIGMA_UNKNOWN
 
+    def gps_error_sigma(self, drive: Drive) -> np.ndarray:
+        """Standard deviations (3,) m of the Gauss-Markov GPS error states (empty without)."""
+        if self.gps_tau_s is None:
+            return np.zeros(0)
+        f = self.config.gps_error.correlated_fraction
+        h, v = float(np.median(drive.gps.sigma_h)), float(np.median(drive.gps.sigma_v))
+        return f * np.array([h, h, v])
+
+    def gps_noise(self, drive: Drive) -> np.ndarray:
+        """``sqrt(q)`` of the GPS error states' driving noise, ``sigma sqrt(2 / tau)`` (3,)."""
+        sig = self.gps_error_sigma(drive)
+        return sig * np.sqrt(2.0 / self.gps_tau_s) if sig.size else sig
+
     def bundle(self, drive: Drive, gps_keep: np.ndarray | None = None,
                t_nodes: np.ndarray | None = None) -> Bundle:
         """Stage data of a drive. ``gps_keep`` (M,) bool selects the fixes used (outages)."""
@@ -189,7 +331,8 @@ class VehicleProblem:
         keep = np.ones(len(gps), bool) if gps_keep is None else np.asarray(gps_keep, bool)
         t_nodes = self.node_grid(drive, gps.t) if t_nodes is None else t_nodes
         a_samples = ChannelSamples(drive.accel_t, accel, np.full(accel.shape, 1.0 / sig))
-        sw = np.column_stack([1 / gps.sigma_h, 1 / gps.sigma_h, 1 / gps.sigma_v])
+        white = np.sqrt(1 - self.config.gps_error.correlated_fraction ** 2)
+        sw = np.column_stack([1 / gps.sigma_h, 1 / gps.sigma_h, 1 / gps.sigma_v]) / white
         g_samples = ChannelSamples(gps.t[keep], gps.p_n[keep], sw[keep])
         d_a, n_a = place(t_nodes, a_samples, self.accel_slots)
         d_g, n_g = place(t_nodes, g_samples, self.gps_slots)
@@ -199,12 +342,13 @@ class VehicleProblem:
                                self.axes.T.ravel(order="F"), self.scales,
                                np.asarray(drive.antenna_b, float)])
         cfg, model = self.config, self.model
-        sqrt_q = cfg.noise.vector(self.vehicle)
+        sqrt_q = np.concatenate([cfg.noise.vector(self.vehicle), self.gps_noise(drive)])
         x_lb = np.full(model.nx, -np.inf)
         x_ub = np.full(model.nx, np.inf)
         span = t_nodes[-1] - t_nodes[0]
         b_idx = model.index(*names.bias_names(self.vehicle.n_sensors))
-        half = cfg.bias_k * np.sqrt(self.bias_sigma ** 2 + sqrt_q[-1] ** 2 * span) \
+        walk = cfg.noise.vector(self.vehicle)[-1] if self.vehicle.n_sensors else 0.0
+        half = cfg.bias_k * np.sqrt(self.bias_sigma ** 2 + walk ** 2 * span) \
             if self.vehicle.n_sensors else np.zeros(0)
         x_lb[b_idx] = self.bias_cal - half
         x_ub[b_idx] = self.bias_cal + half
@@ -217,10 +361,23 @@ class VehicleProblem:
                       cfg.parameters.vector(), sqrt_q, cfg.huber_k, x_lb, x_ub, c_lb, c_ub)
 
 
-def node_grid(drive: Drive, gps_t: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Uniform node times over the span covered by the accelerometers, from the first GPS
-    fix (the initialisation needs one) or the first sample, (K+1,) s."""
+def node_grid(drive: Drive, gps_t: np.ndarray, rate_hz: float | None) -> np.ndarray:
+    """Node times (K+1,) s over the span covered by the accelerometers, from the first GPS fix
+    (the initialisation needs one) or the first sample.
+
+    ``rate_hz=None``: the accelerometer time stamps themselves (every sample then sits at its
+    stage's start, ``tau = 0``; non-uniform stamps give non-uniform stages). Otherwise a
+    uniform grid at ``rate_hz``.
+    """
     t0 = max(drive.accel_t[0], gps_t[0]) if gps_t.size else drive.accel_t[0]
+    if rate_hz is None:
+        t = np.asarray(drive.accel_t, float)
+        t = t[t >= t0 - 1e-9]
+        t = t[np.concatenate([[True], np.diff(t) > 1e-9])]
+        if t.size < 2:
+            raise ValueError("the drive is shorter than one node interval")
+        # one node after the last sample, so that it too starts a stage of its own
+        return np.append(t, t[-1] + np.median(np.diff(t)))
     h = 1.0 / rate_hz
     k = int(np.floor((drive.accel_t[-1] - t0) / h + 1e-9))
     if k < 1:
@@ -255,7 +412,8 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
         raise ValueError("the drive has no GPS fixes; reconstruction needs gps.csv")
     vc = VehicleConfig(len(usable.sensors), config.nonholonomic, config.attitude,
                        config.earth_rotation)
-    model = vehicle_model(vc)
+    model = estimator_model(vc, float(config.gps_error.tau_s) if config.gps_error.enabled
+                            else None)
     sig = []
     for s in usable.sensors:
         std = (s.std or {}).get("bias_ms2")

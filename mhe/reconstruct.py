@@ -17,6 +17,7 @@ from mhe.initialise import InitialisationConfig, initialise
 from mhe.problem import ProblemConfig, VehicleProblem, vehicle_problem
 from mhe.result import Estimate
 from mhe.stages import Bundle
+from mhe.ekf import stage_model
 from mhe.window import WindowSolver, build_window
 
 log = logging.getLogger(__name__)
@@ -25,17 +26,15 @@ METHODS = ("mhe", "smoother", "ekf")
 _WINDOWS: dict = {}
 
 
-def window_solver(problem: VehicleProblem, n_stages: int | None = None, n_report=None,
+def window_solver(problem: VehicleProblem, n_stages: int | None = None,
                   max_iter=None) -> WindowSolver:
     """The built window of a problem (cached by structure: built once per process)."""
     n = problem.config.window_stages if n_stages is None else n_stages
-    key = (problem.vehicle, problem.accel_slots, problem.gps_slots, n,
-           problem.config.shift if n_report is None else n_report,
-           problem.config.max_iter if max_iter is None else max_iter)
+    key = (problem.key, n, problem.config.max_iter if max_iter is None else max_iter)
     if key not in _WINDOWS:
         tic = time.perf_counter()
-        _WINDOWS[key] = build_window(problem.spec(n, n_report, max_iter))
-        log.debug("built the %d-stage window in %.2f s", n, time.perf_counter() - tic)
+        _WINDOWS[key] = build_window(problem.spec(n, max_iter=max_iter))
+        log.info("built the %d-stage window in %.2f s", n, time.perf_counter() - tic)
     return _WINDOWS[key]
 
 
@@ -120,7 +119,8 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     win = window_solver(problem)
     fc = filter_config or FilterConfig(shift=problem.config.shift)
     tic = time.perf_counter()
-    filt = SlidingWindow(win, fc).run(bundle, x0, p0, progress=phase("mhe"))
+    filt = SlidingWindow(win, fc, stage_model(problem)).run(bundle, x0, p0,
+                                                             progress=phase("mhe"))
     filt.state_names = names
     timing["mhe_s"] = time.perf_counter() - tic
     smooth = None

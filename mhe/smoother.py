@@ -1,13 +1,23 @@
-"""The full-horizon smoother (the seed's smoothing phase): one NLP over every stage of the drive,
-initialised from the MHE pass, so that GPS on both sides of an outage pins the trajectory
+"""The full-horizon smoother (the seed's smoothing phase): the NLP over every stage of the drive,
+initialised from a filter pass, so that GPS on both sides of an outage pins the trajectory
 through it.
 
-The NLP is the window NLP of :mod:`mhe.window` with ``N = K`` stages (left as MX with ``map``
-so that its size grows linearly with the drive) and the initial prior as its arrival cost. Its
-covariances are the marginals of the Gauss-Newton information at the solution, computed by the
-RTS recursion about the solution (:func:`mhe.ekf.forward_backward` with a fixed linearisation):
-for the linearised problem the two are the same quantity, and the recursion costs ``O(K)``
-where a sparse inverse of the whole KKT matrix would not.
+The NLP is the window NLP of :mod:`mhe.window` with ``N = K`` stages and the initial prior as
+its arrival cost: multiple shooting with the held process noise as decision variables, every
+measurement at its own time, Huber GPS, the nonholonomic and bias bounds. A general NLP solver
+on 60 000 nodes (10 minutes at 100 Hz) is slow, but the problem is a nonlinear least squares on
+a chain, so it is solved by Gauss-Newton whose linear solve is exact and ``O(K)``: about the
+current iterate ``(x_k, ws_k)`` the linearised problem (defects ``x_{k+1} = f + F dx + G dws``,
+measurements ``e + J dz``, Huber rows with their IRLS weights ``min(1, k/|e|)``) is minimised by
+one forward Kalman pass and one Rauch-Tung-Striebel pass (:func:`mhe.kalman.forward_backward`).
+The full step is taken, halved (:func:`mhe.filter.damped`) when steps stop shrinking;
+iterations stop when the largest change of any state at any node, in units of its posterior
+sigma (:func:`mhe.filter.normalised_step`), is below ``tol``. At the fixed point
+the first-order conditions of the NLP hold (the IRLS fixed point is Huber's minimiser), so the
+result is the NLP's solution, provided its inequality bounds (bias bounds at ``bias_k`` sigmas,
+the soft nonholonomic bound) are inactive; an active bound is reported in ``info`` and logged.
+The covariances are the marginals of the Gauss-Newton information at the solution, which the
+same RTS pass gives.
 """
 from __future__ import annotations
 
@@ -16,33 +26,21 @@ import time
 
 import numpy as np
 
-from mhe.arrival import sqrt_information
-from mhe.ekf import _pseudo, _stage_lin, forward_backward
+from mhe.ekf import stage_model
+from mhe.filter import damped, normalised_step
+from mhe.kalman import forward_backward
+from mhe.problem import state_scale
 from mhe.result import Estimate, WindowRecord
 from mhe.stages import Bundle
-from mhe.window import IPOPT_SUCCESS, build_window
 
 log = logging.getLogger(__name__)
 
-SMOOTHER_MAX_ITER = 100
-_BUILT: dict = {}
-
-
-def smoother_solver(problem, n_stages: int):
-    """The full-horizon NLP of ``n_stages`` (built once per size and problem structure)."""
-    key = (problem.vehicle, problem.accel_slots, problem.gps_slots, n_stages)
-    if key not in _BUILT:
-        spec = problem.spec(n_stages, n_report=1, max_iter=SMOOTHER_MAX_ITER, name="smoother")
-        from dataclasses import replace
-        spec = replace(spec, expand=False, with_covariance=False)
-        tic = time.perf_counter()
-        _BUILT[key] = build_window(spec)
-        log.debug("built the %d-stage smoother in %.1f s", n_stages, time.perf_counter() - tic)
-    return _BUILT[key]
+SMOOTHER_MAX_ITER = 12
+SMOOTHER_TOL = 0.01     # largest node change in posterior sigmas
 
 
 def _fill(x: np.ndarray) -> np.ndarray:
-    """Fill NaN rows (nodes a failed MHE window left empty) by linear interpolation."""
+    """Fill NaN rows (nodes a failed filter window left empty) by linear interpolation."""
     x = x.copy()
     bad = ~np.all(np.isfinite(x), axis=1)
     if bad.any() and (~bad).any():
@@ -52,40 +50,72 @@ def _fill(x: np.ndarray) -> np.ndarray:
     return x
 
 
-def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=None) -> Estimate:
-    """Solve the full-horizon NLP from an initial estimate (the MHE pass).
+def bound_violations(problem, bundle: Bundle, x: np.ndarray) -> dict:
+    """How many nodes break the NLP's bounds: state bounds (biases) and the soft node bound."""
+    lo = np.sum(np.any(x < bundle.x_lb - 1e-12, axis=1))
+    hi = np.sum(np.any(x > bundle.x_ub + 1e-12, axis=1))
+    c = x[:, problem.model.index("vy", "vz")] if problem.vehicle.nonholonomic == "soft" else None
+    nh = 0 if c is None else int(np.sum(np.any((c < bundle.c_lb[:2]) | (c > bundle.c_ub[:2]),
+                                               axis=1)))
+    return {"state_bound_nodes": int(lo + hi), "nonholonomic_bound_nodes": nh}
 
-    Returns an Estimate with ``method="smoother"``; ``status`` is "ok" at every node when IPOPT
-    succeeded, else ``"failed: <status>"`` (the estimate is then the initial one).
+
+def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=None,
+                max_iter: int = SMOOTHER_MAX_ITER, tol: float = SMOOTHER_TOL,
+                ws0: np.ndarray | None = None) -> Estimate:
+    """Solve the full-horizon NLP by Gauss-Newton from an initial estimate (a filter pass).
+
+    Parameters
+    ----------
+    problem : VehicleProblem;  bundle : Bundle;  x0 (nx,), p0 (nx, nx) : the initial prior
+    initial : Estimate, the starting trajectory (NaN rows are interpolated)
+    progress : callable(done, total) or None, per iteration
+    max_iter : int;  tol : float, in posterior sigmas
+    ws0 : (K, nw) or None, starting process noise (default zero)
+
+    Returns
+    -------
+    Estimate
+        ``method="smoother"``; ``status`` "ok" at every node when converged, else ``"not
+        converged: ..."``; ``info`` has the iterations, the step sizes, the time and the bound
+        check.
     """
-    k_total = bundle.n_stages
-    win = smoother_solver(problem, k_total)
-    sp = win.spec
-    guess = _fill(initial.x)
-    ws0 = np.zeros((k_total, sp.nw))
-    args = bundle.window(0, k_total)
-    args.update(x_prior=np.asarray(x0, float), prior_sqrt_info=sqrt_information(p0, sp.x_scale),
-                z0=win.pack(guess, ws0), lam_x0=np.zeros(sp.nz), lam_g0=np.zeros(sp.ng))
+    model = stage_model(problem)
+    scale = state_scale(problem.model)
+    x = _fill(initial.x)
+    ws = np.zeros((bundle.n_stages, model.nw)) if ws0 is None else np.asarray(ws0, float)
+    steps, converged, res, alpha = [], False, None, 1.0
     tic = time.perf_counter()
-    out, stats = win.solve(**args)
+    for it in range(max_iter):
+        res = forward_backward(model, bundle, x0, p0, x_lin=x, ws_lin=ws)
+        if not (np.all(np.isfinite(res.x_smooth)) and np.all(np.isfinite(res.ws_smooth))):
+            break
+        step = normalised_step(res, x, scale)
+        steps.append(step)
+        if progress is not None:
+            progress(it + 1, max_iter)
+        if step < tol:
+            x, ws = res.x_smooth, res.ws_smooth
+            converged = True
+            break
+        alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
+        x = x + alpha * (res.x_smooth - x)
+        ws = ws + alpha * (res.ws_smooth - ws)
     elapsed = time.perf_counter() - tic
-    status = str(stats.get("return_status", "unknown"))
-    z = np.array(out["z"]).ravel()
-    infeas = float(np.array(out["status"])[1, 0])
-    ok = status in IPOPT_SUCCESS and np.all(np.isfinite(z)) and infeas < 1e-5
-    if progress is not None:
-        progress(1, 2)
-    if ok:
-        x_nodes, ws = win.unpack(z)
+    status = "ok" if converged else (f"not converged: step {steps[-1]:.3g} after {len(steps)} "
+                                     "iterations" if steps else "not converged: non-finite step")
+    if not converged:
+        log.warning("the full-horizon smoother %s", status)
+    if res is None or not np.all(np.isfinite(res.x_smooth)):
+        x_out, var = _fill(initial.x), initial.var
     else:
-        log.warning("the full-horizon smoother failed (%s); keeping the MHE estimate", status)
-        x_nodes, ws = guess, ws0
-    _, _, _, var, _ = forward_backward(_stage_lin(problem), bundle, x0, p0, _pseudo(problem),
-                                       x_lin=x_nodes, ws_lin=ws)
-    if progress is not None:
-        progress(2, 2)
-    node_status = np.full(k_total + 1, "ok" if ok else f"failed: {status}", dtype=object)
-    rec = WindowRecord(0, status, ok, int(stats.get("iter_count", 0)), elapsed)
-    return Estimate("smoother", bundle.t_nodes.copy(), x_nodes, var, node_status,
-                    problem.model.state_names, [rec],
-                    {"iterations": rec.iterations, "solve_s": elapsed, "status": status})
+        x_out, var = res.x_smooth, res.var_smooth
+    bounds = bound_violations(problem, bundle, x_out)
+    if any(bounds.values()):
+        log.warning("smoothed trajectory outside the NLP's bounds: %s", bounds)
+    rec = WindowRecord(0, status, converged, len(steps), elapsed)
+    info = {"iterations": len(steps), "steps": steps, "solve_s": elapsed, "status": status,
+            **bounds}
+    return Estimate("smoother", bundle.t_nodes.copy(), x_out, var,
+                    np.full(bundle.n_stages + 1, status, dtype=object),
+                    problem.model.state_names, [rec], info)

@@ -100,6 +100,9 @@ class WindowSpec:
         Expand the NLP to SX (fast for windows; a long horizon stays MX with ``map``).
     with_covariance : bool
         Build the KKT covariance into the step (the full-horizon smoother uses RTS instead).
+    linear_solver : str
+        CasADi linear solver of the covariance's KKT system when not expanded (``"ldl"``:
+        sparse symmetric indefinite; an expanded window uses ``"qr"``).
     """
 
     step: ca.Function
@@ -115,6 +118,7 @@ class WindowSpec:
     compile: bool = False
     expand: bool = True
     with_covariance: bool = True
+    linear_solver: str = "ldl"
     name: str = "mhe_window"
 
     def __post_init__(self):
@@ -320,7 +324,98 @@ class WindowSolver:
         return body[:, o:o + sp.nv], body[:, o + sp.nv:]
 
 
-def _ipopt_options(spec: WindowSpec, print_level: int = 0) -> dict:
+def _stage_derivatives(spec: WindowSpec) -> tuple:
+    """Stage-level derivatives for the structured NLP, three Functions ``(u, xs_next, dt, d,
+    theta, sqrt_q, cpar, huber_k) -> grad_u cost``, ``-> jac_u [defect; c]`` and ``-> triu(J_ls'
+    J_ls)``, with ``u = [xs; ws; vp; vm]`` the stage's own (scaled) variables."""
+    s = _symbols(spec)
+    nx, nw, nv = spec.nx, spec.nw, spec.nv
+    u = ca.SX.sym("u", spec.nz_stage)
+    xs_next = ca.SX.sym("xs_next", nx)
+    scale = ca.DM(spec.x_scale)
+    xs, ws, vp, vm = u[:nx], u[nx:nx + nw], u[nx + nw:nx + nw + nv], u[nx + nw + nv:]
+    x_next, cost, _, _, res_ls = stage_terms(spec, xs * scale, ws, vp, vm, s["dt"], s["d"],
+                                             s["theta"], s["sqrt_q"], s["cpar"], s["huber_k"],
+                                             return_ls=True)
+    defect = x_next / scale - xs_next
+    c = spec.node_constraint(xs * scale) if spec.nc else ca.SX(0, 1)
+    j_ls = ca.jacobian(res_ls, u)
+    ins = [u, xs_next] + [s[k] for k in ("dt", "d", "theta", "sqrt_q", "cpar", "huber_k")]
+    outs = (("grad", ca.gradient(cost, u)), ("jac", ca.jacobian(ca.vertcat(defect, c), u)),
+            ("hess", ca.triu(ca.mtimes(j_ls.T, j_ls))))
+    # one Function per derivative, so that each of IPOPT's callbacks evaluates only its own
+    return tuple(ca.Function(f"{spec.name}_stage_{nm}", ins, [o]) for nm, o in outs)
+
+
+def _place(block: ca.MX, n: int, width: int, row_step: int, col_step: int):
+    """Triplets (rows, cols) of the nonzeros of ``block`` (a horzcat of ``n`` equal blocks of
+    ``width`` columns, as a mapped output), moved to block ``k`` at ``(k row_step, k
+    col_step)``."""
+    r, c = block.sparsity().get_triplet()
+    r, c = np.asarray(r), np.asarray(c)
+    k = c // width
+    return r + k * row_step, c - k * width + k * col_step
+
+
+def _sparse(nrow: int, ncol: int, parts) -> ca.MX:
+    """A sparse MX from ``[(rows, cols, values MX vector), ...]`` (values in triplet order)."""
+    rows = np.concatenate([p[0] for p in parts]).astype(int)
+    cols = np.concatenate([p[1] for p in parts]).astype(int)
+    vals = ca.vertcat(*[p[2] for p in parts])
+    order = np.lexsort((rows, cols))            # CasADi stores nonzeros column-major
+    sp = ca.Sparsity.triplet(nrow, ncol, rows[order].tolist(), cols[order].tolist())
+    if sp.nnz() != rows.size:
+        raise RuntimeError("duplicate entries in a structured NLP matrix")
+    return ca.MX(sp, vals[order.tolist()])
+
+
+def _structured_derivatives(spec: WindowSpec, z, p, body, xs_last, pieces):
+    """``grad_f``, ``jac_g`` and ``hess_lag`` Functions of the window NLP assembled from the
+    mapped stage derivatives (the NLP and its derivatives stay at the matrix level: one stage
+    Function called ``N`` times, never one expanded graph)."""
+    n, nx, nc, nzs = spec.n_stages, spec.nx, spec.nc, spec.nz_stage
+    dt, data, theta, sqrt_q, cpar, huber_k, prior_l, x_prior, f, g = pieces
+    derivs = _stage_derivatives(spec)
+    if spec.compile:
+        derivs = tuple(compiled(d) for d in derivs)
+    xs_next = ca.horzcat(body[:nx, 1:], xs_last)
+    args = (body, xs_next, dt, data, ca.repmat(theta, 1, n), ca.repmat(sqrt_q, 1, n),
+            ca.repmat(cpar, 1, n), ca.repmat(huber_k, 1, n))
+    grad_u, jac_u, hess_u = (d.map(n)(*args) for d in derivs)
+    scale = ca.DM(spec.x_scale)
+    arrival = ca.mtimes(prior_l, body[:nx, 0] * scale - x_prior)
+    grad_arr = scale * ca.mtimes(prior_l.T, arrival)
+    grad = ca.vec(grad_u) + ca.vertcat(grad_arr, ca.DM.zeros(n * nzs - nx))
+    grad = ca.vertcat(grad, ca.DM.zeros(nx))
+    grad_f = ca.Function("nlp_grad_f", [z, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
+    # constraint Jacobian: [jac_u | -I on the next node] per stage, then c(x_N)
+    ng, nzt = spec.ng, spec.nz
+    r, c = _place(jac_u, n, nzs, nx + nc, nzs)
+    parts = [(r, c, jac_u.nz[:])]
+    k = np.repeat(np.arange(n), nx)
+    i = np.tile(np.arange(nx), n)
+    parts.append((k * (nx + nc) + i, (k + 1) * nzs + i, -ca.DM.ones(n * nx)))
+    if nc:
+        jl = ca.jacobian(spec.node_constraint(xs_last * scale), xs_last)
+        jl = ca.densify(jl)
+        rl, cl = np.divmod(np.arange(nc * nx), nc)[::-1]
+        parts.append((n * (nx + nc) + rl, n * nzs + cl, ca.vec(jl)))
+    jac_g = ca.Function("nlp_jac_g", [z, p], [g, _sparse(ng, nzt, parts)], ["x", "p"],
+                        ["g", "jac_g_x"])
+    # Gauss-Newton Hessian: the stage blocks J_ls' J_ls and the arrival's L'L on x_0
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", ng)
+    r, c = _place(hess_u, n, nzs, nzs, nzs)
+    arr = ca.triu(ca.densify(ca.mtimes([ca.diag(scale), prior_l.T, prior_l, ca.diag(scale)])))
+    ra, ca_ = arr.sparsity().get_triplet()
+    h_stage = _sparse(nzt, nzt, [(r, c, hess_u.nz[:])])
+    h_arr = _sparse(nzt, nzt, [(np.asarray(ra), np.asarray(ca_), arr.nz[:])])
+    hess = ca.Function("nlp_hess_l", [z, p, lam_f, lam_g], [lam_f * (h_stage + h_arr)],
+                       ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    return grad_f, jac_g, hess
+
+
+def ipopt_options(spec: WindowSpec, print_level: int = 0) -> dict:
+    """The IPOPT options of a window (warm start, adaptive barrier, no NLP scaling)."""
     return {"expand": True, "print_time": False, "error_on_fail": False,
             "ipopt.print_level": print_level, "ipopt.sb": "yes",
             "ipopt.max_iter": spec.max_iter, "ipopt.tol": spec.tol,
@@ -329,6 +424,10 @@ def _ipopt_options(spec: WindowSpec, print_level: int = 0) -> dict:
             "ipopt.warm_start_slack_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
             "ipopt.mu_init": 1e-2, "ipopt.mu_strategy": "adaptive",
             "ipopt.nlp_scaling_method": "none"}
+
+
+_ipopt_options = ipopt_options     # the name mhe.export imports
+
 
 
 def build_window(spec: WindowSpec) -> WindowSolver:
@@ -369,6 +468,17 @@ def build_window(spec: WindowSpec) -> WindowSolver:
     else:
         g = ca.vec(defect)
     nlp = {"x": z, "p": p, "f": f, "g": g}
+    if not spec.expand:
+        grad_f, jac_g, hess_gn = _structured_derivatives(
+            spec, z, p, body, xs_last, (dt, data, theta, sqrt_q, cpar, huber_k, prior_l,
+                                        x_prior, f, g))
+        opts = ipopt_options(spec)
+        opts.update(expand=False, grad_f=grad_f, jac_g=jac_g)
+        if spec.gauss_newton:
+            opts["hess_lag"] = hess_gn
+        solver = ca.nlpsol(f"{spec.name}_nlp", "ipopt", nlp, opts)
+        return _finish(spec, solver, z, p, (data, dt, cpar, theta, sqrt_q, huber_k, x_prior,
+                                            prior_l), defect, res, res_w, arrival, g)
     # Gauss-Newton Hessian of the Lagrangian: lam_f J'J of the least-squares rows (the cost is
     # a sum of squares plus the linear Huber terms; constraint curvature is left out)
     lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
@@ -378,12 +488,22 @@ def build_window(spec: WindowSpec) -> WindowSolver:
                           ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
     if spec.expand:
         hess_gn = hess_gn.expand()
-    opts = _ipopt_options(spec)
+    opts = ipopt_options(spec)
     opts["expand"] = spec.expand
     if spec.gauss_newton:
         opts["hess_lag"] = compiled(hess_gn) if spec.compile else hess_gn
     solver = ca.nlpsol(f"{spec.name}_nlp", "ipopt", nlp, opts)
+    return _finish(spec, solver, z, p, (data, dt, cpar, theta, sqrt_q, huber_k, x_prior,
+                                        prior_l), defect, res, res_w, arrival, g)
 
+
+def _finish(spec: WindowSpec, solver, z, p, params, defect, res, res_w, arrival, g
+            ) -> WindowSolver:
+    """The covariance, the ``pre``/``post`` Functions and the step Function around a built
+    solver."""
+    n, nx, nw, nv, nc = spec.n_stages, spec.nx, spec.nw, spec.nv, spec.nc
+    data, dt, cpar, theta, sqrt_q, huber_k, x_prior, prior_l = params
+    scale = ca.DM(spec.x_scale)
     zq, pq = ca.MX.sym("zq", z.shape[0]), ca.MX.sym("p", p.shape[0])
     if spec.with_covariance:
         # Gauss-Newton KKT matrix at a point (for the covariance), expanded to SX
@@ -395,7 +515,9 @@ def build_window(spec: WindowSpec) -> WindowSolver:
             geq = ca.vec(defect)
         jr = ca.jacobian(res_all, z)
         jg = ca.jacobian(geq, z)
-        parts = ca.Function("gn_parts", [z, p], [jr, w_all, jg]).expand()
+        parts = ca.Function("gn_parts", [z, p], [jr, w_all, jg])
+        if spec.expand:
+            parts = parts.expand()
         jr_q, w_q, jg_q = parts(zq, pq)
         hess = ca.mtimes([jr_q.T, ca.diag(w_q), jr_q])
         # the Huber auxiliaries carry no information: pin them with a unit diagonal
@@ -412,7 +534,7 @@ def build_window(spec: WindowSpec) -> WindowSolver:
             base = node * spec.nz_stage
             rows.extend(range(base, base + nx))
         sel = ca.DM(np.eye(spec.nz + neq)[:, rows])
-        sol_cov = ca.solve(kkt, sel, "qr")[rows, :]
+        sol_cov = ca.solve(kkt, sel, "qr" if spec.expand else spec.linear_solver)[rows, :]
         s_rep = np.tile(np.asarray(spec.x_scale), spec.n_report)
         cov_phys = sol_cov * ca.DM(np.outer(s_rep, s_rep))
         # keep only the diagonal blocks, side by side: (nx, nx * n_report)

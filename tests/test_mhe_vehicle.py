@@ -1,49 +1,115 @@
-"""The vehicle reconstruction on short drives of the vehicle model itself: through an outage
-within the reported uncertainty, recovery from failed solves, an outlier GPS fix."""
+"""The vehicle reconstruction on the simulator's drives (an independent model of the van): EKF
+and RTS through an outage within their reported uncertainty, the Gauss-Newton smoother against
+IPOPT on the same full-horizon NLP, recovery from failed window solves, an outlier GPS fix."""
 import numpy as np
 import pytest
 
 from mhe.filter import FilterConfig
-from mhe.problem import ProblemConfig
+from mhe.initialise import initialise
+from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import reconstruct
+from mhe.result import Estimate, to_trajectory
+from mhe.smoother import smooth_full
 from mhe.synthetic import SyntheticDrive, synthesise
+from mhe.window import build_window
+from mhe.arrival import sqrt_information
+from models.sim import SimConfig, simulate
+from swarmnav import metrics
 
-SMALL = ProblemConfig(window_stages=4, shift=2)
-NEES_MAX = 4.0          # RMS of error/sigma allowed on a single short drive (goal 0.7-1.5)
-OUTAGE_ERR_M = 0.5      # m, planimetric, RTS through a 2-s outage of the model's own drive
-OUTLIER_M = 30.0        # m, size of the injected bad fix
-FALLBACK_ERR_M = 3.0    # m, every window predicted (inflated arrival each time), GPS present
+OUTAGE = (30.0, 18.0)          # s, start and length
+NEES_RMS_MAX = 1.6             # RMS of error/sigma over the drive (goal 0.7-1.5)
+NEES_RMS_MIN = 0.3             # ... and not absurdly conservative
+NEES_OUTAGE_MAX = 2.5          # within the 18-s outage alone (fewer, correlated samples)
+RTS_OUTAGE_M = 0.5             # m, max planimetric error of RTS through the outage
+SMOOTHER_VS_IPOPT_SIGMA = 0.05  # agreement of the two solvers, in posterior sigmas
+OUTLIER_M = 30.0               # m, size of the injected bad fix
+FALLBACK_ERR_M = 3.0           # m, every window predicted, GPS present
+
+
+@pytest.fixture(scope="module")
+def sim_drive():
+    return simulate(SimConfig(scenario="plain", duration_s=60.0, n_sensors=12, seed=1))
+
+
+@pytest.fixture(scope="module")
+def ekf_rec(sim_drive):
+    return reconstruct(sim_drive, sim_drive.swarm_truth, "ekf", [OUTAGE])
+
+
+def _nees(est, drive, mask_outage=False):
+    m = metrics.evaluate(to_trajectory(est), drive.truth, [OUTAGE])
+    return m["outages"][0] if mask_outage else m["overall"]
+
+
+def test_rts_through_an_outage_is_within_its_uncertainty(sim_drive, ekf_rec):
+    overall = _nees(ekf_rec.smoothed, sim_drive)
+    outage = _nees(ekf_rec.smoothed, sim_drive, mask_outage=True)
+    for k, v in overall["nees_rms"].items():
+        assert NEES_RMS_MIN < v < NEES_RMS_MAX, (k, v)
+    for k, v in outage["nees_rms"].items():
+        assert v < NEES_OUTAGE_MAX, (k, v)
+    assert outage["planimetric_m"]["max"] < RTS_OUTAGE_M
+
+
+def test_ekf_is_within_its_uncertainty(sim_drive, ekf_rec):
+    overall = _nees(ekf_rec.filtered, sim_drive)
+    for k, v in overall["nees_rms"].items():
+        assert NEES_RMS_MIN < v < NEES_RMS_MAX, (k, v)
+
+
+def test_gauss_newton_smoother_is_the_full_horizon_nlp_solution():
+    """On 1.5 s of a drive (150 stages, 3 sensors) IPOPT on the window NLP with N = K and the
+    Gauss-Newton smoother find the same optimum."""
+    drive = simulate(SimConfig(scenario="plain", duration_s=8.0, n_sensors=3, seed=4))
+    cfg = ProblemConfig(compile=False)
+    rec = reconstruct(drive, drive.swarm_truth, "ekf", [], cfg)
+    problem, bundle = rec.problem, rec.bundle
+    k0, n = 500, 150                              # the drive is moving from ~6 s
+    sub = _sub_bundle(bundle, k0, n)
+    x0 = rec.filtered.x[k0]
+    p0 = np.diag(np.maximum(rec.filtered.var[k0], 1e-12)) * 4.0
+    init = Estimate("ekf", sub.t_nodes, rec.smoothed.x[k0:k0 + n + 1],
+                    rec.smoothed.var[k0:k0 + n + 1], np.full(n + 1, "ok", dtype=object),
+                    problem.model.state_names)
+    gn = smooth_full(problem, sub, x0, p0, init)
+    assert gn.success, gn.info
+    win = build_window(problem.spec(n, max_iter=200))
+    sp = win.spec
+    args = sub.window(0, n)
+    args.update(x_prior=x0, prior_sqrt_info=sqrt_information(p0, np.asarray(sp.x_scale)),
+                z0=win.pack(init.x, np.zeros((n, sp.nw))), lam_x0=np.zeros(sp.nz),
+                lam_g0=np.zeros(sp.ng))
+    out, stats = win.solve(**args)
+    assert stats["return_status"] == "Solve_Succeeded"
+    x_ip, _ = win.unpack(np.array(out["z"]).ravel())
+    err = np.abs(x_ip - gn.x) / np.sqrt(gn.var)
+    print("max difference in sigmas", err.max(), "GN iterations", gn.info["iterations"])
+    assert err.max() < SMOOTHER_VS_IPOPT_SIGMA, err.max()
+
+
+def _sub_bundle(bundle, k0, n):
+    from dataclasses import replace
+    return replace(bundle, t_nodes=bundle.t_nodes[k0:k0 + n + 1],
+                   data=bundle.data[:, k0:k0 + n], counts=bundle.counts[:, k0:k0 + n])
 
 
 @pytest.fixture(scope="module")
 def drive():
-    return synthesise(SyntheticDrive(duration_s=8.0, n_sensors=4, seed=2))
+    return synthesise(SyntheticDrive(duration_s=4.0, n_sensors=3, seed=2))
 
 
 def _errors(drive, est, name):
-    sn = est.state_names
-    truth = drive.truth_states[::10][:est.t.size]
-    i = sn.index(name)
-    return est.x[:, i] - truth[:, i], np.sqrt(est.var[:, i])
-
-
-def test_ekf_rts_through_an_outage_within_its_uncertainty(drive):
-    rec = reconstruct(drive, drive.swarm_truth, "ekf", outages=[(3.0, 2.0)], config=SMALL)
-    est = rec.smoothed
-    de, se = _errors(drive, est, "e")
-    dn, sn_ = _errors(drive, est, "n")
-    out = (est.t >= 3.0) & (est.t <= 5.0)
-    assert np.hypot(de, dn)[out].max() < OUTAGE_ERR_M
-    for k in ("e", "n", "u", "yaw"):   # pitch: see the report (initial pitch/acceleration)
-        err, sig = _errors(drive, est, k)
-        assert np.sqrt(np.mean((err / sig) ** 2)) < NEES_MAX, k
+    i = est.state_names.index(name)
+    truth = drive.truth_states[:est.t.size - 1]
+    return est.x[:-1, i] - truth[:, i], np.sqrt(est.var[:-1, i])
 
 
 def test_injected_solver_failure_is_recovered_and_recorded(drive):
-    """An iteration limit of 1 fails every window: each is retried, then predicted, and its
-    nodes say so; the estimate stays finite and near the truth."""
-    cfg = ProblemConfig(window_stages=4, shift=2, max_iter=1)
-    rec = reconstruct(drive, drive.swarm_truth, "mhe", config=cfg)
+    """An iteration limit of 1 fails every IPOPT window: each is retried, then predicted, and
+    its nodes say so; the estimate stays finite and near the truth."""
+    cfg = ProblemConfig(window_stages=20, shift=10, max_iter=1, compile=False)
+    rec = reconstruct(drive, drive.swarm_truth, "mhe", config=cfg,
+                      filter_config=FilterConfig(shift=10, inflate=1.0))
     est = rec.filtered
     assert all(not w.success and w.recovered == "prediction" for w in est.windows)
     assert all(s.startswith("recovered: ") for s in est.status)
@@ -52,12 +118,12 @@ def test_injected_solver_failure_is_recovered_and_recorded(drive):
     assert np.abs(de).max() < FALLBACK_ERR_M
 
 
-def test_an_outlier_gps_fix_does_not_drag_the_estimate(drive):
-    bad = synthesise(SyntheticDrive(duration_s=8.0, n_sensors=4, seed=2))
+def test_an_outlier_gps_fix_does_not_drag_the_estimate():
+    bad = synthesise(SyntheticDrive(duration_s=8.0, n_sensors=3, seed=2))
     k = int(np.argmin(np.abs(bad.gps.t - 4.0)))
     bad.gps.p_n[k, 0] += OUTLIER_M
-    rec = reconstruct(bad, bad.swarm_truth, "ekf", config=SMALL)
+    rec = reconstruct(bad, bad.swarm_truth, "ekf")
     de, _ = _errors(bad, rec.smoothed, "e")
-    near = np.abs(rec.smoothed.t - 4.0) < 0.5
+    near = np.abs(rec.smoothed.t[:-1] - 4.0) < 0.5
     # Huber weighting in the update: far below the outlier's size
     assert np.abs(de[near]).max() < 0.05 * OUTLIER_M

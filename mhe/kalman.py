@@ -1,0 +1,352 @@
+"""Fast Kalman recursions on the stage model: the EKF, the RTS pass, and the Gauss-Newton
+iteration of the full-horizon NLP whose linear solve is that pass.
+
+The stage model is :func:`mhe.window.stage_linearisation` compiled to C
+(:func:`models.compiled.compiled`) with its outputs packed into one vector, so that one call
+per stage (the EKF) or one mapped call for every stage of a record (a fixed linearisation)
+gives every Jacobian. Stage ``k`` has measurement residuals ``e(x_k, ws_k)`` (normalised) and
+the transition ``x_{k+1} = f(x_k, ws_k)``, ``ws_k ~ N(0, I)`` the held process noise
+(:mod:`mhe.window`). The update is the one of :mod:`mhe.arrival` (on ``z = [x_k; ws_k]``),
+specialised where no measurement depends on ``ws_k`` (every sample at the stage's start, the
+default node grid): then the update is on ``x_k`` alone and ``ws_k`` stays ``N(0, I)``::
+
+    S = H P H' + R,  K = P H' S^-1,  m+ = m + K (-(e0 + H (m - x0))),  P+ = P - K H P
+    m_{k+1} = f0 + F (m+ - x0) - G ws0,  P_{k+1} = F P+ F' + G G'
+
+The backward (Rauch-Tung-Striebel) pass on ``z_k``::
+
+    C_k = Sigma_k Phi_k' P_{k+1}^-1,   z_k^s = mu_k + C_k (x_{k+1}^s - m_{k+1})
+    Sigma_k^s = Sigma_k + C_k (P_{k+1}^s - P_{k+1}) C_k'
+
+About a fixed linearisation this is the exact minimiser of the linearised full-horizon least
+squares (arrival cost + noise + measurements with the defects linearised), so iterating it
+(relinearising at the smoothed ``(x, ws)``, IRLS weights for the Huber rows) is the
+Gauss-Newton method on the full-horizon NLP of :mod:`mhe.window`, and its covariances at the
+solution are the marginals of the Gauss-Newton information.
+"""
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import lapack
+from threadpoolctl import threadpool_limits
+
+from mhe.arrival import PSEUDO_SIGMA
+from mhe.stages import Bundle
+from models.compiled import compiled
+
+
+@dataclass
+class Linearisation:
+    """Every stage's linearisation, arrays with a leading stage axis (K, ...)."""
+
+    e: np.ndarray       # (K, ne) normalised residuals
+    jx: np.ndarray      # (K, ne, nx)
+    jw: np.ndarray      # (K, ne, nw)
+    ew: np.ndarray      # (K, ne) IRLS weights
+    xn: np.ndarray      # (K, nx) f(x_k, ws_k)
+    fx: np.ndarray      # (K, nx, nx)
+    fw: np.ndarray      # (K, nx, nw)
+    active: np.ndarray = None   # (K, ne) rows with information (computed on demand)
+    noise_rows: np.ndarray = None  # (K,) whether any row depends on the held noise
+
+    def __post_init__(self):
+        if self.active is None:
+            self.active = (self.e != 0) | np.any(self.jx != 0, axis=2) | np.any(self.jw != 0,
+                                                                                axis=2)
+            self.noise_rows = np.any(self.jw != 0, axis=(1, 2))
+
+
+class StageModel:
+    """The compiled, packed stage linearisation of a window spec.
+
+    Parameters
+    ----------
+    stage_lin : ca.Function
+        :func:`mhe.window.stage_linearisation` (inputs ``x, ws, dt, d, theta, sqrt_q, cpar,
+        huber_k``).
+    pseudo : ca.Function or None
+        ``(x) -> (c, jac_c)`` of an equality node constraint (a measurement with
+        :data:`mhe.arrival.PSEUDO_SIGMA`).
+    compile_ : bool
+        Build the packed function as C (cached by content hash).
+    """
+
+    def __init__(self, stage_lin: ca.Function, pseudo: ca.Function | None = None,
+                 compile_: bool = True):
+        self.nx = int(stage_lin.numel_in(0))
+        self.nw = int(stage_lin.numel_in(1))
+        self.ne = int(stage_lin.size1_out(0))
+        self.nd = int(stage_lin.numel_in(3))
+        ins = [ca.SX.sym(stage_lin.name_in(i), stage_lin.sparsity_in(i))
+               for i in range(stage_lin.n_in())]
+        outs = stage_lin(*ins)
+        if pseudo is not None:
+            c, jc = pseudo(ins[0])
+            nc = c.numel()
+            outs = [ca.vertcat(outs[0], c / PSEUDO_SIGMA),
+                    ca.vertcat(outs[1], jc / PSEUDO_SIGMA),
+                    ca.vertcat(outs[2], ca.SX.zeros(nc, self.nw)),
+                    ca.vertcat(outs[3], ca.SX.ones(nc)), *outs[4:]]
+            self.ne += nc
+        const = ca.vertcat(*ins[4:])
+        self.n_const = const.numel()
+        packed = ca.vertcat(*(ca.vec(ca.densify(o)) for o in outs))
+        fn = ca.Function("stage_packed", [ins[0], ins[1], ins[2], ins[3], const], [packed])
+        self._sizes = [int(np.prod(o.shape)) for o in outs]
+        self.fn = compiled(fn) if compile_ else fn
+        self._mapped = {}
+
+    def const(self, bundle: Bundle) -> np.ndarray:
+        """The stage-independent inputs ``[theta; sqrt_q; cpar; huber_k]`` of a bundle."""
+        return np.concatenate([bundle.theta, bundle.sqrt_q, bundle.cpar, [bundle.huber_k]])
+
+    def _split(self, v: np.ndarray, k: int) -> Linearisation:
+        ne, nx, nw = self.ne, self.nx, self.nw
+        o = np.concatenate([[0], np.cumsum(self._sizes)])
+        # CasADi's vec is column-major: the transposed C-order reshape
+        vt = v.T
+        e = vt[:, o[0]:o[1]]
+        jx = vt[:, o[1]:o[2]].reshape(k, nx, ne).transpose(0, 2, 1)
+        jw = vt[:, o[2]:o[3]].reshape(k, nw, ne).transpose(0, 2, 1)
+        ew = vt[:, o[3]:o[4]]
+        xn = vt[:, o[4]:o[5]]
+        fx = vt[:, o[5]:o[6]].reshape(k, nx, nx).transpose(0, 2, 1)
+        fw = vt[:, o[6]:o[7]].reshape(k, nw, nx).transpose(0, 2, 1)
+        return Linearisation(e, jx, jw, ew, xn, fx, fw)
+
+    def one(self, x, ws, dt, d, const) -> Linearisation:
+        """The linearisation of one stage (arrays with a leading axis of 1), evaluated through
+        CasADi's zero-copy buffer interface (the per-call conversions dominate otherwise)."""
+        if not hasattr(self, "_buf"):
+            self._in = [np.zeros(self.nx), np.zeros(self.nw), np.zeros(1), np.zeros(self.nd),
+                        np.zeros(self.n_const)]
+            self._out = np.zeros(sum(self._sizes))
+            self._buf, self._eval = self.fn.buffer()
+            for i, a in enumerate(self._in):
+                self._buf.set_arg(i, memoryview(a))
+            self._buf.set_res(0, memoryview(self._out))
+        self._in[0][:] = x
+        self._in[1][:] = ws
+        self._in[2][0] = dt
+        self._in[3][:] = d
+        self._in[4][:] = const
+        self._eval()
+        return self._split(self._out.copy().reshape(-1, 1), 1)
+
+    def all(self, bundle: Bundle, x: np.ndarray, ws: np.ndarray, k0: int = 0,
+            n: int | None = None) -> Linearisation:
+        """Stages ``k0 .. k0+n-1`` of a bundle linearised at ``x`` (n, nx) (the nodes ``k``,
+        or n+1 of them: the last is ignored) and ``ws`` (n, nw), in one mapped call (through
+        the zero-copy buffer interface: a C-ordered ``(n, m)`` array is CasADi's column-major
+        ``(m, n)``)."""
+        n = bundle.n_stages - k0 if n is None else n
+        if n not in self._mapped:
+            buf, ev = self.fn.map(n).buffer()
+            ins = [np.zeros((n, self.nx)), np.zeros((n, self.nw)), np.zeros(n),
+                   np.zeros((n, self.nd)), np.zeros((n, self.n_const))]
+            out = np.zeros((n, sum(self._sizes)))
+            for i, a in enumerate(ins):
+                buf.set_arg(i, memoryview(a))
+            buf.set_res(0, memoryview(out))
+            self._mapped[n] = (buf, ev, ins, out)
+        _, ev, ins, out = self._mapped[n]
+        ins[0][:] = np.asarray(x, float)[:n]
+        ins[1][:] = ws
+        ins[2][:] = bundle.dt[k0:k0 + n]
+        ins[3][:] = bundle.data[:, k0:k0 + n].T
+        ins[4][:] = self.const(bundle)[None, :]
+        ev()
+        return self._split(out.copy().T, n)
+
+
+@dataclass
+class Pass:
+    """A forward-backward pass.
+
+    Attributes
+    ----------
+    x_filt, var_filt : (K+1, nx) filtered means and variances (node ``k`` given the stages
+        before it and its own measurements; the last node is the prediction)
+    x_smooth, var_smooth : (K+1, nx);  ws_smooth : (K, nw) smoothed noise
+    nis : (K,) normalised innovation squared;  n_meas : (K,) rows with information
+    p_last : (nx, nx) predicted covariance of the last node
+    at : ``(m, P)`` of the node asked for with ``cov_at``, or None
+    """
+
+    x_filt: np.ndarray
+    var_filt: np.ndarray
+    x_smooth: np.ndarray | None
+    var_smooth: np.ndarray | None
+    ws_smooth: np.ndarray | None
+    nis: np.ndarray
+    n_meas: np.ndarray
+    p_last: np.ndarray
+    at: tuple | None = None
+
+
+def _update(lin: Linearisation, j: int, m, p, x_lin, ws_lin):
+    """Measurement update and prediction of one stage (module docstring). Returns
+    ``(m_post_z, sigma_phi_t, m_next, p_next, nis, n_meas, p_post_x)`` where ``sigma_phi_t =
+    Sigma_z Phi'`` (nx+nw, nx) is what the backward pass needs."""
+    fx, fw, xn = lin.fx[j], lin.fw[j], lin.xn[j]
+    rows = lin.active[j]
+    nw = fw.shape[1]
+    if not rows.any():
+        m_next = xn + fx @ (m - x_lin) - fw @ ws_lin
+        fp = fx @ p
+        p_next = fp @ fx.T + fw @ fw.T
+        return np.concatenate([m, np.zeros(nw)]), np.vstack([fp.T, fw.T]), m_next, p_next, \
+            0.0, 0, p
+    if lin.noise_rows[j]:
+        return _update_aug(lin, j, m, p, x_lin, ws_lin, np.flatnonzero(rows))
+    e, jx, r = lin.e[j][rows], lin.jx[j][rows], 1.0 / lin.ew[j][rows]
+    innov = -(e + jx @ (m - x_lin))
+    pht = p @ jx.T
+    s = jx @ pht
+    s.flat[::s.shape[0] + 1] += r
+    rhs = np.empty((s.shape[0], pht.shape[0] + 1))
+    rhs[:, :-1] = pht.T
+    rhs[:, -1] = innov
+    _, sol, info = lapack.dposv(s, rhs)                 # S^-1 [H P, innov] (Cholesky)
+    if info != 0:
+        return _update_aug(lin, j, m, p, x_lin, ws_lin, np.flatnonzero(rows))
+    m_post = m + pht @ sol[:, -1]
+    p_post = p - pht @ sol[:, :-1]
+    m_next = xn + fx @ (m_post - x_lin) - fw @ ws_lin
+    fp = fx @ p_post
+    p_next = fp @ fx.T + fw @ fw.T
+    return (np.concatenate([m_post, np.zeros(nw)]), np.vstack([fp.T, fw.T]), m_next, p_next,
+            float(innov @ sol[:, -1]), int(rows.sum()), p_post)
+
+
+def _update_aug(lin, j, m, p, x_lin, ws_lin, rows):
+    """The update on ``z = [x_k; ws_k]`` (some sample depends on the held noise)."""
+    nx = m.size
+    nw = lin.fw.shape[2]
+    e, r = lin.e[j][rows], 1.0 / lin.ew[j][rows]
+    jac = np.hstack([lin.jx[j][rows], lin.jw[j][rows]])
+    z_lin = np.concatenate([x_lin, ws_lin])
+    m_z = np.concatenate([m, np.zeros(nw)])
+    p_z = np.zeros((nx + nw, nx + nw))
+    p_z[:nx, :nx] = p
+    p_z[nx:, nx:] = np.eye(nw)
+    innov = -(e + jac @ (m_z - z_lin))
+    pj = p_z @ jac.T
+    s = jac @ pj + np.diag(r)
+    try:
+        gain = np.linalg.solve(s, pj.T).T
+        nis = float(innov @ np.linalg.solve(s, innov))
+    except np.linalg.LinAlgError:
+        gain = np.linalg.lstsq(s, pj.T, rcond=None)[0].T
+        nis = float("nan")
+    mu = m_z + gain @ innov
+    sigma = p_z - gain @ pj.T
+    sigma = 0.5 * (sigma + sigma.T)
+    phi = np.hstack([lin.fx[j], lin.fw[j]])
+    m_next = lin.xn[j] + phi @ (mu - z_lin)
+    sp = sigma @ phi.T
+    p_next = phi @ sp
+    return mu, sp, m_next, p_next, nis, rows.size, sigma[:nx, :nx]
+
+
+def _solve_right(a: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """``a P^-1`` for a symmetric ``P`` (Cholesky; LU or a pseudo-inverse when it is not
+    numerically positive definite)."""
+    _, x, info = lapack.dposv(p, a.T)
+    if info == 0:
+        return x.T
+    try:
+        return np.linalg.solve(p, a.T).T
+    except np.linalg.LinAlgError:
+        return a @ np.linalg.pinv(p)
+
+
+LIN_BLOCK = 2000    # stages linearised per mapped call (bounds the memory of a long record)
+
+
+def forward_backward(*args, **kwargs) -> Pass:
+    """:func:`_forward_backward` with BLAS on one thread: the matrices are small (tens of
+    states), and two OpenBLAS pools (numpy's and scipy's) spinning on two cores made each
+    small solve ten to a hundred times slower."""
+    with threadpool_limits(1):
+        return _forward_backward(*args, **kwargs)
+
+
+def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,
+                      smooth: bool = True, progress=None, k0: int = 0, n: int | None = None,
+                      cov_at: int | None = None) -> Pass:
+    """EKF forward pass (``x_lin=None``: each stage linearised at the filter's own prediction
+    with zero noise) or the forward pass about the fixed linearisation ``(x_lin (n+1, nx),
+    ws_lin (n, nw))``, then (``smooth``) the RTS pass.
+
+    Parameters
+    ----------
+    model : StageModel;  bundle : Bundle
+    x0 : (nx,), p0 : (nx, nx), the prior of node ``k0``
+    k0, n : the stages ``k0 .. k0+n-1`` of the bundle (default all)
+    cov_at : int or None, also return the predicted mean and covariance of node ``k0+cov_at``
+        (``Pass.m_at``, ``Pass.p_at``: the arrival prior of a window shifted by ``cov_at``)
+    """
+    k_total = bundle.n_stages - k0 if n is None else n
+    m, p = np.asarray(x0, float).copy(), np.asarray(p0, float).copy()
+    nx, nw = model.nx, model.nw
+    const = model.const(bundle)
+    zero_w = np.zeros(nw)
+    xf = np.empty((k_total + 1, nx))
+    vf = np.empty((k_total + 1, nx))
+    keep = smooth
+    mus = np.empty((k_total, nx + nw)) if keep else None
+    sps = np.empty((k_total, nx + nw, nx)) if keep else None
+    m_nexts = np.empty((k_total, nx)) if keep else None
+    p_nexts = np.empty((k_total, nx, nx)) if keep else None
+    p_posts = np.empty((k_total, nx, nx)) if keep else None
+    at = (m.copy(), p.copy()) if cov_at == 0 else None
+    nis = np.empty(k_total)
+    n_meas = np.empty(k_total, int)
+    every = max(1, k_total // 50)
+    lin, lin_k0 = None, 0
+    for k in range(k_total):
+        kb = k0 + k
+        if x_lin is None:
+            one = model.one(m, zero_w, bundle.dt[kb], bundle.data[:, kb], const)
+            mu, sp, mn, pn, ni, nm, pp = _update(one, 0, m, p, m, zero_w)
+        else:
+            if lin is None or k >= lin_k0 + LIN_BLOCK:
+                lin_k0 = k
+                nb = min(LIN_BLOCK, k_total - k)
+                lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], kb, nb)
+            j = k - lin_k0
+            mu, sp, mn, pn, ni, nm, pp = _update(lin, j, m, p, x_lin[k], ws_lin[k])
+        xf[k] = mu[:nx]
+        vf[k] = np.diag(pp)
+        if keep:
+            mus[k], sps[k], m_nexts[k], p_nexts[k], p_posts[k] = mu, sp, mn, pn, pp
+        nis[k], n_meas[k] = ni, nm
+        m, p = mn, 0.5 * (pn + pn.T)
+        if cov_at is not None and k + 1 == cov_at:
+            at = (m.copy(), p.copy())
+        if progress is not None and (k % every == 0 or k == k_total - 1):
+            progress(k + 1, 2 * k_total if smooth else k_total)
+    xf[k_total] = m
+    vf[k_total] = np.diag(p)
+    if not smooth:
+        return Pass(xf, vf, None, None, None, nis, n_meas, p, at)
+    xs = np.empty((k_total + 1, nx))
+    vs = np.empty((k_total + 1, nx))
+    wss = np.empty((k_total, nw))
+    x_s, p_s = m, p
+    xs[k_total], vs[k_total] = x_s, np.diag(p_s)
+    for k in range(k_total - 1, -1, -1):
+        gain = _solve_right(sps[k], p_nexts[k])                  # C_k = Sigma Phi' P+^-1
+        z_s = mus[k] + gain @ (x_s - m_nexts[k])
+        cx = gain[:nx]
+        p_new = p_posts[k] + cx @ (p_s - p_nexts[k]) @ cx.T      # Sigma_x + C (P^s - P+) C'
+        x_s, p_s = z_s[:nx], 0.5 * (p_new + p_new.T)
+        xs[k], vs[k], wss[k] = x_s, np.diag(p_s), z_s[nx:]
+        if progress is not None and (k % every == 0 or k == 0):
+            progress(2 * k_total - k, 2 * k_total)
+    return Pass(xf, vf, xs, vs, wss, nis, n_meas, p, at)
