@@ -15,11 +15,15 @@ def add_parser(subparsers):
         description="Draw a drive: planimetry (east/north with the GPS fixes, outages and the "
                     "truth/reference), altimetry (height against the distance travelled), speed "
                     "against time, and a 3-D view of the sensor placement in the van (from "
-                    "--swarm, else the drive's swarm_truth.json, else its nominal_swarm.json).")
+                    "--swarm, else the drive's swarm_truth.json, else its nominal_swarm.json). "
+                    "With --trajectory, also the reconstruction against the drive's truth: its "
+                    "track and its errors with the reported 3-sigma bands.")
     p.add_argument("drive", metavar="DRIVE", help="the drive directory")
     p.add_argument("--out", metavar="DIR", help="where to write the PNGs (default DRIVE/plots)")
     p.add_argument("--swarm", metavar="SWARM_JSON",
                    help="a swarm.json whose placement to draw (default: the drive's own)")
+    p.add_argument("--trajectory", metavar="CSV",
+                   help="a trajectory.csv (swarmnav reconstruct) to draw against the truth")
     p.set_defaults(run=run)
 
 
@@ -36,7 +40,12 @@ def run(args) -> int:
         swarm = read_swarm(Path(args.drive) / NOMINAL_SWARM)
         title = "Nominal sensor placement (nominal_swarm.json, positions guessed)"
     out = Path(args.out) if args.out else Path(args.drive) / "plots"
-    for path in plot_drive(drive, out, swarm=swarm, swarm_title=title):
+    written = plot_drive(drive, out, swarm=swarm, swarm_title=title)
+    if args.trajectory:
+        from swarmnav.io import read_trajectory
+        from swarmnav.plots.trajectory import plot_trajectory
+        written += plot_trajectory(read_trajectory(args.trajectory), drive.truth, out)
+    for path in written:
         sys.stdout.write(f"wrote {path}\n")
     if swarm is None:
         sys.stdout.write("no sensor placement to draw (give --swarm swarm.json)\n")
