@@ -54,10 +54,11 @@ def normalised_step(res, x: np.ndarray, scale: np.ndarray) -> float:
 
 
 def damped(alpha: float, step: float, previous: float) -> float:
-    """The Gauss-Newton step fraction: halved (down to ``MIN_DAMPING``) whenever a step did not
-    shrink to half the previous one (a flat direction, e.g. the yaw at a standstill, makes the
-    full step cycle), else kept."""
-    return max(alpha / 2, MIN_DAMPING) if step > 0.5 * previous else alpha
+    """The Gauss-Newton step fraction: halved (down to ``MIN_DAMPING``) whenever a step grew
+    (a flat direction, e.g. the yaw at a standstill, makes the full step cycle), else kept."""
+    return max(alpha / 2, MIN_DAMPING) if step > previous else alpha
+
+
 GN_SUCCESS = "Solve_Succeeded"
 
 

@@ -273,7 +273,60 @@ def forward_backward(*args, **kwargs) -> Pass:
     states), and two OpenBLAS pools (numpy's and scipy's) spinning on two cores made each
     small solve ten to a hundred times slower."""
     with threadpool_limits(1):
-        return _forward_backward(*args, **kwargs)
+        res = _forward_backward_c(*args, **kwargs)
+        return res if res is not None else _forward_backward(*args, **kwargs)
+
+
+def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,
+                        smooth: bool = True, progress=None, k0: int = 0,
+                        n: int | None = None, cov_at: int | None = None) -> Pass | None:
+    """The pass about a fixed linearisation in C (:mod:`mhe.kalman_c`); None where it does
+    not apply (the EKF, a stage whose measurements depend on the held noise, no compiler, a
+    matrix that is not numerically positive definite): the numpy recursion then runs."""
+    from mhe import kalman_c
+    if x_lin is None or not kalman_c.available():
+        return None
+    k_total = bundle.n_stages - k0 if n is None else n
+    nx, nw = model.nx, model.nw
+    m = np.array(x0, float)
+    p = np.array(p0, float)
+    out = dict(x_filt=np.empty((k_total + 1, nx)), var_filt=np.empty((k_total + 1, nx)),
+               nis=np.empty(k_total), n_meas=np.empty(k_total, np.int32),
+               m_at=np.empty(nx), p_at=np.empty((nx, nx)))
+    stores = ([np.empty((k_total, nx)), np.empty((k_total, nx, nx)),
+               np.empty((k_total, nx, nx)), np.empty((k_total, nx)),
+               np.empty((k_total, nx, nx))] if smooth else None)
+    fw_all = np.empty((k_total, nx, nw)) if smooth else None
+    at = (m.copy(), p.copy()) if cov_at == 0 else None
+    for k in range(0, k_total, LIN_BLOCK):
+        nb = min(LIN_BLOCK, k_total - k)
+        lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb)
+        if lin.noise_rows.any():
+            return None
+        if kalman_c.forward(lin, x_lin[k:k + nb], ws_lin[k:k + nb], m, p, cov_at, out,
+                            stores, k) != 0:
+            return None
+        if smooth:
+            fw_all[k:k + nb] = lin.fw
+        if progress is not None:
+            progress(k + nb, 2 * k_total if smooth else k_total)
+    if cov_at is not None and 1 <= cov_at <= k_total:
+        at = (out["m_at"].copy(), out["p_at"].copy())
+    xf, vf = out["x_filt"], out["var_filt"]
+    xf[k_total], vf[k_total] = m, np.diag(p)
+    n_meas = out["n_meas"].astype(int)
+    if not smooth:
+        return Pass(xf, vf, None, None, None, out["nis"], n_meas, p, at)
+    xs, vs = np.empty((k_total + 1, nx)), np.empty((k_total + 1, nx))
+    wss = np.empty((k_total, nw))
+    x_last, p_last = m.copy(), p.copy()
+    back = dict(x_s=xs, var_s=vs, ws_s=wss)
+    if kalman_c.backward(fw_all, stores, m, p, back) != 0:
+        return None
+    xs[k_total], vs[k_total] = x_last, np.diag(p_last)
+    if progress is not None:
+        progress(2 * k_total, 2 * k_total)
+    return Pass(xf, vf, xs, vs, wss, out["nis"], n_meas, p_last, at)
 
 
 def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,

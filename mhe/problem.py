@@ -40,7 +40,8 @@ class NoiseIntensities:
     (plain / mountain, worst lag): jerk x 0.31 / 0.16 (at 5 s: the driver's slow
     accelerations), y 0.017 / 0.031, z (heave) 1.23 / 1.58; angular jerk x 1.38 / 1.82,
     y 0.90 / 1.18 (road roughness, content up to ~20 Hz), z 0.012 / 0.024; suspension-law
-    residual x 1.26 / 1.67, y 0.82 / 1.10; road curvature 0.0007 / 0.0026 rad/s^2/sqrt(Hz).
+    residual at one sample x 1.26 / 1.67, y 0.82 / 1.10; road curvature 0.0028 / 0.0085
+    rad/s^2/sqrt(Hz).
 
     Parameters
     ----------
@@ -60,7 +61,7 @@ class NoiseIntensities:
     alpha_x: float = 2.3
     alpha_y: float = 1.5
     alpha_z: float = 0.03
-    road: float = 0.003
+    road: float = 0.01
     bias_walk: float | None = None
 
     def vector(self, config: VehicleConfig) -> np.ndarray:

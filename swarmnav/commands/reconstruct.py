@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from mhe.filter import SOLVERS, FilterConfig
 from mhe.problem import ProblemConfig
 from mhe.reconstruct import METHODS, reconstruct
 from mhe.result import to_trajectory
@@ -49,7 +50,12 @@ def add_parser(subparsers):
     p.add_argument("--shift", type=int, default=ProblemConfig.shift,
                    help="stages per MHE solve (default %(default)s)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
-                   help="node rate of the shooting grid, Hz (default %(default)s)")
+                   help="node rate of the shooting grid, Hz (default: a node at every "
+                        "accelerometer sample)")
+    p.add_argument("--mhe-solver", choices=SOLVERS, default=FilterConfig.solver,
+                   help="how each MHE window's NLP is solved: IPOPT (the exportable step "
+                        "Function) or Gauss-Newton with Kalman passes (the same optimum where "
+                        "the bounds are inactive, faster); default %(default)s")
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
     p.set_defaults(run=run)
 
@@ -74,8 +80,11 @@ def run(args) -> int:
                              f"({t0:.1f} .. {t1:.1f} s)")
     if args.shift < 1 or args.window < args.shift:
         raise UsageError(f"--shift {args.shift} --window {args.window}: need 1 <= shift <= window")
+    if args.node_rate is not None and not args.node_rate > 0:
+        raise UsageError(f"--node-rate {args.node_rate:g}: must be positive")
     config = ProblemConfig(nonholonomic=args.nonholonomic, node_rate_hz=args.node_rate,
                            window_stages=args.window, shift=args.shift)
+    filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
     bars = {}
 
     def progress(phase, done, total):
@@ -85,7 +94,8 @@ def run(args) -> int:
         bar.update(done - bar.n)
 
     try:
-        rec = reconstruct(drive, swarm, args.method, outages, config, progress=progress)
+        rec = reconstruct(drive, swarm, args.method, outages, config,
+                          filter_config=filter_config, progress=progress)
     except ValueError as err:
         raise InputError(drive_path, str(err)) from None
     finally:
