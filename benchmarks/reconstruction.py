@@ -165,7 +165,7 @@ def speed(sensors: int) -> dict:
             / sum(w.solve_s for w in moving)}
         print(solver, json.dumps(out["ipopt_window" if solver == "ipopt" else "gn_window"]),
               flush=True)
-    for duration in (60.0, 120.0, 240.0):
+    for duration in (60.0, 150.0, 300.0, 600.0):
         drive, problem, bundle, x0, p0 = _setup(8, duration, (duration / 2, 20.0), sensors,
                                                 config)
         tic = time.perf_counter()

@@ -153,15 +153,16 @@ class SlidingWindow:
         """IPOPT on one window: ``(ok, status, iterations, x_nodes, ws, z, lam_x, lam_g)``."""
         win, sp, cfg = self.win, self.win.spec, self.config
         n = sp.n_stages
-        cold_x = forward_backward(self.model, bundle, m, args["_p"], k0=k0, n=n,
-                                  smooth=False).x_filt
-        cold = win.pack(cold_x, np.zeros((n, sp.nw)))
         tries = [("warm", *warm)] if warm is not None else []
         if cfg.retry or not tries:
-            tries.append(("cold", cold, np.zeros(sp.nz), np.zeros(sp.ng)))
+            tries.append(("cold", None, np.zeros(sp.nz), np.zeros(sp.ng)))
         status, iters = "not solved", 0
         inputs = {k: v for k, v in args.items() if not k.startswith("_")}
         for attempt, (_, zz, lx, lg) in enumerate(tries):
+            if zz is None:          # cold start: the EKF through the window
+                cold_x = forward_backward(self.model, bundle, m, args["_p"], k0=k0, n=n,
+                                          smooth=False).x_filt
+                zz = win.pack(cold_x, np.zeros((n, sp.nw)))
             try:
                 out, st = win.solve(**inputs, z0=zz, lam_x0=lx, lam_g0=lg)
             except RuntimeError as err:     # e.g. a non-finite evaluation

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 from scipy.linalg import lapack
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from mhe.arrival import PSEUDO_SIGMA
 from mhe.stages import Bundle
@@ -268,11 +268,17 @@ def _solve_right(a: np.ndarray, p: np.ndarray) -> np.ndarray:
 LIN_BLOCK = 2000    # stages linearised per mapped call (bounds the memory of a long record)
 
 
+@functools.lru_cache(maxsize=None)
+def _blas() -> ThreadpoolController:
+    """The process's BLAS thread pools, found once (the search costs milliseconds)."""
+    return ThreadpoolController()
+
+
 def forward_backward(*args, **kwargs) -> Pass:
     """:func:`_forward_backward` with BLAS on one thread: the matrices are small (tens of
     states), and two OpenBLAS pools (numpy's and scipy's) spinning on two cores made each
     small solve ten to a hundred times slower."""
-    with threadpool_limits(1):
+    with _blas().limit(limits=1):
         res = _forward_backward_c(*args, **kwargs)
         return res if res is not None else _forward_backward(*args, **kwargs)
 

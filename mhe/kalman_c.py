@@ -227,42 +227,43 @@ int kalman_forward(int K, int nx, int nw, int ne,
 }
 
 /* Backward (RTS) pass over K stages, from xs, ps (the smoothed last node) in; out: the first
-   node's. work: >= 3 nx^2 + nx (nx + nw) + 2 nx + nw.
+   node's. The gain's rows are Sigma Phi' = [P+ F'; G'] (the held noise is independent of x_k
+   a priori and no measurement depends on it), so the means need only P_{k+1}^-1 dx and the
+   covariance C_x = (F P+)' P_{k+1}^-1. work: >= 4 nx^2 + 2 nx + nw.
    Returns 0, or 1 + the stage whose predicted covariance was not positive definite. */
 int kalman_backward(int K, int nx, int nw, const double* fw,
                     const double* st_mpost, const double* st_ppost, const double* st_fp,
                     const double* st_mnext, const double* st_pnext,
                     double* xs, double* ps, double* x_s, double* var_s, double* ws_s,
                     double* work) {
-    int nz = nx + nw;
     double* l = work;                 /* nx x nx */
-    double* x = l + nx * nx;          /* nx x nz:  P+^-1 [F P, G] */
-    double* dmat = x + nx * nz;       /* nx x nx */
+    double* x = l + nx * nx;          /* nx x nx:  P+^-1 F P = C_x' */
+    double* dmat = x + nx * nx;       /* nx x nx */
     double* t = dmat + nx * nx;       /* nx x nx */
     double* dx = t + nx * nx;         /* nx */
-    double* zs = dx + nx;             /* nz */
+    double* zs = dx + nx;             /* nx + nw */
     for (int k = K - 1; k >= 0; --k) {
         const double* pn = st_pnext + (size_t)k * nx * nx;
         const double* fp = st_fp + (size_t)k * nx * nx;
         const double* gk = fw + (size_t)k * nx * nw;
         if (chol(pn, l, nx)) return 1 + k;
-        for (int a = 0; a < nx; ++a) {
-            memcpy(x + a * nz, fp + a * nx, sizeof(double) * nx);      /* (F P)' = P F' rows */
-            memcpy(x + a * nz + nx, gk + a * nw, sizeof(double) * nw);
-        }
-        /* the columns of [F P, G] are the rows of Sigma Phi'; gain C = (P+^-1 [F P, G])' */
-        chol_solve(l, x, nx, nz);
         for (int a = 0; a < nx; ++a) dx[a] = xs[a] - st_mnext[(size_t)k * nx + a];
-        for (int j = 0; j < nz; ++j) zs[j] = j < nx ? st_mpost[(size_t)k * nx + j] : 0.0;
+        chol_solve(l, dx, nx, 1);                                /* P+^-1 (x^s - m) */
+        for (int j = 0; j < nx; ++j) zs[j] = st_mpost[(size_t)k * nx + j];
+        for (int c = 0; c < nw; ++c) zs[nx + c] = 0.0;
         for (int a = 0; a < nx; ++a) {
             double f = dx[a];
-            const double* xa = x + a * nz;
-            for (int j = 0; j < nz; ++j) zs[j] += xa[j] * f;
+            const double* fpa = fp + a * nx;
+            const double* ga = gk + a * nw;
+            for (int j = 0; j < nx; ++j) zs[j] += fpa[j] * f;
+            for (int c = 0; c < nw; ++c) zs[nx + c] += ga[c] * f;
         }
+        memcpy(x, fp, sizeof(double) * nx * nx);
+        chol_solve(l, x, nx, nx);                                /* P+^-1 F P = C_x' */
         for (int a = 0; a < nx * nx; ++a) dmat[a] = ps[a] - pn[a];
         memset(t, 0, sizeof(double) * nx * nx);                  /* T = C_x D */
         for (int a = 0; a < nx; ++a) {
-            const double* xa = x + a * nz;
+            const double* xa = x + a * nx;
             const double* da = dmat + a * nx;
             for (int j = 0; j < nx; ++j) {
                 double f = xa[j];
@@ -273,10 +274,10 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
         memcpy(ps, st_ppost + (size_t)k * nx * nx, sizeof(double) * nx * nx);
         for (int j = 0; j < nx; ++j) {                           /* + T C_x' */
             const double* tj = t + j * nx;
+            double* pj = ps + j * nx;
             for (int b = 0; b < nx; ++b) {
                 double f = tj[b];
-                const double* xb = x + b * nz;
-                double* pj = ps + j * nx;
+                const double* xb = x + b * nx;
                 for (int c = 0; c < nx; ++c) pj[c] += f * xb[c];
             }
         }
@@ -361,7 +362,7 @@ def backward(fw, stores, xs, ps, out):
     :func:`forward`); ``xs``, ``ps`` the last node's smoothed mean and covariance."""
     lib = library()
     k, nx, nw = fw.shape
-    work = np.empty(3 * nx * nx + nx * (nx + nw) + 2 * nx + nw + 8)
+    work = np.empty(4 * nx * nx + 2 * nx + nw + 8)
     return lib.kalman_backward(ctypes.c_int(k), ctypes.c_int(nx), ctypes.c_int(nw), _ptr(fw),
                                *(_ptr(s) for s in stores), _ptr(xs), _ptr(ps),
                                _ptr(out["x_s"]), _ptr(out["var_s"]), _ptr(out["ws_s"]),

@@ -1,7 +1,10 @@
 """Reconstruction of a drive: set-up, outages, and the three methods (MHE, smoother, EKF+RTS).
 
 ``reconstruct(drive, swarm, method, outages)`` returns a :class:`Reconstruction` with the
-filtered (MHE or EKF) and, where asked, smoothed (full-horizon NLP or RTS) estimates.
+filtered (MHE or EKF) and, where asked, smoothed (full-horizon NLP or RTS) estimates. By default
+there is a node at every accelerometer sample (:func:`mhe.problem.node_grid`); the MHE's window
+NLP is solved by IPOPT or Gauss-Newton (:class:`mhe.filter.FilterConfig`), the full-horizon NLP
+by Gauss-Newton with Kalman-pass linear solves (:mod:`mhe.smoother`).
 """
 from __future__ import annotations
 

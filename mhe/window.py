@@ -21,6 +21,17 @@ sigmas) without a kink in the NLP. Constraints: the shooting defects
 node (the nonholonomic constraint: equality when hard, a bound when soft). State bounds
 ``x_lb <= x_k <= x_ub`` carry the bias bounds. Decision variables are scaled by ``x_scale``.
 
+Two builds. ``WindowSpec.expand=True`` (small windows, the C export of the linear case): the
+NLP is expanded to one SX graph and IPOPT differentiates it. ``expand=False`` (the vehicle's
+windows, hundreds of stages): the NLP stays at the matrix level, ``{x, p, f, g}`` built on
+``stage.map(N)``, and IPOPT gets ``grad_f``, ``jac_g`` and the Gauss-Newton ``hess_lag`` assembled
+from three stage-level Functions (the stage's cost gradient, the Jacobian of its defect and
+node constraint, and ``J_ls' J_ls`` of its least-squares rows, :func:`_stage_derivatives`),
+each mapped over the stages and placed into the sparse matrices by a fixed permutation of
+their nonzeros (optionally compiled to C, ``WindowSpec.compile``). Building a 100-stage window
+takes well under a second (plus a one-off C compile), and code generation of it emits each
+stage Function once, called in a loop.
+
 :func:`build_window` returns a :class:`WindowSolver` whose ``step`` is one ``ca.Function``
 (measurements, parameters, warm start -> estimate, covariance, status); the covariance of the
 reported nodes is solved from the Gauss-Newton KKT matrix at the solution (sparse QR,

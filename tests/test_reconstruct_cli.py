@@ -8,6 +8,8 @@ from mhe.synthetic import SyntheticDrive, synthesise
 from swarmnav.cli import main
 from swarmnav.io import write_drive, write_swarm
 
+MAX_PLANIMETRIC_M = 0.5     # m, a 1-s outage of the model's own drive
+
 
 @pytest.fixture(scope="module")
 def drive_dir(tmp_path_factory):
@@ -52,3 +54,23 @@ def test_drive_without_gps_is_refused(drive_dir, capsys, tmp_path):
     code, err = _run(capsys, copy, "--swarm", drive_dir / "swarm.json", "--out", tmp_path / "t.csv")
     assert code == 2 and "gps.csv" in err
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_reconstruct_then_evaluate_writes_the_trajectory_and_metrics(drive_dir, capsys):
+    """The happy path: EKF+RTS through an outage of the 4-s drive, then the metrics."""
+    out = drive_dir / "ok.csv"
+    code, _ = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                   "--out", out, "--method", "ekf", "--outage", "1.5:1")
+    assert code == 0 and out.exists()
+    code = main(["evaluate", str(out), "--truth", str(drive_dir / "drive"), "--out",
+                 str(drive_dir / "metrics.json"), "--outage", "1.5:1"])
+    assert code == 0
+    doc = json.loads((drive_dir / "metrics.json").read_text())
+    assert doc["format"] == "swarmnav.metrics/1"
+    assert doc["outages"][0]["planimetric_m"]["max"] < MAX_PLANIMETRIC_M
+
+
+def test_bad_node_rate_is_refused(drive_dir, capsys):
+    code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                     "--out", drive_dir / "t.csv", "--node-rate", "-5")
+    assert code == 2 and "--node-rate" in err

@@ -1,0 +1,56 @@
+"""The Kalman passes: the C recursion equals the numpy one, and the passes about a fixed
+linearisation solve the linearised full-horizon least squares (the Gauss-Newton step)."""
+import numpy as np
+import pytest
+from threadpoolctl import threadpool_limits
+
+from mhe import kalman, kalman_c
+from mhe.ekf import stage_model
+from mhe.initialise import initialise
+from mhe.problem import ProblemConfig, vehicle_problem
+from models.sim import SimConfig, simulate
+
+C_VS_NUMPY_SIGMA = 1e-7     # agreement of the two recursions, in posterior sigmas
+C_VS_NUMPY_REL = 1e-7       # ... and of the variances, relative
+
+
+@pytest.fixture(scope="module")
+def setup():
+    drive = simulate(SimConfig(scenario="plain", duration_s=12.0, n_sensors=3, seed=6))
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    model = stage_model(problem)
+    ekf = kalman.forward_backward(model, bundle, x0, p0)
+    return model, bundle, x0, p0, ekf
+
+
+def test_c_pass_equals_numpy_pass(setup):
+    if not kalman_c.available():
+        pytest.skip("no C compiler")
+    model, bundle, x0, p0, ekf = setup
+    k0, n = 300, 600
+    with threadpool_limits(1):
+        ref = kalman._forward_backward(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
+                                       ekf.ws_smooth[k0:], k0=k0, n=n, cov_at=40)
+        fast = kalman._forward_backward_c(model, bundle, ekf.x_smooth[k0], p0,
+                                          ekf.x_smooth[k0:], ekf.ws_smooth[k0:], k0=k0, n=n,
+                                          cov_at=40)
+    assert fast is not None
+    sig = np.sqrt(ref.var_smooth)
+    assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / sig) < C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.var_smooth / ref.var_smooth - 1)) < C_VS_NUMPY_REL
+    assert np.max(np.abs(fast.ws_smooth - ref.ws_smooth)) < C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.at[1] - ref.at[1])) < C_VS_NUMPY_REL * np.max(np.abs(ref.at[1]))
+
+
+def test_fixed_point_of_the_pass_has_zero_step(setup):
+    """Iterating the pass about its own output converges (the Gauss-Newton fixed point): the
+    second step is far smaller than the first."""
+    model, bundle, x0, p0, ekf = setup
+    r1 = kalman.forward_backward(model, bundle, x0, p0, ekf.x_smooth, ekf.ws_smooth)
+    r2 = kalman.forward_backward(model, bundle, x0, p0, r1.x_smooth, r1.ws_smooth)
+    s1 = np.max(np.abs(r1.x_smooth - ekf.x_smooth) / np.sqrt(r1.var_smooth))
+    s2 = np.max(np.abs(r2.x_smooth - r1.x_smooth) / np.sqrt(r2.var_smooth))
+    assert s2 < 0.1 * s1
