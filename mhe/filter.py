@@ -74,7 +74,9 @@ class FilterConfig:
         Retry a failed solve once from a cold start before falling back to the prediction.
     inflate : float
         Factor on the arrival covariance after a window was recovered by prediction.
-    solver : {"ipopt", "gauss-newton"}
+    solver : {"gauss-newton", "ipopt"}
+        Gauss-Newton (default: about ten times faster here, see benchmarks/reconstruction.py)
+        or IPOPT (honours the bounds exactly; the Function the C export takes).
     gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
     gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
         of its own posterior sigma (:func:`normalised_step`)
@@ -83,7 +85,7 @@ class FilterConfig:
     shift: int = 50
     retry: bool = True
     inflate: float = 4.0
-    solver: str = "ipopt"
+    solver: str = "gauss-newton"
     gn_max_iter: int = 10
     gn_tol: float = 0.02
 
@@ -124,13 +126,22 @@ def _shift_duals(win: WindowSolver, lam_x: np.ndarray, lam_g: np.ndarray, s: int
     return new_lx, new_lg
 
 
+@dataclass(frozen=True)
+class SpecOnly:
+    """A window that is not built (Gauss-Newton needs only the spec and the stage model)."""
+
+    spec: object
+    stage_lin: object = None
+
+
 class SlidingWindow:
     """Run a window over a bundle (configured once; :meth:`run` per record).
 
     Parameters
     ----------
-    win : WindowSolver
-        The built window (its spec gives the window length, the scaling and the stage model).
+    win : WindowSolver or SpecOnly
+        The built window (its spec gives the window length, the scaling and the stage model);
+        with ``solver="gauss-newton"`` a :class:`SpecOnly` and a ``stage_model`` will do.
     config : FilterConfig
     stage_model : StageModel or None
         The compiled stage linearisation (default: built from ``win.stage_lin``).
@@ -144,9 +155,13 @@ class SlidingWindow:
         self.win = win
         self.config = config
         sp = win.spec
-        pseudo = (constraint_jacobian(sp.node_constraint)
-                  if sp.nc and sp.equality_constraint else None)
-        self.model = stage_model or StageModel(win.stage_lin, pseudo)
+        if config.solver == "ipopt" and not isinstance(win, WindowSolver):
+            raise ValueError("solver='ipopt' needs a built WindowSolver")
+        if stage_model is None:
+            pseudo = (constraint_jacobian(sp.node_constraint)
+                      if sp.nc and sp.equality_constraint else None)
+            stage_model = StageModel(win.stage_lin, pseudo)
+        self.model = stage_model
 
     # --- one window --------------------------------------------------------------------------
     def _ipopt(self, bundle, k0, args, m, warm):

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from models.records import Drive, Swarm
-from mhe.filter import FilterConfig, SlidingWindow
+from mhe.filter import FilterConfig, SlidingWindow, SpecOnly
 from mhe.initialise import InitialisationConfig, initialise
 from mhe.problem import ProblemConfig, VehicleProblem, vehicle_problem
 from mhe.result import Estimate
@@ -119,8 +119,9 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         filt, smooth = ekf_rts(problem, bundle, x0, p0, progress=phase("ekf"))
         timing["ekf_s"] = time.perf_counter() - tic
         return Reconstruction(method, filt, smooth, problem, bundle, keep, timing)
-    win = window_solver(problem)
     fc = filter_config or FilterConfig(shift=problem.config.shift)
+    win = (window_solver(problem) if fc.solver == "ipopt"
+           else SpecOnly(problem.spec(problem.config.window_stages)))
     tic = time.perf_counter()
     filt = SlidingWindow(win, fc, stage_model(problem)).run(bundle, x0, p0,
                                                              progress=phase("mhe"))

@@ -24,6 +24,7 @@ RTS_OUTAGE_M = 0.5             # m, max planimetric error of RTS through the out
 SMOOTHER_VS_IPOPT_SIGMA = 0.05  # agreement of the two solvers, in posterior sigmas
 OUTLIER_M = 30.0               # m, size of the injected bad fix
 FALLBACK_ERR_M = 3.0           # m, every window predicted, GPS present
+MHE_FAILED_MAX = 3             # windows recovered by prediction (the standstill's flat yaw)
 
 
 @pytest.fixture(scope="module")
@@ -104,18 +105,28 @@ def _errors(drive, est, name):
     return est.x[:-1, i] - truth[:, i], np.sqrt(est.var[:-1, i])
 
 
-def test_injected_solver_failure_is_recovered_and_recorded(drive):
-    """An iteration limit of 1 fails every IPOPT window: each is retried, then predicted, and
-    its nodes say so; the estimate stays finite and near the truth."""
+@pytest.mark.parametrize("solver", ["ipopt", "gauss-newton"])
+def test_injected_solver_failure_is_recovered_and_recorded(drive, solver):
+    """An iteration limit of 1 fails every window: each is retried, then predicted, and its
+    nodes say so; the estimate stays finite and near the truth."""
     cfg = ProblemConfig(window_stages=20, shift=10, max_iter=1, compile=False)
-    rec = reconstruct(drive, drive.swarm_truth, "mhe", config=cfg,
-                      filter_config=FilterConfig(shift=10, inflate=1.0))
+    fc = FilterConfig(shift=10, inflate=1.0, solver=solver, gn_max_iter=1)
+    rec = reconstruct(drive, drive.swarm_truth, "mhe", config=cfg, filter_config=fc)
     est = rec.filtered
     assert all(not w.success and w.recovered == "prediction" for w in est.windows)
     assert all(s.startswith("recovered: ") for s in est.status)
     assert np.all(np.isfinite(est.x))
     de, _ = _errors(drive, est, "e")
     assert np.abs(de).max() < FALLBACK_ERR_M
+
+
+def test_gauss_newton_mhe_is_within_its_uncertainty(sim_drive):
+    """The MHE (1-s windows, half shifts, Gauss-Newton) through the outage of the 60-s drive."""
+    rec = reconstruct(sim_drive, sim_drive.swarm_truth, "mhe", [OUTAGE])
+    overall = _nees(rec.filtered, sim_drive)
+    for k, v in overall["nees_rms"].items():
+        assert NEES_RMS_MIN < v < NEES_RMS_MAX, (k, v)
+    assert sum(not w.success for w in rec.filtered.windows) <= MHE_FAILED_MAX
 
 
 def test_an_outlier_gps_fix_does_not_drag_the_estimate():
