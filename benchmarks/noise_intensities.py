@@ -3,15 +3,16 @@ truth (the defaults of :class:`mhe.problem.NoiseIntensities`).
 
 The truth motion of a drive is sampled at the accelerometer rate and the residual of each noise
 input of the model is reconstructed from it: longitudinal jerk ``d a_bx/dt``; the soft
-lateral/vertical mode's residual ``a_b' + 2 z w a_b + w^2 v_b`` (y, z); the angular jerk
-``d alpha/dt`` (kinematic model) and the suspension law's residual ``alpha' - (alpha_susp -
+lateral/vertical mode's residual ``a_b' + 2 z w a_b + w^2 (v_b - v_eq)`` (y, z; the lateral one
+about the side-slip equilibrium ``v_eq = -k_slip v_bx a_lat``); the angular jerk ``d alpha/dt``
+(kinematic model) and the suspension law's residual ``alpha' - (alpha_susp -
 alpha) / tau`` with the road's own bank and grade (suspension model); the road's
 ``d^2 angle / dt^2``. A white input of intensity ``q`` held over a lag ``h`` has discrete
 variance ``q / h``, so ``sqrt(q) = std(residual over h) * sqrt(h)``; the residuals are not white
 (the driver's accelerations are slow, the road roughness fast), so the figure is printed for
-lags from one sample to 5 s, and the defaults take the largest with a margin (the suspension
-law's residual is a rate only at one sample: its growth with the lag is the law's proportional
-term, not a slower noise, and is not used). Also printed: the
+lags from one sample to 5 s, and the defaults take the largest with a margin (the residuals of
+the suspension law and of the soft mode are rates only at one sample: their growth with the lag
+is the laws' proportional terms, not a slower noise, and is not used). Also printed: the
 body-axis lateral and vertical velocity the soft nonholonomic bound must allow.
 
     python benchmarks/noise_intensities.py [--duration 300] [--seed 3]
@@ -26,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mhe.problem import ESTIMATOR_PARAMETERS, NoiseIntensities
+from mhe.problem import ESTIMATOR_PARAMETERS, SLIP_GRADIENT, NoiseIntensities
 from models.sim import SimConfig, simulate_motion
 
 LAGS_S = (0.01, 0.1, 1.0, 5.0)
@@ -63,7 +64,9 @@ def residuals(scenario: str, duration: float, seed: int, rate_hz: float = 100.0)
     for h in LAGS_S:
         k = max(1, int(round(h / dt)))
         root = np.sqrt(k * dt)
-        soft = [rate(a_b[:, i], k) + (2 * zl * wl * a_b[:-k, i] + wl ** 2 * v_b[:-k, i])
+        v_eq = np.stack([-SLIP_GRADIENT * v_b[:, 0] * a_lat, np.zeros(t.size)], axis=1)
+        soft = [rate(a_b[:, i], k) + (2 * zl * wl * a_b[:-k, i]
+                                      + wl ** 2 * (v_b[:-k, i] - v_eq[:-k, i - 1]))
                 for i in (1, 2)]
         susp = [rate(alpha[:, 0], k) - (alx_susp[:-k] - alpha[:-k, 0]) / tau,
                 rate(alpha[:, 1], k) - (aly_susp[:-k] - alpha[:-k, 1]) / tau]

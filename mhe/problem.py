@@ -72,12 +72,14 @@ class NoiseIntensities:
                          self.alpha_z] + road + [walk] * config.n_sensors, float)
 
 
-ESTIMATOR_PARAMETERS = VehicleParameters(lateral_frequency_hz=0.1)
-"""The van's parameters with a soft lateral/vertical mode of 0.1 Hz instead of 1 Hz: the
-simulator's rear-axle side slip (``v_by = -v k_slip a_lat``, steady in a steady turn) and body
-pitch (``v_bz``) are held for seconds, and a 1-Hz spring pulled them to zero, which put their
-steady part into the yaw (0.08 deg, 10 sigma after an outage, seeds 1-3 of a 60-s plain drive);
-at 0.1 Hz the yaw's normalised errors are 0.5-0.9 RMS."""
+SLIP_GRADIENT = float(np.radians(0.2) / 3.0)   # rad per m/s^2: 0.2 deg at 3 m/s^2, a van
+ESTIMATOR_PARAMETERS = VehicleParameters()
+"""The van's parameters as the estimator uses them (the 1-Hz soft lateral/vertical mode). Its
+side-slip equilibrium (``slip_gradient``) matters: without it the spring pulled ``v_by`` to zero
+while the simulator's rear axle slides outwards in every turn, which put the slip angle into the
+yaw (0.08 deg, 10 sigma after an outage); a 0.1-Hz spring hid that but tripled the RTS's
+planimetric error through a 18-s outage (seeds 1-3 of a 60-s plain drive: 0.06 m with the slip
+equilibrium and 1 Hz, 0.07-0.21 m at 0.1 Hz; normalised errors 0.45-1.4 RMS)."""
 
 
 @dataclass(frozen=True)
@@ -117,25 +119,52 @@ class GpsErrorModel:
 GPS_ERROR_STATES = ("gps_e", "gps_n", "gps_u")
 
 
+def _slip_noise(config: VehicleConfig, base: VehicleModel, xv, w, theta, slip: float):
+    """The noise input with the side-slip equilibrium folded into the lateral jerk: the soft
+    lateral law ``a_by' = -2 z w a_by - w^2 v_by + w_jy`` becomes ``... - w^2 (v_by - v_eq)``
+    with ``v_eq = -k_slip v_bx a_lat`` (the rear axle slides outwards in a turn, as the
+    simulator's van does: it explains its ``v_by`` to 1e-4 m/s)."""
+    if config.nonholonomic != "soft" or slip == 0.0:
+        return w
+    sn = base.state_names
+
+    def get(k):
+        return xv[sn.index(k)]
+
+    wl = 2 * ca.pi * theta[VehicleParameters.names().index("lateral_frequency_hz")]
+    a_lat = get("ay") + get("wz") * get("vx") - get("wx") * get("vz")
+    iy = base.noise_names.index("w_jy")
+    corr = ca.SX.zeros(w.numel())
+    corr[iy] = wl ** 2 * (-slip * get("vx") * a_lat)
+    return w + corr
+
+
 @functools.lru_cache(maxsize=None)
-def estimator_model(config: VehicleConfig, gps_tau_s: float | None) -> VehicleModel:
-    """The vehicle model, with the Gauss-Markov GPS error states appended when ``gps_tau_s``
-    is given (``x = [x_vehicle; b_gps]``, ``w = [w_vehicle; w_gps]``)::
+def estimator_model(config: VehicleConfig, gps_tau_s: float | None,
+                    slip_gradient: float = 0.0) -> VehicleModel:
+    """The vehicle model as the estimator uses it: with the Gauss-Markov GPS error states
+    appended when ``gps_tau_s`` is given (``x = [x_vehicle; b_gps]``, ``w = [w_vehicle;
+    w_gps]``), and the side-slip equilibrium of the soft lateral mode (:func:`_slip_noise`,
+    ``slip_gradient`` rad per m/s^2)::
 
         b(t + dt) = exp(-dt / tau) b + tau (1 - exp(-dt / tau)) w     (w held over dt)
         fix = p_n + mat_nb antenna_b + b
     """
     base = vehicle_model(config)
-    if gps_tau_s is None:
+    if gps_tau_s is None and slip_gradient == 0.0:
         return base
     nx, nw = base.nx, base.nw
-    x, w = ca.SX.sym("x", nx + 3), ca.SX.sym("w", nw + 3)
+    extra = 0 if gps_tau_s is None else 3
+    x, w = ca.SX.sym("x", nx + extra), ca.SX.sym("w", nw + extra)
     dt, theta = ca.SX.sym("dt"), ca.SX.sym("theta", base.step.numel_in(3))
     xv, b = x[:nx], x[nx:]
-    decay = ca.exp(-dt / gps_tau_s)
-    x_next = ca.vertcat(base.step(xv, w[:nw], dt, theta),
-                        decay * b + gps_tau_s * (1 - decay) * w[nw:])
-    xdot = ca.vertcat(base.ode(xv, w[:nw], theta), -b / gps_tau_s + w[nw:])
+    wv = _slip_noise(config, base, xv, w[:nw], theta, slip_gradient)
+    x_next = base.step(xv, wv, dt, theta)
+    xdot = base.ode(xv, wv, theta)
+    if extra:
+        decay = ca.exp(-dt / gps_tau_s)
+        x_next = ca.vertcat(x_next, decay * b + gps_tau_s * (1 - decay) * w[nw:])
+        xdot = ca.vertcat(xdot, -b / gps_tau_s + w[nw:])
     ode = ca.Function("vehicle_ode", [x, w, theta], [xdot], ["x", "w", "theta"], ["xdot"])
     step = ca.Function("vehicle_step", [x, w, dt, theta], [x_next],
                        ["x", "w", "dt", "theta"], ["x_next"])
@@ -153,13 +182,14 @@ def estimator_model(config: VehicleConfig, gps_tau_s: float | None) -> VehicleMo
     accel_jac = ca.Function("vehicle_accel_jacobian", a_in, [ca.jacobian(xi, x)], a_names,
                             ["jac_x"])
     ant = ca.SX.sym("antenna_b", 3)
-    fix = base.gps(xv, ant) + b
+    fix = base.gps(xv, ant) + b if extra else base.gps(xv, ant)
     gps = ca.Function("vehicle_gps", [x, ant], [fix], ["x", "antenna_b"], ["p_ant_n"])
     gps_jac = ca.Function("vehicle_gps_jacobian", [x, ant], [ca.jacobian(fix, x)],
                           ["x", "antenna_b"], ["jac_x"])
     nh = ca.Function("vehicle_nonholonomic", [x], [base.nonholonomic(xv)], ["x"], ["c"])
-    return VehicleModel(config, base.state_names + GPS_ERROR_STATES,
-                        base.noise_names + ("w_gps_e", "w_gps_n", "w_gps_u"), ode, step,
+    return VehicleModel(config, base.state_names + (GPS_ERROR_STATES if extra else ()),
+                        base.noise_names + (("w_gps_e", "w_gps_n", "w_gps_u") if extra
+                                            else ()), ode, step,
                         step_jac, accel, accel_jac, gps, gps_jac, nh)
 
 
@@ -185,6 +215,8 @@ class ProblemConfig:
     max_iter : int, IPOPT iterations per window
     parameters : VehicleParameters, default :data:`ESTIMATOR_PARAMETERS`
     gps_error : GpsErrorModel, the correlated part of the fixes' errors as states
+    slip_gradient : float, rad per m/s^2, the rear axle's side slip per lateral acceleration
+        (the soft lateral mode's equilibrium, :func:`_slip_noise`; 0 switches it off)
     compile : bool, build the window's stage derivatives as C (a one-off compile of some
         seconds per configuration, cached; evaluation then ~10x faster)
     """
@@ -203,6 +235,7 @@ class ProblemConfig:
     max_iter: int = 50
     parameters: VehicleParameters = field(default_factory=lambda: ESTIMATOR_PARAMETERS)
     gps_error: GpsErrorModel = field(default_factory=GpsErrorModel)
+    slip_gradient: float = SLIP_GRADIENT
     compile: bool = True
 
     def __post_init__(self):
@@ -227,8 +260,9 @@ def state_scale(model: VehicleModel) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=None)
-def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None):
-    model = estimator_model(config, gps_tau_s)
+def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None,
+                       slip: float = 0.0):
+    model = estimator_model(config, gps_tau_s, slip)
     s = config.n_sensors
     x = ca.SX.sym("x", model.nx)
     c = ca.SX.sym("c", 3 + 7 * s)
@@ -274,10 +308,12 @@ class VehicleProblem:
     @property
     def key(self) -> tuple:
         """What determines the structure of every built function of this problem."""
-        return (self.vehicle, self.gps_tau_s, self.accel_slots, self.gps_slots)
+        return (self.vehicle, self.gps_tau_s, self.config.slip_gradient, self.accel_slots,
+                self.gps_slots)
 
     def channels(self) -> tuple:
-        accel, gps, _, _ = _channel_functions(self.vehicle, self.gps_tau_s)
+        accel, gps, _, _ = _channel_functions(self.vehicle, self.gps_tau_s,
+                                              self.config.slip_gradient)
         return (Channel("swarm", accel, self.accel_slots, robust=False),
                 Channel("gps", gps, self.gps_slots, robust=True))
 
@@ -288,7 +324,8 @@ class VehicleProblem:
         stage Functions, compiled to C, no expansion; :mod:`mhe.window`) without the KKT
         covariance in the step (the driver takes the covariances from the Kalman pass about
         the solution, :mod:`mhe.filter`)."""
-        _, _, hard, soft = _channel_functions(self.vehicle, self.gps_tau_s)
+        _, _, hard, soft = _channel_functions(self.vehicle, self.gps_tau_s,
+                                              self.config.slip_gradient)
         is_hard = self.vehicle.nonholonomic == "hard"
         return WindowSpec(self.model.step, self.channels(), n_stages,
                           tuple(state_scale(self.model)), hard if is_hard else soft, is_hard,
@@ -414,7 +451,7 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     vc = VehicleConfig(len(usable.sensors), config.nonholonomic, config.attitude,
                        config.earth_rotation)
     model = estimator_model(vc, float(config.gps_error.tau_s) if config.gps_error.enabled
-                            else None)
+                            else None, float(config.slip_gradient))
     sig = []
     for s in usable.sensors:
         std = (s.std or {}).get("bias_ms2")
