@@ -112,8 +112,9 @@ class WindowSpec:
     with_covariance : bool
         Build the KKT covariance into the step (the full-horizon smoother uses RTS instead).
     linear_solver : str
-        CasADi linear solver of the covariance's KKT system when not expanded (``"ldl"``:
-        sparse symmetric indefinite; an expanded window uses ``"qr"``).
+        CasADi linear solver of the covariance's KKT system when not expanded (``"csparse"``,
+        sparse LU; the KKT matrix is indefinite, which CasADi's ``"ldl"`` does not pivot for;
+        an expanded window uses ``"qr"``).
     """
 
     step: ca.Function
@@ -129,7 +130,7 @@ class WindowSpec:
     compile: bool = False
     expand: bool = True
     with_covariance: bool = True
-    linear_solver: str = "ldl"
+    linear_solver: str = "csparse"
     name: str = "mhe_window"
 
     def __post_init__(self):

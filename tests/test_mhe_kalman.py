@@ -22,7 +22,15 @@ def setup():
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
     model = stage_model(problem)
     ekf = kalman.forward_backward(model, bundle, x0, p0)
+    _PROBLEMS[id(model)] = problem
     return model, bundle, x0, p0, ekf
+
+
+_PROBLEMS = {}
+
+
+def vehicle_problem_of(setup):
+    return _PROBLEMS[id(setup[0])]
 
 
 def test_c_pass_equals_numpy_pass(setup):
@@ -54,3 +62,29 @@ def test_fixed_point_of_the_pass_has_zero_step(setup):
     s1 = np.max(np.abs(r1.x_smooth - ekf.x_smooth) / np.sqrt(r1.var_smooth))
     s2 = np.max(np.abs(r2.x_smooth - r1.x_smooth) / np.sqrt(r2.var_smooth))
     assert s2 < 0.1 * s1
+
+
+COV_REL = 1e-4      # relative agreement of the two covariances (IPOPT stops at tol 1e-6)
+
+
+def test_window_kkt_covariance_equals_the_kalman_marginal(setup):
+    """The structured window's step covariance (the Gauss-Newton KKT system at IPOPT's
+    solution) equals the RTS marginal of the same window's last node."""
+    from mhe.arrival import sqrt_information
+    from mhe.window import build_window
+    model, bundle, x0, p0, ekf = setup
+    problem = vehicle_problem_of(setup)
+    n, k0 = 20, 800
+    start = kalman.forward_backward(model, bundle, x0, p0, n=k0, smooth=False)
+    m, p = start.x_filt[-1], start.p_last
+    win = build_window(problem.spec(n, n_report=1, with_covariance=True))
+    sp = win.spec
+    args = bundle.window(k0, n)
+    args.update(x_prior=m, prior_sqrt_info=sqrt_information(p, np.asarray(sp.x_scale)))
+    cold = kalman.forward_backward(model, bundle, m, p, k0=k0, n=n, smooth=False).x_filt
+    out, stats = win.solve(**args, z0=win.pack(cold, np.zeros((n, sp.nw))),
+                           lam_x0=np.zeros(sp.nz), lam_g0=np.zeros(sp.ng))
+    assert stats["return_status"] == "Solve_Succeeded"
+    xs, ws = win.unpack(np.array(out["z"]).ravel())
+    ref = kalman.forward_backward(model, bundle, m, p, xs, ws, k0=k0, n=n)
+    np.testing.assert_allclose(np.diag(np.array(out["cov"])), ref.var_smooth[-1], rtol=COV_REL)
