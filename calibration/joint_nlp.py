@@ -30,32 +30,46 @@ Jacobian of the stacked residual vector gives the Gauss-Newton information (eq. 
 from __future__ import annotations
 
 import functools
+import os
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from calibration.nlp import BIAS_BOUND_MS2, CHART_BOUND, POSITION_BOUND_M, PROXIMAL, SCALE_BOUNDS
-from calibration.parameters import SensorLayout, SensorParameters, axis_from_chart
+from calibration.parameters import (SensorLayout, SensorParameters, axis_error_in_chart,
+                                   axis_from_chart)
 from models import frames
+
+MOTION_PROXIMAL = 1e-6      # weight of the motion's proximal term, relative to the reference's
 
 
 @functools.lru_cache(maxsize=None)
-def sensor_residual_function(n_sensors: int) -> ca.Function:
-    """One accelerometer sample time, ``n_sensors`` weighted residuals of eq. (J1).
+def sensor_residual_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
+    """One accelerometer sample time: ``n_sensors`` weighted residuals of eq. (J1) and their
+    Jacobian's nonzeros with respect to the sample's local variables
+    ``z = [cw (12), cf (12), theta (S n_theta), delta]`` (``cw``, ``cf`` the four (3,) spline
+    coefficients of the sample's interval, column-major).
 
-    Inputs: ``cw``, ``cf`` (3, 4) spline coefficients; ``basis`` (12,) = ``[B, B', B'']``;
-    ``earth_b`` (3,) rad/s; ``xi``, ``weight``, ``bias`` (S,); ``positions``, ``axes`` (3, S);
-    ``scale`` (S,); ``delta`` (1,) s. Output: ``r`` (S,) (dimensionless).
+    Inputs: ``z``; ``basis`` (12,) = ``[B, B', B'']``; ``earth_b`` (3,) rad/s; ``xi``,
+    ``weight`` (S,); ``segment`` (K_b,) one-hot bias segment; ``axis0`` (3 S,) and ``chart``
+    (6 S,) the axis charts' centres and tangent bases (column-major). Outputs: ``r`` (S,),
+    ``jac_nz`` (nnz,) in the order of :func:`sensor_jacobian_sparsity`.
     """
     s = n_sensors
-    cw, cf = ca.SX.sym("cw", 3, 4), ca.SX.sym("cf", 3, 4)
+    lay = SensorLayout(n_bias)
+    n_z = 25 + s * lay.size
+    z = ca.SX.sym("z", n_z)
+    cw, cf = ca.reshape(z[0:12], 3, 4), ca.reshape(z[12:24], 3, 4)
+    theta = ca.reshape(z[24:24 + s * lay.size], lay.size, s)
+    delta = z[-1]
     basis = ca.SX.sym("basis", 12)
     earth_b = ca.SX.sym("earth_b", 3)
-    xi, weight, bias = ca.SX.sym("xi", s), ca.SX.sym("weight", s), ca.SX.sym("bias", s)
-    pos, axes = ca.SX.sym("positions", 3, s), ca.SX.sym("axes", 3, s)
-    scale, delta = ca.SX.sym("scale", s), ca.SX.sym("delta")
+    xi, weight = ca.SX.sym("xi", s), ca.SX.sym("weight", s)
+    segment = ca.SX.sym("segment", n_bias)
+    axis0, chart = ca.SX.sym("axis0", 3 * s), ca.SX.sym("chart", 6 * s)
     b0, b1, b2 = basis[0:4], basis[4:8], basis[8:12]
     omega, alpha, alpha_rate = ca.mtimes(cw, b0), ca.mtimes(cw, b1), ca.mtimes(cw, b2)  # (B1)
     f_o, f_rate = ca.mtimes(cf, b0), ca.mtimes(cf, b1)
@@ -67,25 +81,30 @@ def sensor_residual_function(n_sensors: int) -> ca.Function:
     m_rate = frames.skew(alpha_ib_rate) + ca.mtimes(a, w) + ca.mtimes(w, a)
     f_tot = f_o + delta * f_rate
     m_tot = m + delta * m_rate
-    total = ca.mtimes(m_tot, pos) + ca.repmat(f_tot, 1, s)                    # f + M p_i
-    model = scale * ca.sum1(axes * total).T + bias                           # eq. (7)
-    r = weight * (xi - model)                                                # (J1)
+    res = []
+    for i in range(s):
+        th = theta[:, i]
+        axis = axis_from_chart(axis0[3 * i:3 * i + 3],
+                               ca.reshape(chart[6 * i:6 * i + 6], 3, 2), th[3:5])   # (A1)
+        bias = ca.dot(th[6:6 + n_bias], segment)
+        model = th[5] * ca.dot(axis, f_tot + ca.mtimes(m_tot, th[0:3])) + bias       # eq. (7)
+        res.append(weight[i] * (xi[i] - model))                                     # (J1)
+    r = ca.vertcat(*res)
+    jac = ca.jacobian(r, z)
     return ca.Function("joint_sensor_residual",
-                       [cw, cf, basis, earth_b, xi, weight, bias, pos, axes, scale, delta], [r],
-                       ["cw", "cf", "basis", "earth_b", "xi", "weight", "bias", "positions",
-                        "axes", "scale", "delta"], ["r"])
+                       [z, basis, earth_b, xi, weight, segment, axis0, chart],
+                       [r, jac.nz[:]],
+                       ["z", "basis", "earth_b", "xi", "weight", "segment", "axis0", "chart"],
+                       ["r", "jac_nz"])
 
 
-@functools.lru_cache(maxsize=None)
-def reference_residual_function() -> ca.Function:
-    """One reference sample: ``(cw, cf (3, 4), b (4,), omega_ref, f_ref (3,), w_g, w_f) -> r (6,)``
-    with ``r = [w_g (omega_ref - omega), w_f (f_ref - f_O)]`` (eq. (J1), second sum)."""
-    cw, cf = ca.SX.sym("cw", 3, 4), ca.SX.sym("cf", 3, 4)
-    b = ca.SX.sym("b", 4)
-    w_ref, f_ref = ca.SX.sym("omega_ref", 3), ca.SX.sym("f_ref", 3)
-    wg, wf = ca.SX.sym("w_g"), ca.SX.sym("w_f")
-    r = ca.vertcat(wg * (w_ref - ca.mtimes(cw, b)), wf * (f_ref - ca.mtimes(cf, b)))
-    return ca.Function("joint_reference_residual", [cw, cf, b, w_ref, f_ref, wg, wf], [r])
+def sensor_jacobian_sparsity(n_sensors: int, n_bias: int = 1):
+    """``(rows, cols)`` (nnz,) of the local Jacobian of :func:`sensor_residual_function`."""
+    f = sensor_residual_function(n_sensors, n_bias)
+    z = f.sx_in(0)
+    r = f(z, *f.sx_in()[1:])[0]
+    rows, cols = ca.jacobian(r, z).sparsity().get_triplet()
+    return np.asarray(rows), np.asarray(cols)
 
 
 @dataclass
@@ -134,14 +153,28 @@ class JointSolution:
     wall_s: float
 
 
-def _gather(coef, k):
-    """Columns ``k_j .. k_j + 3`` of ``coef`` (3, K) for every j: (3, 4 N)."""
-    idx = (np.asarray(k, int)[:, None] + np.arange(4)).ravel().tolist()
-    return coef[:, idx]
+def _reference_jacobian(data: JointData) -> sp.csc_matrix:
+    """The constant Jacobian (6 R, 6 K) of the reference residuals (linear in the coefficients):
+    row ``6 j + a`` (``a`` < 3: rate, else specific force) has ``-w B_r`` at coefficient
+    ``k_j + r`` of that axis (``cw`` at ``a + 3 c``, ``cf`` at ``3 K + (a - 3) + 3 c``)."""
+    n, k = len(data.k_ref), data.n_coef
+    j, a, r = np.meshgrid(np.arange(n), np.arange(6), np.arange(4), indexing="ij")
+    coef = data.k_ref[j] + r
+    cols = np.where(a < 3, a + 3 * coef, 3 * k + (a - 3) + 3 * coef)
+    w = np.where(a < 3, data.w_g, data.w_f)
+    vals = -w * data.basis_ref[j, r]
+    return sp.csc_matrix((vals.ravel(), ((6 * j + a).ravel(), cols.ravel())), (6 * n, 6 * k))
 
 
 class JointProblem:
     """Eq. (J1) for one drive window, built once, solved (and re-solved warm) by IPOPT.
+
+    IPOPT gets the exact gradient and the Gauss-Newton Hessian ``J^T J`` of the least-squares
+    objective: the per-sample residuals and their Jacobians are compiled once (SX) and mapped
+    over the samples (MX); their nonzeros are scattered into the global sparse Jacobian whose
+    pattern is assembled here from the samples' knot intervals (a generic sparsity detection of
+    the whole horizon would cost minutes). The reference and bias random-walk residuals are
+    linear, their Jacobian a constant.
 
     Parameters
     ----------
@@ -156,46 +189,86 @@ class JointProblem:
         tic = time.perf_counter()
         self.data, self.centres, self.n_bias = data, centres, n_bias
         s, k = len(centres), data.n_coef
-        n, r = len(data.k_acc), len(data.k_ref)
+        n = len(data.k_acc)
         lay = SensorLayout(n_bias)
         self.layout = lay
         self.n_motion = 6 * k
         self.n_theta = lay.size
-        self.n_x = self.n_motion + s * lay.size + 1
+        n_par = s * lay.size
+        self.n_x = self.n_motion + n_par + 1
         x = ca.MX.sym("x", self.n_x)
-        cw = ca.reshape(x[0:3 * k], 3, k)
-        cf = ca.reshape(x[3 * k:6 * k], 3, k)
-        theta = ca.reshape(x[6 * k:6 * k + s * lay.size], lay.size, s)
-        delta = x[-1]
-        pos = theta[0:3, :]
-        axes = ca.horzcat(*[axis_from_chart(c.axis, c.basis, theta[3:5, i])      # (A1)
-                            for i, c in enumerate(centres)])
-        scale = theta[5, :].T
-        bias_seg = theta[6:6 + n_bias, :].T                                      # (S, K_b)
-        bias = bias_seg[:, np.asarray(data.segment, int).tolist()] if n_bias > 1 else \
-            bias_seg[:, 0]
-        parallel = "thread" if threads > 1 else "serial"
-        fs = sensor_residual_function(s).map(n, parallel, threads) if n > 1 else \
-            sensor_residual_function(s)
-        r_acc = fs(_gather(cw, data.k_acc), _gather(cf, data.k_acc), data.basis_acc.T,
-                   data.earth_b.T, data.xi.T, data.weight.T, bias, pos, axes, scale, delta)
-        fr = reference_residual_function().map(r, parallel, threads)
-        r_ref = fr(_gather(cw, data.k_ref), _gather(cf, data.k_ref), data.basis_ref.T,
-                   data.omega_ref.T, data.f_ref.T, data.w_g, data.w_f)
-        parts = [ca.vec(r_acc), ca.vec(r_ref)]
-        if n_bias > 1 and data.rw_weight is not None:
-            steps = bias_seg[:, 1:] - bias_seg[:, :-1]                           # (S, K_b - 1)
-            parts.append(ca.vec(steps * ca.repmat(ca.DM(np.sqrt(data.rw_weight)), 1,
-                                                   n_bias - 1)))
-        resid = ca.vertcat(*parts)
-        self.residual = ca.Function("joint_residuals", [x], [resid])
-        anchor = ca.MX.sym("anchor", s * lay.size)
-        prox = 0.5 * PROXIMAL * (ca.sumsqr(x[6 * k:6 * k + s * lay.size] - anchor)
-                                 + delta ** 2)
-        nlp = {"x": x, "p": anchor, "f": 0.5 * ca.sumsqr(resid) + prox}
-        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+        # local variables of every sample: its interval's coefficients, all theta, delta
+        kk = np.asarray(data.k_acc, int)
+        loc = np.arange(12)
+        idx = np.concatenate([3 * kk[:, None] + loc, 3 * k + 3 * kk[:, None] + loc,
+                              np.broadcast_to(6 * k + np.arange(n_par + 1), (n, n_par + 1))],
+                             axis=1)                                          # (N, n_z)
+        z = ca.reshape(x[idx.ravel().tolist()], idx.shape[1], n)
+        onehot = np.zeros((n, n_bias))
+        onehot[np.arange(n), np.asarray(data.segment, int)] = 1.0
+        axis0 = np.concatenate([c.axis for c in centres])
+        chart = np.concatenate([c.basis.ravel(order="F") for c in centres])
+        fun = sensor_residual_function(s, n_bias)
+        fmap = fun.map(n, "thread" if threads > 1 else "serial", max(threads, 1))
+        r_acc, jnz = fmap(z, data.basis_acc.T, data.earth_b.T, data.xi.T, data.weight.T,
+                          onehot.T, axis0, chart)
+        # global pattern of the accelerometer rows: sample j, sensor i -> row j S + i
+        lr, lc = sensor_jacobian_sparsity(s, n_bias)
+        rows = (np.arange(n)[:, None] * s + lr[None, :]).ravel()
+        cols = idx[:, lc].ravel()
+        order = np.lexsort((rows, cols))                       # column-major (CCS) order
+        spj = ca.Sparsity.triplet(n * s, self.n_x, rows[order].tolist(), cols[order].tolist())
+        jac_acc = ca.MX(spj, ca.vec(jnz)[order.tolist()])
+        r_acc = ca.vec(r_acc)
+        # constant parts: the reference residuals and the bias random walk (linear)
+        j_ref = _reference_jacobian(data)
+        r0_ref = np.concatenate([data.w_g * data.omega_ref, data.w_f * data.f_ref], 1).ravel()
+        n_rw = s * (n_bias - 1) if (n_bias > 1 and data.rw_weight is not None) else 0
+        lin_rows = 6 * len(data.k_ref) + n_rw
+        j_ref = j_ref.tocoo()
+        rr, cc, vv = [j_ref.row], [j_ref.col], [j_ref.data]
+        if n_rw:
+            q = np.repeat(np.sqrt(np.asarray(data.rw_weight, float)), n_bias - 1)
+            step_rows = j_ref.shape[0] + np.arange(n_rw)
+            first = (self.n_motion + 6 + np.arange(s)[:, None] * lay.size
+                     + np.arange(n_bias - 1)[None, :]).ravel()
+            rr += [step_rows, step_rows]
+            cc += [first, first + 1]
+            vv += [-q, q]                                       # (b_k+1 - b_k) / sqrt(q_i)
+        j_lin = sp.csc_matrix((np.concatenate(vv), (np.concatenate(rr), np.concatenate(cc))),
+                              (lin_rows, self.n_x))
+        r0_lin = np.concatenate([r0_ref, np.zeros(n_rw)])
+        self.j_lin = j_lin
+        self.r0_lin = r0_lin
+        jl = ca.DM(ca.Sparsity(j_lin.shape[0], j_lin.shape[1], j_lin.indptr.tolist(),
+                               j_lin.indices.tolist()), j_lin.data)
+        r_lin = r0_lin + ca.mtimes(jl, x)                                       # linear rows
+        resid = ca.vertcat(r_acc, r_lin)
+        jac = ca.vertcat(jac_acc, jl)
+        # proximal terms: the parameters (as in calibration.nlp) and the motion coefficients,
+        # the latter weighted MOTION_PROXIMAL times the reference's own weight (pins the end
+        # coefficients that few samples touch; a negligible pull elsewhere)
+        p_anchor = ca.MX.sym("anchor", self.n_x - 1)
+        wm = np.concatenate([np.full(3 * k, data.w_g ** 2), np.full(3 * k, data.w_f ** 2)])
+        prox_w = np.concatenate([MOTION_PROXIMAL * wm, np.full(n_par + 1, PROXIMAL)])
+        dx = x - ca.vertcat(p_anchor, 0)
+        obj = 0.5 * ca.sumsqr(resid) + 0.5 * ca.sumsqr(np.sqrt(prox_w) * dx)
+        grad = ca.mtimes(jac.T, resid) + prox_w * dx
+        lam_f = ca.MX.sym("lam_f")
+        lam_g = ca.MX.sym("lam_g", 0)
+        prox_h = ca.diag(ca.DM(prox_w))
+        hess = lam_f * ca.triu(ca.mtimes(jac.T, jac) + ca.MX(prox_h))             # Gauss-Newton
+        self.residual = ca.Function("joint_residuals", [x], [resid, jac])
+        grad_f = ca.Function("grad_f", [x, p_anchor], [obj, grad], ["x", "p"],
+                             ["f", "grad_f_x"])
+        hess_lag = ca.Function("hess_lag", [x, p_anchor, lam_f, lam_g], [hess],
+                               ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        nlp = {"x": x, "p": p_anchor, "f": obj}
+        opts = {"ipopt.print_level": int(os.environ.get("SWARMNAV_IPOPT_PRINT", "0")), "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
-                "ipopt.linear_solver": "mumps"}
+                "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive",
+                "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 2,
+                "ipopt.acceptable_obj_change_tol": 1e-9, "grad_f": grad_f, "hess_lag": hess_lag}
         self.solver = ca.nlpsol("joint_calibration", "ipopt", nlp, opts)
         self.build_s = time.perf_counter() - tic
 
@@ -214,11 +287,10 @@ class JointProblem:
         return lb, ub
 
     def pack(self, coef_omega, coef_f, params: list[SensorParameters], delta=0.0) -> np.ndarray:
-        """The decision vector from spline coefficients (K, 3) and parameters **in the charts
-        of** ``self.centres``."""
+        """The decision vector from spline coefficients (K, 3) and parameters, expressed in the
+        charts of ``self.centres``."""
         thetas = []
         for c, pa in zip(self.centres, params):
-            from calibration.parameters import axis_error_in_chart
             d = axis_error_in_chart(c.axis, pa.axis)
             thetas.append(np.concatenate([pa.position, d, [pa.scale], pa.bias]))
         return np.concatenate([np.asarray(coef_omega).T.ravel(order="F"),
@@ -238,7 +310,8 @@ class JointProblem:
 
     def solve(self, x0, max_offset_step: float = 0.05) -> JointSolution:
         lb, ub = self.bounds(max_offset_step)
-        anchor = np.concatenate([c.theta() for c in self.centres])
+        anchor = np.concatenate([np.asarray(x0, float)[:self.n_motion]]
+                                + [c.theta() for c in self.centres])
         tic = time.perf_counter()
         sol = self.solver(x0=x0, lbx=lb, ubx=ub, p=anchor)
         wall = time.perf_counter() - tic
@@ -250,14 +323,11 @@ class JointProblem:
                              float(sol["f"]), wall)
 
     def residual_jacobian(self, x):
-        """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``."""
-        import scipy.sparse as sp
-        jf = self.residual.jacobian()
-        tic = time.perf_counter()
-        jac = jf(x, self.residual(x))
-        self.jacobian_s = time.perf_counter() - tic
+        """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``:
+        the accelerometer rows first (sample-major), then the reference and random-walk rows."""
+        r, jac = self.residual(x)
         spy = jac.sparsity()
         colind, row = spy.get_ccs()
         j = sp.csc_matrix((np.asarray(jac.nonzeros()), np.asarray(row), np.asarray(colind)),
                           shape=(spy.size1(), spy.size2()))
-        return np.asarray(self.residual(x)).ravel(), j
+        return np.asarray(r).ravel(), j

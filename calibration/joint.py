@@ -1,0 +1,389 @@
+"""Joint (errors-in-variables) calibration: the reference GPS/INS is itself a noisy measurement of
+the motion, and one full-horizon NLP refines the motion together with every sensor's parameters
+and the common time offset.
+
+The known-motion formulation (:mod:`calibration.known_motion`) takes the reference's body rate,
+and its smoothed derivative as the angular acceleration, as exact. A tactical gyro's white noise
+(and the smoothing's lag of the road's fast roll and pitch) then enter every reading through the
+lever-arm terms ``alpha x p`` and ``omega x (omega x p)``, and bias and widen the positions.
+Here the body rate ``omega(t)`` and the specific force ``f_O(t)`` are B-splines on a knot grid
+of about the sample spacing (:mod:`calibration.joint_spline`; the road's roll and pitch carry
+content up to ~20 Hz, so coarser knots leave a model error larger than an ADXL355's noise),
+with ``alpha = omega'`` exactly; the reference enters through its own residuals weighted by its
+noise, every accelerometer sample through eq. (7) at its own time (:mod:`calibration.joint_nlp`,
+eq. (J1)). The swarm, a dozen accelerometers spread over metres, measures ``alpha`` far better
+than the derivative of a gyro, which is where the gain comes from.
+
+Steps:
+
+1. the known-motion calibration: input checks, faulty-sensor rejection, the starting point
+   (parameters and time offset) and its result for the rejected sensors;
+2. the spline fit to the reference over the identification window (the motion's start);
+3. the NLP (J1) over the usable sensors; the time-offset step is first order, and the
+   problem is rebuilt around the new offset while the step exceeds a quarter of a knot;
+4. uncertainty: the Gauss-Newton information ``J^T J`` of the stacked weighted residuals, with
+   the motion coefficients eliminated (Schur complement, a sparse factorisation of the
+   banded motion block)::
+
+       I_theta = H_tt - H_tm H_mm^-1 H_mt,     H = J^T J                               (JU1)
+
+   with each sensor's rows weighted by its residual noise (reported std) or by its class noise
+   (Cramer-Rao bound); the reference rows keep their noise model;
+5. validation against the reference (the validation window has no refined motion), and the
+   identifiability report of :mod:`calibration.uncertainty`.
+
+Status: unfinished. The problem builds in seconds and its derivatives are checked, but IPOPT
+(and a plain Gauss-Newton iteration) reaches the noise floor of the objective in 2-3 steps and
+then converges only linearly (about 0.93 per step), so ``ipopt_max_iter`` ends the solve and
+the result reports ``success`` false. The parameters are not yet validated against the truth,
+and the cost (~1.5 s per iteration for 5 sensors x 60 s) is far from the 12 x 5 min target.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from calibration import outliers
+from calibration.config import CalibrationConfig
+from calibration.joint_nlp import JointData, JointProblem
+from calibration.joint_spline import UniformSpline
+from calibration.known_motion import calibrate_known_motion, class_noise, split_windows
+from calibration.motion import ReferenceMotion
+from calibration.parameters import SensorParameters
+from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
+from calibration.uncertainty import (MANOEUVRES, covariance, identifiability_flags,
+                                     sigma_dict)
+from models import frames
+from models.records import Drive, Swarm
+from models.sim.reference import REFERENCE_PRESETS
+from models.swarm import readings_np
+
+log = logging.getLogger(__name__)
+
+_TACTICAL = REFERENCE_PRESETS["tactical"]
+DOMAIN_MARGIN_S = 0.05       # spline domain beyond the first and last sample's reference time
+
+
+@dataclass(frozen=True)
+class JointConfig:
+    """Settings of the joint formulation beyond :class:`CalibrationConfig`.
+
+    Attributes
+    ----------
+    knot_spacing_s : float or None, s, spline knot spacing (None: the reference's sample
+        spacing)
+    gyro_density_rads_rthz : float, rad/s/sqrt(Hz), the reference's angular-rate white noise
+        (default: a tactical-grade unit, 0.1 deg/sqrt(h))
+    accel_density_ms2_rthz : float, m/s^2/sqrt(Hz), its specific-force white noise (50 ug/rtHz)
+    max_offset_step_s : float, s, bound on one solve's time-offset step
+    max_rebuilds : int, re-centrings of the time offset
+    ipopt_max_iter : int;  ipopt_tol : float;  threads : int, parallel map evaluations
+    """
+
+    knot_spacing_s: float | None = None
+    gyro_density_rads_rthz: float = _TACTICAL.gyro_density_rads_rthz
+    accel_density_ms2_rthz: float = _TACTICAL.accel_density_ms2_rthz
+    max_offset_step_s: float = 0.02
+    max_rebuilds: int = 3
+    ipopt_max_iter: int = 100
+    ipopt_tol: float = 1e-8
+    threads: int = 2
+
+    def __post_init__(self):
+        if self.knot_spacing_s is not None and not self.knot_spacing_s > 0:
+            raise ValueError(f"knot_spacing_s must be positive, got {self.knot_spacing_s}")
+        for name in ("gyro_density_rads_rthz", "accel_density_ms2_rthz", "max_offset_step_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+@dataclass
+class JointMotion:
+    """The refined motion over the identification window (reference clock).
+
+    Attributes
+    ----------
+    spline : UniformSpline;  coef_omega, coef_f : (K, 3) coefficients of ``omega`` (rad/s,
+    body rate relative to ENU) and ``f_O`` (m/s^2)
+    """
+
+    spline: UniformSpline
+    coef_omega: np.ndarray
+    coef_f: np.ndarray
+
+    def omega(self, t) -> np.ndarray:
+        """(N, 3) rad/s at reference times ``t``."""
+        return self.spline.evaluate(self.coef_omega, t)
+
+    def alpha(self, t) -> np.ndarray:
+        """(N, 3) rad/s^2, the rate's exact derivative."""
+        return self.spline.evaluate(self.coef_omega, t, 1)
+
+    def f_o(self, t) -> np.ndarray:
+        """(N, 3) m/s^2."""
+        return self.spline.evaluate(self.coef_f, t)
+
+
+@dataclass
+class _Window:
+    t: np.ndarray                # (N,) accelerometer stamps
+    xi: np.ndarray               # (N, S) readings of the active sensors
+    mask: np.ndarray             # (N, S) usable samples
+    segment: np.ndarray
+    sigma: np.ndarray            # (S,) weights' noise levels
+    ref_t: np.ndarray
+    ref_omega: np.ndarray
+    ref_f: np.ndarray
+    ref_euler: np.ndarray        # unwrapped
+    earth_n: np.ndarray
+    sigma_g: float
+    sigma_f: float
+    h: float
+    rw_weight: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+
+def _earth_body(win: _Window, t_ref) -> np.ndarray:
+    """``mat_bn Omega_n`` (N, 3) at reference times (attitude linearly interpolated)."""
+    eul = np.column_stack([np.interp(t_ref, win.ref_t, win.ref_euler[:, j]) for j in range(3)])
+    mat_nb = frames.mat_nb_np(eul[:, 0], eul[:, 1], eul[:, 2])
+    return np.einsum("nji,j->ni", mat_nb, win.earth_n)
+
+
+def _problem_data(win: _Window, dt0: float):
+    """The spline grid and :class:`JointData` with the samples at reference times ``t + dt0``."""
+    t_ref = win.t + dt0
+    # knots on the reference's own sample times where possible, so the first and last
+    # coefficients have reference samples at the domain's ends
+    i0 = max(int(np.searchsorted(win.ref_t, t_ref[0] - DOMAIN_MARGIN_S)) - 1, 0)
+    spline = UniformSpline.covering(float(win.ref_t[i0]), t_ref[-1] + DOMAIN_MARGIN_S, win.h)
+    k_acc, b_acc = spline.basis(t_ref)
+    inside = (win.ref_t >= spline.t0) & (win.ref_t <= spline.t_end)
+    k_ref, b_ref = spline.basis(win.ref_t[inside])
+    weight = np.where(win.mask, 1.0 / win.sigma[None, :], 0.0)
+    data = JointData(spline.n_coef, k_acc, b_acc.reshape(len(k_acc), 12), _earth_body(win, t_ref),
+                     np.where(win.mask, win.xi, 0.0), weight, win.segment, k_ref, b_ref[:, 0],
+                     win.ref_omega[inside], win.ref_f[inside], 1.0 / win.sigma_g,
+                     1.0 / win.sigma_f, win.rw_weight)
+    return spline, data, inside
+
+
+def _schur_covariance(jac: sp.csc_matrix, n_motion: int) -> np.ndarray:
+    """Eq. (JU1): the covariance of the parameters (all but the first ``n_motion`` variables)
+    from the Gauss-Newton information ``J^T J``."""
+    h = (jac.T @ jac).tocsc()
+    h_mm = h[:n_motion, :n_motion]
+    h_mt = h[:n_motion, n_motion:].toarray()
+    h_tt = h[n_motion:, n_motion:].toarray()
+    lu = spla.splu(h_mm, permc_spec="COLAMD")
+    info = h_tt - h_mt.T @ lu.solve(h_mt)
+    return covariance(0.5 * (info + info.T))
+
+
+def _validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params, dt: float) -> list:
+    """Per sensor (in ``params``' order, columns ``cols``) validation residual RMS against the
+    reference's motion terms, as the known-motion formulation computes it."""
+    out = [None] * len(params)
+    if not len(valid_idx):
+        return out
+    mv = ref.at(drive.accel_t[valid_idx], dt)
+    x_val = np.asarray(drive.accel, float)[valid_idx]
+    pred = readings_np(mv.f_o, mv.m, [p.position for _, p in params], [p.axis for _, p in params],
+                       [p.bias[-1] for _, p in params], [p.scale for _, p in params])
+    for k, (col, _) in enumerate(params):
+        ok = np.isfinite(x_val[:, col]) & ~outliers.clipped_mask(x_val[:, col], drive.range_ms2)
+        if ok.any():
+            out[k] = float(np.sqrt(np.mean((x_val[ok, col] - pred[ok, k]) ** 2)))
+    return out
+
+
+def _fail(known: CalibrationResult, status: str, message: str, t0: float) -> CalibrationResult:
+    return CalibrationResult(False, status, message, "joint",
+                             [SensorEstimate(s.id, status="rejected", reason=message)
+                              for s in known.sensors],
+                             solve_time_s=time.perf_counter() - t0,
+                             stats={"known_motion": known.stats})
+
+
+def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
+                             guess: Swarm | None = None, progress=None,
+                             joint: JointConfig = JointConfig()
+                             ) -> tuple[CalibrationResult, JointMotion | None]:
+    """:func:`calibrate_joint` that also returns the refined motion (None on failure)."""
+    t_start = time.perf_counter()
+    report = progress or (lambda fraction, message: None)
+
+    def sub(fraction, message):
+        report(0.3 * fraction, f"known motion: {message}")
+
+    known = calibrate_known_motion(drive, config, guess, sub)      # step 1 (raises bad input)
+    t_known = known.solve_time_s
+    if not known.success:
+        known.formulation = "joint"
+        known.message = f"known-motion start failed: {known.message}"
+        return known, None
+    report(0.3, "joint problem")
+    ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
+    windows = split_windows(drive, ref, config)
+    ids = list(drive.sensor_ids)
+    active = [i for i, s in enumerate(known.sensors) if s.ok]
+    x_all = np.asarray(drive.accel, float)[windows.ident][:, active]
+    mask = np.isfinite(x_all)
+    for k in range(len(active)):
+        mask[:, k] &= ~outliers.clipped_mask(x_all[:, k], drive.range_ms2)
+    sigma_class = class_noise(drive, config)
+    sig = np.array([sigma_class or known.sensors[i].residual_rms_ms2 for i in active], float)
+    rt = np.asarray(drive.reference.t, float)
+    ref_rate = 1.0 / float(np.median(np.diff(rt)))
+    lat0 = np.radians(drive.origin_deg[0])
+    earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
+               if config.motion.earth_rotation else np.zeros(3))
+    rw_weight = None
+    if windows.n_bias > 1:
+        seg = float(windows.bias_times[1] - windows.bias_times[0])
+        rw_weight = np.full(len(active), 1.0 / (2.0 / 3.0 * config.bias_random_walk ** 2 * seg))
+    win = _Window(np.asarray(drive.accel_t, float)[windows.ident], x_all, mask, windows.segment,
+                  sig, rt, np.asarray(drive.reference.omega_b, float),
+                  np.asarray(drive.reference.f_b, float),
+                  np.column_stack([np.unwrap(drive.reference.euler[:, 0]),
+                                   drive.reference.euler[:, 1:]]), earth_n,
+                  joint.gyro_density_rads_rthz * np.sqrt(ref_rate),
+                  joint.accel_density_ms2_rthz * np.sqrt(ref_rate),
+                  joint.knot_spacing_s or 1.0 / ref_rate, rw_weight)
+
+    params = [SensorParameters(known.sensors[i].position, known.sensors[i].axis,
+                               known.sensors[i].scale, known.sensors[i].bias) for i in active]
+    dt = float(known.time_offset_s)
+    timing = {"known_motion_s": t_known, "build_s": 0.0, "ipopt_s": 0.0, "ipopt_iterations": 0}
+    spline = data = inside = problem = sol = None
+    x0 = None
+    for rebuild in range(max(1, joint.max_rebuilds)):
+        report(0.35 + 0.1 * rebuild, f"joint solve {rebuild + 1}")
+        tic = time.perf_counter()
+        spline, data, inside = _problem_data(win, dt)
+        if x0 is None or sol is None:                                          # step 2
+            coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside])
+            coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside])
+        else:
+            coef_w, coef_f = sol.coef_omega, sol.coef_f
+            grid_old = prev_spline
+            t_knots = spline.t0 + (np.arange(spline.n_coef) - 1) * spline.h
+            t_knots = np.clip(t_knots, grid_old.t0, grid_old.t_end)
+            coef_w = spline.fit(t_knots, grid_old.evaluate(coef_w, t_knots))
+            coef_f = spline.fit(t_knots, grid_old.evaluate(coef_f, t_knots))
+        problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter,
+                               joint.ipopt_tol, joint.threads)
+        timing["build_s"] += time.perf_counter() - tic
+        x0 = problem.pack(coef_w, coef_f, params)
+        sol = problem.solve(x0, joint.max_offset_step_s)                       # step 3
+        timing["ipopt_s"] += sol.wall_s
+        timing["ipopt_iterations"] += sol.iterations
+        log.info("joint solve %d: %s, %d iterations, %.2f s, offset step %.3g ms", rebuild + 1,
+                 sol.status, sol.iterations, sol.wall_s, sol.delta * 1e3)
+        if not sol.success:
+            return _fail(known, sol.status, f"IPOPT failed in the joint solve ({sol.status})",
+                         t_start), None
+        params = sol.params
+        dt += sol.delta
+        prev_spline = spline
+        if abs(sol.delta) <= 0.25 * win.h:
+            break
+    report(0.8, "uncertainty")
+
+    # step 4: Gauss-Newton information with the motion eliminated (JU1)
+    tic = time.perf_counter()
+    resid, jac = problem.residual_jacobian(sol.x)
+    n_acc = data.xi.size
+    r_acc = resid[:n_acc].reshape(len(win.t), len(active))        # row-major: sample, sensor
+    lay = problem.layout
+    count = mask.sum(axis=0)
+    rms = np.sqrt((r_acc ** 2).sum(axis=0) / np.maximum(count, 1)) * sig     # m/s^2
+    sig_hat = rms * np.sqrt(count / np.maximum(count - lay.size, 1))
+    row_sensor = np.tile(np.arange(len(active)), len(win.t))
+    scale_std = np.ones(jac.shape[0])
+    scale_std[:n_acc] = (sig / sig_hat)[row_sensor]
+    cov_std = _schur_covariance(sp.diags(scale_std) @ jac, problem.n_motion)
+    if sigma_class is not None:
+        cov_crb = _schur_covariance(jac, problem.n_motion)
+    else:
+        cov_crb = cov_std
+    timing["uncertainty_s"] = time.perf_counter() - tic
+    report(0.9, "validation")
+
+    # step 5: validation and the report
+    val = _validation_rms(drive, ref, windows.valid, list(zip(active, params)), dt)
+    sensors, flags = [], []
+    n_theta = lay.size
+    for i, s in enumerate(known.sensors):
+        if i not in active:
+            sensors.append(replace(s))
+            continue
+        k = active.index(i)
+        pa = params[k]
+        sl = slice(k * n_theta, (k + 1) * n_theta)
+        crb = sigma_dict(cov_crb[sl, sl], lay)
+        flags += identifiability_flags(ids[i], crb, config.thresholds)
+        sensors.append(SensorEstimate(
+            ids[i], position=pa.position, axis=pa.axis, scale=pa.scale, bias=pa.bias,
+            bias_times=windows.bias_times, std=sigma_dict(cov_std[sl, sl], lay), crb=crb,
+            noise_std_ms2=sigma_class, residual_rms_ms2=float(rms[k]),
+            validation_rms_ms2=val[k], n_identification=int(count[k]),
+            n_validation=int(len(windows.valid))))
+    dt_std = float(np.sqrt(cov_std[-1, -1]))
+    dt_crb = float(np.sqrt(cov_crb[-1, -1]))
+    if dt_crb > config.thresholds.time_offset_s:
+        flags.append(IdentifiabilityFlag("", "time_offset", dt_crb,
+                                         config.thresholds.time_offset_s,
+                                         MANOEUVRES["time_offset"]))
+    n_rej = len(ids) - len(active)
+    timing.update({"n_motion_variables": problem.n_motion, "n_variables": problem.n_x,
+                   "n_residuals": int(jac.shape[0]), "knot_spacing_s": win.h,
+                   "sigma_gyro_rads": win.sigma_g, "sigma_f_ms2": win.sigma_f,
+                   "known_motion": known.stats})
+    result = CalibrationResult(
+        True, sol.status, f"calibrated {len(active)} of {len(ids)} sensors jointly with the "
+        f"motion" + (f" ({n_rej} rejected)" if n_rej else ""), "joint", sensors, dt, dt_std,
+        dt_crb, flags, known.identification_span_s, known.validation_span_s,
+        known.iterations + rebuild + 1, time.perf_counter() - t_start, timing)
+    report(1.0, "done")
+    return result, JointMotion(spline, sol.coef_omega, sol.coef_f)
+
+
+def calibrate_joint(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
+                    guess: Swarm | None = None, progress=None, *,
+                    joint: JointConfig = JointConfig()) -> CalibrationResult:
+    """Calibrate every sensor of a drive jointly with the motion (errors in variables).
+
+    Parameters
+    ----------
+    drive : Drive
+        With ``reference`` (NavTrack at ``O_B``) and ``accel`` (N, S).
+    config : CalibrationConfig
+        As for the known-motion formulation (split, offset, bias model, outlier tests).
+    guess : Swarm or None
+        A nominal placement (by sensor id), passed to the known-motion start.
+    progress : callable(fraction: float, message: str) or None
+    joint : JointConfig
+        The reference's noise model and the knot grid.
+
+    Returns
+    -------
+    CalibrationResult
+        ``formulation`` "joint"; ``success`` false (with IPOPT's ``status``) when a solve
+        failed. ``stats`` holds the timings (``known_motion_s``, ``build_s``, ``ipopt_s``,
+        ``uncertainty_s``) and the problem's size.
+
+    Raises
+    ------
+    calibration.checks.CalibrationInputError
+        No reference, no overlap, too short or too gentle a drive.
+    """
+    return calibrate_joint_detailed(drive, config, guess, progress, joint)[0]
+
+
+__all__ = ["JointConfig", "JointMotion", "calibrate_joint", "calibrate_joint_detailed"]
