@@ -29,6 +29,7 @@ import argparse
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,7 @@ from mhe.initialise import initialise
 from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import outage_mask, window_solver
 from mhe.ekf import stage_model
+from mhe.kalman import forward_backward
 from mhe.result import to_trajectory
 from mhe.smoother import smooth_full
 from models.sim import SimConfig, simulate
@@ -141,30 +143,36 @@ def table(summ: dict) -> str:
 
 
 def speed(sensors: int) -> dict:
-    """The IPOPT window's real-time factor on a short drive and the smoother's growth with the
-    drive length (smoother from the EKF+RTS pass, one process, one BLAS thread)."""
+    """The windows' real-time factors while moving (IPOPT and Gauss-Newton) and the smoother's
+    growth with the drive length (from the EKF+RTS pass; one process, one BLAS thread)."""
     logging.basicConfig(level=logging.WARNING)
     config = ProblemConfig()
-    out = {"ipopt_window": {}, "smoother_scaling": []}
-    drive, problem, bundle, x0, p0 = _setup(7, 20.0, (12.0, 5.0), sensors, config)
+    out = {"smoother_scaling": []}
+    # the sliding window while moving: the last 15 s of a 30-s drive (an outage of 5 s in
+    # them), from the EKF's estimate and covariance at 15 s
+    drive, problem, bundle, x0, p0 = _setup(7, 30.0, (20.0, 5.0), sensors, config)
+    k0 = 1500
+    model = stage_model(problem)
+    m, p = forward_backward(model, bundle, x0, p0, n=k0, smooth=False, cov_at=k0).at
+    sub = replace(bundle, t_nodes=bundle.t_nodes[k0:], data=bundle.data[:, k0:],
+                  counts=bundle.counts[:, k0:])
+    span = float(sub.t_nodes[-1] - sub.t_nodes[0])
     tic = time.perf_counter()
     win = window_solver(problem)
-    out["ipopt_window"]["build_s"] = time.perf_counter() - tic
+    build = time.perf_counter() - tic
     for solver in ("ipopt", "gauss-newton"):
         tic = time.perf_counter()
         est = SlidingWindow(win, FilterConfig(shift=config.shift, solver=solver),
-                            stage_model(problem)).run(bundle, x0, p0)
+                            model).run(sub, m, p)
         wall = time.perf_counter() - tic
-        moving = [w for w in est.windows if bundle.t_nodes[w.k0] > 8.0]
-        out["ipopt_window" if solver == "ipopt" else "gn_window"] = {
-            **out.get("ipopt_window" if solver == "ipopt" else "gn_window", {}),
-            "realtime_factor": 20.0 / wall, "windows": len(est.windows),
-            "failed": est.info["failed"], "iterations_mean": est.info["iterations_mean"],
-            "moving_iterations_mean": float(np.mean([w.iterations for w in moving])),
-            "moving_realtime_factor": (len(moving) * config.shift / 100.0)
-            / sum(w.solve_s for w in moving)}
-        print(solver, json.dumps(out["ipopt_window" if solver == "ipopt" else "gn_window"]),
-              flush=True)
+        key = "ipopt_window" if solver == "ipopt" else "gn_window"
+        out[key] = {"realtime_factor": span / wall, "windows": len(est.windows),
+                    "failed": est.info["failed"],
+                    "iterations_mean": est.info["iterations_mean"],
+                    "iterations_max": est.info["iterations_max"],
+                    "window_stages": config.window_stages, "shift": config.shift}
+        print(solver, json.dumps(out[key]), flush=True)
+    out["ipopt_window"]["build_s"] = build
     for duration in (60.0, 150.0, 300.0, 600.0):
         drive, problem, bundle, x0, p0 = _setup(8, duration, (duration / 2, 20.0), sensors,
                                                 config)

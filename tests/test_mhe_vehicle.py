@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 
 from mhe.filter import FilterConfig
-from mhe.initialise import initialise
-from mhe.problem import ProblemConfig, vehicle_problem
+from mhe.problem import ProblemConfig
 from mhe.reconstruct import reconstruct
 from mhe.result import Estimate, to_trajectory
 from mhe.smoother import smooth_full

@@ -1,7 +1,6 @@
 """``swarmnav reconstruct`` / ``evaluate``: bad input gives one clear line and exit 2."""
 import json
 
-import numpy as np
 import pytest
 
 from mhe.synthetic import SyntheticDrive, synthesise
@@ -15,7 +14,7 @@ MAX_PLANIMETRIC_M = 0.5     # m, a 1-s outage of the model's own drive
 def drive_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("recon")
     drive = synthesise(SyntheticDrive(duration_s=4.0, n_sensors=3, seed=5))
-    path = write_drive(drive, root / "drive")
+    write_drive(drive, root / "drive")
     write_swarm(drive.swarm_truth, root / "swarm.json")
     return root
 
