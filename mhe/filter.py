@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mhe.arrival import constraint_jacobian, sqrt_information
-from mhe.kalman import StageModel, forward_backward
+from mhe.kalman import StageModel, forward_backward, gauss_newton
 from mhe.result import Estimate, WindowRecord
 from mhe.stages import Bundle
 from mhe.window import IPOPT_SUCCESS, WindowSolver
@@ -41,24 +41,6 @@ FEASIBILITY_TOL = 1e-5      # scaled units (shooting defects / x_scale)
 
 
 SOLVERS = ("ipopt", "gauss-newton")
-MIN_DAMPING = 0.125
-
-
-def normalised_step(res, x: np.ndarray, scale: np.ndarray) -> float:
-    """The largest change ``|x_new - x| / sigma`` of any state at any node, ``sigma`` the
-    posterior standard deviation of the new pass (floored at 1e-6 of the state's typical size):
-    a flat direction (the yaw at a standstill) has a large sigma and may keep moving a little
-    without that being a lack of convergence."""
-    sig = np.sqrt(np.maximum(res.var_smooth, (1e-6 * scale) ** 2))
-    return float(np.max(np.abs(res.x_smooth - x) / sig))
-
-
-def damped(alpha: float, step: float, previous: float) -> float:
-    """The Gauss-Newton step fraction: halved (down to ``MIN_DAMPING``) whenever a step grew
-    (a flat direction, e.g. the yaw at a standstill, makes the full step cycle), else kept."""
-    return max(alpha / 2, MIN_DAMPING) if step > previous else alpha
-
-
 GN_SUCCESS = "Solve_Succeeded"
 
 
@@ -209,22 +191,14 @@ class SlidingWindow:
                 ws = np.zeros((n, sp.nw))
             else:
                 x, ws = start
-            alpha, previous = 1.0, np.inf
-            for _ in range(cfg.gn_max_iter):
-                res = forward_backward(self.model, bundle, m, p, x, ws, k0=k0, n=n,
-                                       cov_at=self._shift)
-                iters += 1
-                if not np.all(np.isfinite(res.x_smooth)):
-                    status = "non-finite step"
-                    break
-                step = normalised_step(res, x, scale)
-                if step < cfg.gn_tol:
-                    return True, GN_SUCCESS, iters, attempt, res.x_smooth, res.ws_smooth, res
-                alpha = damped(alpha, step, previous)
-                x = x + alpha * (res.x_smooth - x)
-                ws = ws + alpha * (res.ws_smooth - ws)
-                previous = step
-                status = f"not converged (step {step:.2g})"
+            ok, steps, res, x, ws = gauss_newton(self.model, bundle, m, p, x, ws, scale,
+                                                 cfg.gn_tol, cfg.gn_max_iter, k0=k0, n=n,
+                                                 cov_at=self._shift)
+            iters += len(steps)
+            if ok:
+                return True, GN_SUCCESS, iters, attempt, x, ws, res
+            status = (f"not converged (step {steps[-1]:.2g})" if steps and np.isfinite(steps[-1])
+                      else "non-finite step")
         return False, status, iters, len(starts) - 1, None, None, None
 
     def run(self, bundle: Bundle, x0: np.ndarray, p0: np.ndarray, progress=None) -> Estimate:

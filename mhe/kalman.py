@@ -285,7 +285,8 @@ def forward_backward(*args, **kwargs) -> Pass:
 
 def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,
                         smooth: bool = True, progress=None, k0: int = 0,
-                        n: int | None = None, cov_at: int | None = None) -> Pass | None:
+                        n: int | None = None, cov_at: int | None = None,
+                        smooth_cov: bool = True) -> Pass | None:
     """The pass about a fixed linearisation in C (:mod:`mhe.kalman_c`); None where it does
     not apply (the EKF, a stage whose measurements depend on the held noise, no compiler, a
     matrix that is not numerically positive definite): the numpy recursion then runs."""
@@ -327,7 +328,9 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
     wss = np.empty((k_total, nw))
     x_last, p_last = m.copy(), p.copy()
     back = dict(x_s=xs, var_s=vs, ws_s=wss)
-    if kalman_c.backward(fw_all, stores, m, p, back) != 0:
+    if not smooth_cov:
+        vs[:] = np.nan
+    if kalman_c.backward(fw_all, stores, m, p, back, smooth_cov) != 0:
         return None
     xs[k_total], vs[k_total] = x_last, np.diag(p_last)
     if progress is not None:
@@ -337,7 +340,7 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
 
 def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,
                       smooth: bool = True, progress=None, k0: int = 0, n: int | None = None,
-                      cov_at: int | None = None) -> Pass:
+                      cov_at: int | None = None, smooth_cov: bool = True) -> Pass:
     """EKF forward pass (``x_lin=None``: each stage linearised at the filter's own prediction
     with zero noise) or the forward pass about the fixed linearisation ``(x_lin (n+1, nx),
     ws_lin (n, nw))``, then (``smooth``) the RTS pass.
@@ -349,6 +352,8 @@ def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_
     k0, n : the stages ``k0 .. k0+n-1`` of the bundle (default all)
     cov_at : int or None, also return the predicted mean and covariance of node ``k0+cov_at``
         (``Pass.m_at``, ``Pass.p_at``: the arrival prior of a window shifted by ``cov_at``)
+    smooth_cov : bool, compute the smoothed variances (the C pass skips them otherwise, NaN;
+        a Gauss-Newton iteration before the last needs only the means)
     """
     k_total = bundle.n_stages - k0 if n is None else n
     m, p = np.asarray(x0, float).copy(), np.asarray(p0, float).copy()
@@ -409,3 +414,53 @@ def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_
         if progress is not None and (k % every == 0 or k == 0):
             progress(2 * k_total - k, 2 * k_total)
     return Pass(xf, vf, xs, vs, wss, nis, n_meas, p, at)
+
+
+MIN_DAMPING = 0.125
+
+
+def normalised_step(res, x: np.ndarray, scale: np.ndarray, x_new=None) -> float:
+    """The largest change ``|x_new - x| / sigma`` of any state at any node (``x_new`` default
+    ``res.x_smooth``), ``sigma`` the posterior standard deviation of the pass ``res`` (floored
+    at 1e-6 of the state's typical size): a flat direction (the yaw at a standstill) has a
+    large sigma and may keep moving a little without that being a lack of convergence."""
+    sig = np.sqrt(np.maximum(res.var_smooth, (1e-6 * scale) ** 2))
+    x_new = res.x_smooth if x_new is None else x_new
+    return float(np.max(np.abs(x_new - x) / sig))
+
+
+def damped(alpha: float, step: float, previous: float) -> float:
+    """The Gauss-Newton step fraction: halved (down to ``MIN_DAMPING``) whenever a step grew
+    (a flat direction, e.g. the yaw at a standstill, makes the full step cycle), else kept."""
+    return max(alpha / 2, MIN_DAMPING) if step > previous else alpha
+
+
+def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: float,
+                 max_iter: int, k0: int = 0, n: int | None = None, cov_at: int | None = None,
+                 progress=None):
+    """Gauss-Newton on the least squares of stages ``k0 .. k0+n-1`` (prior ``m``, ``p`` on the
+    first node) from ``x`` (n+1, nx), ``ws`` (n, nw): each iteration one forward and one RTS
+    pass about the iterate, the step damped by :func:`damped`, converged when the step is below
+    ``tol`` in posterior sigmas (:func:`normalised_step`; the full step is then taken).
+
+    Returns
+    -------
+    (converged, steps, res, x, ws) : the last :class:`Pass` (None when not converged), the
+    final nodes and noise
+    """
+    steps, alpha = [], 1.0
+    for it in range(max_iter):
+        res = forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n, cov_at=cov_at)
+        if not (np.all(np.isfinite(res.x_smooth)) and np.all(np.isfinite(res.ws_smooth))):
+            steps.append(float("nan"))
+            return False, steps, None, x, ws
+        step = normalised_step(res, x, scale)
+        steps.append(step)
+        if progress is not None:
+            progress(it + 1, max_iter)
+        if step < tol:
+            return True, steps, res, res.x_smooth, res.ws_smooth
+        alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
+        x = x + alpha * (res.x_smooth - x)
+        ws = ws + alpha * (res.ws_smooth - ws)
+    return False, steps, None, x, ws

@@ -229,13 +229,14 @@ int kalman_forward(int K, int nx, int nw, int ne,
 /* Backward (RTS) pass over K stages, from xs, ps (the smoothed last node) in; out: the first
    node's. The gain's rows are Sigma Phi' = [P+ F'; G'] (the held noise is independent of x_k
    a priori and no measurement depends on it), so the means need only P_{k+1}^-1 dx and the
-   covariance C_x = (F P+)' P_{k+1}^-1. work: >= 4 nx^2 + 2 nx + nw.
+   covariance C_x = (F P+)' P_{k+1}^-1 (skipped when with_cov is 0: the means only, what a
+   Gauss-Newton iteration before the last needs). work: >= 4 nx^2 + 2 nx + nw.
    Returns 0, or 1 + the stage whose predicted covariance was not positive definite. */
 int kalman_backward(int K, int nx, int nw, const double* fw,
                     const double* st_mpost, const double* st_ppost, const double* st_fp,
                     const double* st_mnext, const double* st_pnext,
                     double* xs, double* ps, double* x_s, double* var_s, double* ws_s,
-                    double* work) {
+                    int with_cov, double* work) {
     double* l = work;                 /* nx x nx */
     double* x = l + nx * nx;          /* nx x nx:  P+^-1 F P = C_x' */
     double* dmat = x + nx * nx;       /* nx x nx */
@@ -258,6 +259,10 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
             for (int j = 0; j < nx; ++j) zs[j] += fpa[j] * f;
             for (int c = 0; c < nw; ++c) zs[nx + c] += ga[c] * f;
         }
+        memcpy(xs, zs, sizeof(double) * nx);
+        memcpy(x_s + (size_t)k * nx, zs, sizeof(double) * nx);
+        memcpy(ws_s + (size_t)k * nw, zs + nx, sizeof(double) * nw);
+        if (!with_cov) continue;                                 /* the means only */
         memcpy(x, fp, sizeof(double) * nx * nx);
         chol_solve(l, x, nx, nx);                                /* P+^-1 F P = C_x' */
         for (int a = 0; a < nx * nx; ++a) dmat[a] = ps[a] - pn[a];
@@ -282,9 +287,6 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
             }
         }
         symmetrise(ps, nx);
-        memcpy(xs, zs, sizeof(double) * nx);
-        memcpy(x_s + (size_t)k * nx, zs, sizeof(double) * nx);
-        memcpy(ws_s + (size_t)k * nw, zs + nx, sizeof(double) * nw);
         for (int a = 0; a < nx; ++a) var_s[(size_t)k * nx + a] = ps[a * nx + a];
     }
     return 0;
@@ -357,13 +359,14 @@ def forward(lin, x_lin, ws_lin, m, p, cov_at, out, stores, k_off):
         *(_ptr(v) for v in views), *(_ptr(s) for s in st), _ptr(work))
 
 
-def backward(fw, stores, xs, ps, out):
+def backward(fw, stores, xs, ps, out, with_cov: bool = True):
     """Backward pass over all stages (``fw`` (K, nx, nw) contiguous, ``stores`` from
-    :func:`forward`); ``xs``, ``ps`` the last node's smoothed mean and covariance."""
+    :func:`forward`); ``xs``, ``ps`` the last node's smoothed mean and covariance; without
+    ``with_cov`` the smoothed variances are not computed (left as they are in ``out``)."""
     lib = library()
     k, nx, nw = fw.shape
     work = np.empty(4 * nx * nx + 2 * nx + nw + 8)
     return lib.kalman_backward(ctypes.c_int(k), ctypes.c_int(nx), ctypes.c_int(nw), _ptr(fw),
                                *(_ptr(s) for s in stores), _ptr(xs), _ptr(ps),
                                _ptr(out["x_s"]), _ptr(out["var_s"]), _ptr(out["ws_s"]),
-                               _ptr(work))
+                               ctypes.c_int(1 if with_cov else 0), _ptr(work))

@@ -27,8 +27,7 @@ import time
 import numpy as np
 
 from mhe.ekf import stage_model
-from mhe.filter import damped, normalised_step
-from mhe.kalman import forward_backward
+from mhe.kalman import gauss_newton
 from mhe.problem import state_scale
 from mhe.result import Estimate, WindowRecord
 from mhe.stages import Bundle
@@ -84,29 +83,15 @@ def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=Non
     scale = state_scale(problem.model)
     x = _fill(initial.x)
     ws = np.zeros((bundle.n_stages, model.nw)) if ws0 is None else np.asarray(ws0, float)
-    steps, converged, res, alpha = [], False, None, 1.0
     tic = time.perf_counter()
-    for it in range(max_iter):
-        res = forward_backward(model, bundle, x0, p0, x_lin=x, ws_lin=ws)
-        if not (np.all(np.isfinite(res.x_smooth)) and np.all(np.isfinite(res.ws_smooth))):
-            break
-        step = normalised_step(res, x, scale)
-        steps.append(step)
-        if progress is not None:
-            progress(it + 1, max_iter)
-        if step < tol:
-            x, ws = res.x_smooth, res.ws_smooth
-            converged = True
-            break
-        alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
-        x = x + alpha * (res.x_smooth - x)
-        ws = ws + alpha * (res.ws_smooth - ws)
+    converged, steps, res, x, ws = gauss_newton(model, bundle, x0, p0, x, ws, scale, tol,
+                                                max_iter, progress=progress)
     elapsed = time.perf_counter() - tic
     status = "ok" if converged else (f"not converged: step {steps[-1]:.3g} after {len(steps)} "
                                      "iterations" if steps else "not converged: non-finite step")
     if not converged:
         log.warning("the full-horizon smoother %s", status)
-    if res is None or not np.all(np.isfinite(res.x_smooth)):
+    if res is None:
         x_out, var = _fill(initial.x), initial.var
     else:
         x_out, var = res.x_smooth, res.var_smooth
