@@ -9,6 +9,13 @@ Huber loss). The node constraint is the nonholonomic one: ``v_by = v_bz = a_by =
 does the rest). Bias states are bounded by ``|b - b_cal| <= k sqrt(sigma_cal^2 + q_b T)``
 (calibration uncertainty plus the random walk over the record) and their random walk is the
 process-noise cost.
+
+The estimator's model (:func:`estimator_model`) is :mod:`models.vehicle`'s with two additions
+measured to matter on the simulator's drives: Gauss-Markov GPS error states (the correlated
+part of the fixes' errors, :class:`GpsErrorModel`; without them the smoothed positions were
+overconfident by 5-9x next to GPS), and the side-slip equilibrium of the soft lateral mode
+(:data:`ESTIMATOR_PARAMETERS`). Nodes are at every accelerometer sample by default; the
+process-noise intensities are measured on the simulator's truth (:class:`NoiseIntensities`).
 """
 from __future__ import annotations
 
