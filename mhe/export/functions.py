@@ -1,8 +1,13 @@
 """The CasADi Functions a C export is generated from, built from a :class:`mhe.window.WindowSolver`.
 
-The window's NLP is rebuilt from the solver's own oracle (``(x, p) -> (f, g)``, the expanded
-SX graph ``build_window`` made) and its Gauss-Newton Hessian, so the exported NLP is the same
-problem, solved by one of two plugins:
+The window's NLP is rebuilt from the solver's own oracle (``(x, p) -> (f, g)``) and its
+Gauss-Newton Hessian, so the exported NLP is the same problem. An expanded window (the linear
+case) is one SX graph, differentiated here; a structured window (the vehicle,
+``WindowSpec.expand=False``) stays at the matrix level: the MX oracle on ``map`` over the stage
+Functions, with the window's own ``nlp_grad_f``, ``nlp_jac_g`` and ``nlp_hess_l`` (each stage
+Function is generated once and called in a loop; nothing is expanded). The window must be built
+with ``compile=False`` (a compiled stage Function is an external library, which code generation
+cannot inline). It is solved by one of two plugins:
 
 * ``"ipopt"``: IPOPT with the window's options (the generated C calls ``libipopt``'s C interface);
 * ``"sqp"``: CasADi's ``sqpmethod`` with the ``qrqp`` QP solver on the same Gauss-Newton
@@ -29,7 +34,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from mhe.arrival import PSEUDO_SIGMA
-from mhe.window import WindowSolver, _ipopt_options
+from mhe.window import WindowSolver, ipopt_options
 
 SOLVERS = ("ipopt", "sqp")
 SOLVER_IN = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0")
@@ -51,21 +56,55 @@ class StepFunctions:
         return (self.step, self.arrival, self.predict)
 
 
-def _nlp_of(win: WindowSolver):
+def _nlp_of(win: WindowSolver) -> dict:
+    """The window NLP ``{x, p, f, g}`` at the level it was built: one SX graph for an expanded
+    window (the linear case), the matrix-level MX oracle (``map`` over the stage Functions) for a
+    structured one (the vehicle), never expanded."""
     oracle = win.solver.oracle()
-    x = ca.SX.sym("x", oracle.sparsity_in(0))
-    p = ca.SX.sym("p", oracle.sparsity_in(1))
+    kind = ca.SX if win.spec.expand else ca.MX
+    x = kind.sym("x", oracle.sparsity_in(0))
+    p = kind.sym("p", oracle.sparsity_in(1))
     f, g = oracle(x, p)
     return {"x": x, "p": p, "f": f, "g": g}
+
+
+def _derivatives(win: WindowSolver, nlp: dict) -> tuple:
+    """``(grad_f, jac_g)`` Functions ``(x, p) -> (f, grad_f_x)``, ``(x, p) -> (g, jac_g_x)``: the
+    structured window's own (assembled from the mapped stage derivatives), or by AD of the
+    expanded graph."""
+    if not win.spec.expand:
+        return win.solver.get_function("nlp_grad_f"), win.solver.get_function("nlp_jac_g")
+    x, p = nlp["x"], nlp["p"]
+    return (ca.Function("nlp_grad_f", [x, p], [nlp["f"], ca.gradient(nlp["f"], x)],
+                        ["x", "p"], ["f", "grad_f_x"]),
+            ca.Function("nlp_jac_g", [x, p], [nlp["g"], ca.jacobian(nlp["g"], x)],
+                        ["x", "p"], ["g", "jac_g_x"]))
+
+
+def _jac_fg(win: WindowSolver, nlp: dict) -> ca.Function:
+    """sqpmethod's ``(x, p) -> (f, grad_f_x, g, jac_g_x)`` from the window's two Functions."""
+    grad_f, jac_g = _derivatives(win, nlp)
+    x, p = nlp["x"], nlp["p"]
+    f, gf = grad_f(x, p)
+    g, jg = jac_g(x, p)
+    return ca.Function("nlp_jac_fg", [x, p], [f, gf, g, jg], ["x", "p"],
+                       ["f", "grad_f_x", "g", "jac_g_x"])
+
+
+def _check_exportable(win: WindowSolver) -> None:
+    if win.spec.compile:
+        raise ValueError("the window's stage derivatives are compiled (external .so Functions "
+                         "cannot be code-generated): build the window with compile=False")
 
 
 def _full_hessian(win: WindowSolver, nlp: dict) -> ca.Function:
     """The window's Gauss-Newton Hessian (IPOPT's is upper-triangular) made symmetric."""
     triu = win.solver.get_function("nlp_hess_l")
-    lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp["g"].shape[0])
-    h = triu(nlp["x"], nlp["p"], lam_f, lam_g)
-    full = h + h.T - ca.diag(ca.diag(h))
-    return ca.Function("nlp_hess_l", [nlp["x"], nlp["p"], lam_f, lam_g], [full],
+    kind = ca.SX if win.spec.expand else ca.MX
+    x, p = kind.sym("x", triu.sparsity_in(0)), kind.sym("p", triu.sparsity_in(1))
+    lam_f, lam_g = kind.sym("lam_f"), kind.sym("lam_g", triu.sparsity_in(3))
+    full = ca.triu2symm(triu(x, p, lam_f, lam_g))
+    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [full],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
@@ -73,12 +112,16 @@ def solver_options(win: WindowSolver, solver: str) -> dict:
     """The nlpsol options of an export (the window's own for IPOPT)."""
     sp = win.spec
     if solver == "ipopt":
-        opts = _ipopt_options(sp)
+        opts = ipopt_options(sp)
+        opts["expand"] = sp.expand
         if sp.gauss_newton:
             opts["hess_lag"] = win.solver.get_function("nlp_hess_l")
+        if not sp.expand:
+            opts["grad_f"] = win.solver.get_function("nlp_grad_f")
+            opts["jac_g"] = win.solver.get_function("nlp_jac_g")
         return opts
     if solver == "sqp":
-        return {"qpsol": "qrqp", "expand": True, "error_on_fail": False, "print_time": False,
+        return {"qpsol": "qrqp", "expand": sp.expand, "error_on_fail": False, "print_time": False,
                 "print_header": False, "print_iteration": False, "print_status": False,
                 "max_iter": sp.max_iter, "tol_pr": SQP_TOL, "tol_du": SQP_TOL,
                 "qpsol_options": {"print_iter": False, "print_header": False,
@@ -88,11 +131,14 @@ def solver_options(win: WindowSolver, solver: str) -> dict:
 
 def build_nlpsol(win: WindowSolver, solver: str, name: str) -> ca.Function:
     """The window NLP as an ``nlpsol`` of the given plugin (``ipopt`` or ``sqp``)."""
+    _check_exportable(win)
     nlp = _nlp_of(win)
     opts = solver_options(win, solver)
     if solver == "sqp":
         if win.spec.gauss_newton:
             opts["hess_lag"] = _full_hessian(win, nlp)
+        if not win.spec.expand:
+            opts["jac_fg"] = _jac_fg(win, nlp)
         return ca.nlpsol(name, "sqpmethod", nlp, opts)
     return ca.nlpsol(name, "ipopt", nlp, opts)
 
@@ -104,12 +150,11 @@ def _step_function(win: WindowSolver, solver: ca.Function, name: str) -> ca.Func
     sol = solver(**args)
     post = win.post(sol["x"], sol["f"], sol["g"], args["p"], args["lbg"], args["ubg"])
     # stationarity of the Lagrangian at the returned point (scaled units)
-    nlp = _nlp_of(win)
-    grad_l = ca.Function("grad_lag", [nlp["x"], nlp["p"], lam := ca.SX.sym("lam_g",
-                                                                          nlp["g"].shape[0])],
-                         [ca.gradient(nlp["f"], nlp["x"])
-                          + ca.mtimes(ca.jacobian(nlp["g"], nlp["x"]).T, lam)])
-    du = ca.mmax(ca.fabs(grad_l(sol["x"], args["p"], sol["lam_g"]) + sol["lam_x"]))
+    grad_f, jac_g = _derivatives(win, _nlp_of(win))
+    _, gf = grad_f(sol["x"], args["p"])
+    _, jg = jac_g(sol["x"], args["p"])
+    grad_lag = gf + ca.mtimes(jg.T, sol["lam_g"])
+    du = ca.mmax(ca.fabs(grad_lag + sol["lam_x"]))
     kkt = ca.vertcat(post[3][1], du)
     return ca.Function(name, sym, [sol["x"], sol["lam_x"], sol["lam_g"], *post, kkt],
                        list(ref.name_in()), list(ref.name_out()) + ["kkt"])
