@@ -26,6 +26,7 @@ COMMANDS = {
     "reconstruct": "reconstruct",
     "evaluate": "evaluate",
     "montecarlo": "montecarlo",
+    "export-c": "export_c",
 }
 
 

@@ -172,6 +172,7 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
     digest.update(ca.__version__.encode())
     hx = digest.hexdigest()
     files = {k: v.replace("@HASH@", hx[:16]) for k, v in files.items()}
+    files[HASH_FILE] = hx + "\n"
     files["Makefile"] = _build.makefile(prefix, fs.solver_name, driver is not None)
     files["CMakeLists.txt"] = _build.cmakelists(prefix, fs.solver_name, driver is not None)
     files["README.md"] = _render("README.md", **subs, n=win.spec.n_stages, shift=fs.shift,

@@ -1,0 +1,91 @@
+"""``swarmnav export-c --swarm swarm.json --drive DRIVE --out DIR``: the MHE step of the vehicle
+window as C sources (the generated window solve, the arrival update, a thin create/step/destroy
+API), with a Makefile, a CMakeLists.txt and a README, optionally built with ``--build``.
+
+The drive sizes the window: how many samples of each channel one stage holds comes from its
+sampling, and its origin, antenna lever arm and GPS sigmas give the parameters baked into
+``mhe_default_params`` (all replaceable from C before ``mhe_create``)."""
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from mhe.export.functions import SOLVERS
+from mhe.export.vehicle import export_vehicle
+from mhe.problem import ProblemConfig, vehicle_problem
+from swarmnav.errors import InputError, UsageError
+from swarmnav.io import read_drive, read_swarm
+
+log = logging.getLogger(__name__)
+
+DEFAULT_WINDOW, DEFAULT_SHIFT = 20, 10    # stages: 0.2 s windows at 100 Hz
+
+
+def add_parser(subparsers):
+    p = subparsers.add_parser(
+        "export-c", help="export the MHE step as C code (sqpmethod+qrqp or IPOPT)",
+        description="Write the C sources of the sliding-window MHE step for a calibrated swarm: "
+                    "the window NLP solved by sqpmethod+qrqp (self-contained C99, libm only) "
+                    "or IPOPT (links the CasADi wheel's libipopt), a header with the "
+                    "create/step/destroy API, a Makefile, a CMakeLists.txt and a README. "
+                    "--drive sizes the window (samples per stage) and gives the baked-in "
+                    "defaults (origin, antenna, noise); build with `make -C DIR`.")
+    p.add_argument("--swarm", required=True, help="swarm.json (calibration); rejected sensors "
+                                                  "are left out")
+    p.add_argument("--drive", required=True, metavar="DRIVE",
+                   help="a drive directory of the same rig (accel.csv, gps.csv): its sampling "
+                        "sizes the stages")
+    p.add_argument("--out", required=True, help="folder to write (created)")
+    p.add_argument("--solver", choices=SOLVERS, default="sqp",
+                   help="NLP solver of the window (default %(default)s)")
+    p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
+                   help="window length in stages (default %(default)s)")
+    p.add_argument("--shift", type=int, default=DEFAULT_SHIFT,
+                   help="stages per step; must divide --window (default %(default)s)")
+    p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
+    p.add_argument("--build", action="store_true", help="also run make in the folder")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    if args.window < 1 or not 1 <= args.shift <= args.window or args.window % args.shift:
+        raise UsageError(f"--window {args.window} --shift {args.shift}: need "
+                         f"1 <= shift <= window and window a multiple of shift")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    drive_path = Path(args.drive)
+    drive = read_drive(drive_path)
+    if drive.gps is None or len(drive.gps) == 0:
+        raise InputError(drive_path / "gps.csv", "missing or empty; the export needs GPS fixes "
+                                                 "to size the window")
+    swarm = read_swarm(args.swarm)
+    missing = [s.id for s in swarm.sensors if s.id not in drive.sensor_ids]
+    if missing:
+        raise InputError(args.swarm, f"sensors {missing} are not columns of the drive's "
+                                     f"accel.csv (it has {', '.join(drive.sensor_ids)})")
+    if not swarm.usable().sensors:
+        raise InputError(args.swarm, "every sensor is rejected; nothing to export")
+    config = ProblemConfig(nonholonomic=args.nonholonomic, window_stages=args.window,
+                           shift=args.shift, compile=False)
+    try:
+        problem = vehicle_problem(drive, swarm, config)
+        bundle = problem.bundle(drive)
+    except ValueError as err:
+        raise InputError(drive_path, str(err)) from None
+    ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver)
+    size = (out / "mhe_casadi.c").stat().st_size
+    lines = [f"exported the {args.window}-stage window (shift {args.shift}, "
+             f"{len(problem.sensor_ids)} sensors, solver {args.solver}) -> {out}",
+             f"  mhe_casadi.c: {size / 1e6:.1f} MB; hash {ex.generated.digest[:16]}"]
+    if args.build:
+        from mhe.export.build import build
+        try:
+            built = build(ex.generated)
+        except RuntimeError as err:
+            raise UsageError(f"build failed: {err}") from None
+        lines.append(f"  built {built.library}" + ("" if built.rebuilt else " (up to date)"))
+    else:
+        lines.append(f"  build: make -C {out}")
+    print("\n".join(lines))
+    return 0

@@ -1,0 +1,61 @@
+"""``swarmnav export-c``: writes the generated folder (sources, build files, README with the
+API) for a swarm and a drive; bad arguments give one line and exit 2."""
+import pytest
+
+from mhe.synthetic import SyntheticDrive, synthesise
+from swarmnav.cli import main
+from swarmnav.io import write_drive, write_swarm
+
+EXPECTED = ("mhe.h", "mhe.c", "mhe_casadi.c", "mhe_casadi.h", "mhe_config.h", "Makefile",
+            "CMakeLists.txt", "README.md", "problem.sha256")
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export_cli")
+    drive = synthesise(SyntheticDrive(duration_s=3.0, n_sensors=3, seed=4))
+    write_drive(drive, root / "drive")
+    write_swarm(drive.swarm_truth, root / "swarm.json")
+    return root
+
+
+def _run(capsys, *argv):
+    code = main(["export-c", *map(str, argv)])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_export_writes_the_folder(rig, capsys):
+    out = rig / "c_sqp"
+    code, stdout, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "drive",
+                             "--out", out, "--window", 4, "--shift", 2)
+    assert code == 0, err
+    for name in EXPECTED:
+        assert (out / name).is_file(), name
+    readme = (out / "README.md").read_text()
+    assert "mhe_create" in readme and "make" in readme
+    config = (out / "mhe_config.h").read_text()
+    assert "#define MHE_N 4" in config and "#define MHE_SHIFT 2" in config
+    assert '#define MHE_SOLVER "sqp"' in config
+    assert "-> " + str(out) in stdout
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (("--window", 5, "--shift", 2), "multiple of shift"),
+    (("--window", 4, "--shift", 0), "shift"),
+    (("--solver", "cplex"), "invalid choice"),
+])
+def test_bad_arguments_exit_2(rig, capsys, extra, needle):
+    with pytest.raises(SystemExit) as exc:   # argparse choices exit by itself
+        raise SystemExit(main(["export-c", "--swarm", str(rig / "swarm.json"), "--drive",
+                               str(rig / "drive"), "--out", str(rig / "bad"),
+                               *map(str, extra)]))
+    assert exc.value.code == 2
+    assert needle in capsys.readouterr().err
+    assert not (rig / "bad" / "mhe_casadi.c").exists()
+
+
+def test_missing_drive_is_refused(rig, capsys):
+    code, _, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "nowhere",
+                        "--out", rig / "c_none")
+    assert code == 2 and "nowhere" in err
