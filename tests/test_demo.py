@@ -9,11 +9,15 @@ def test_demo_runs_and_writes_every_step(tmp_path, capsys):
     assert main(["demo", "--out", str(out), "--calibration-duration", "120", "--duration", "60",
                  "--outage", "20:20", "--sensors", "6"]) == 0
     printed = capsys.readouterr().out
-    assert "$ swarmnav simulate" in printed and "$ swarmnav calibrate" in printed
+    for command in ("simulate", "calibrate", "reconstruct", "evaluate", "plot"):
+        assert f"$ swarmnav {command}" in printed
     swarm = json.loads((out / "swarm.json").read_text())
     assert len(swarm["sensors"]) == 6
     assert (out / "survey_drive" / "drive.json").exists()
-    assert sorted(p.name for p in (out / "drive_plots").glob("*.png"))
+    for name in ("metrics.json", "metrics_mhe.json"):
+        metrics = json.loads((out / name).read_text())
+        assert len(metrics["outages"]) == 1 and metrics["outages"][0]["length_s"] > 19
+    assert "trajectory_errors.png" in [p.name for p in (out / "plots").glob("*.png")]
 
 
 def test_demo_refuses_a_used_folder_without_overwrite(tmp_path, capsys):

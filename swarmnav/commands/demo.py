@@ -53,7 +53,19 @@ def steps(args) -> list[tuple[str, list[str]]]:
          ["simulate", "--scenario", "plain", "--duration", str(args.duration), *common[:4],
           "--seed", str(args.seed + 1000), "--outage", args.outage, "--placement",
           str(cal / "swarm_truth.json"), "--same-sensors", "--out", str(survey), *overwrite]),
-        ("draw the survey drive", ["plot", str(survey), "--out", str(out / "drive_plots")]),
+        ("reconstruct the survey drive from GPS + the calibrated swarm: the sliding-window MHE, "
+         "then the full-horizon smoother through the outage",
+         ["reconstruct", str(survey), "--swarm", str(swarm), "--method", "smoother",
+          "--filtered-out", str(out / "trajectory_mhe.csv"), "--out", str(out / "trajectory.csv")]),
+        ("evaluate the filtered (MHE) trajectory against the truth",
+         ["evaluate", str(out / "trajectory_mhe.csv"), "--truth", str(survey),
+          "--out", str(out / "metrics_mhe.json")]),
+        ("evaluate the smoothed trajectory against the truth",
+         ["evaluate", str(out / "trajectory.csv"), "--truth", str(survey),
+          "--out", str(out / "metrics.json")]),
+        ("draw the survey drive and its reconstruction",
+         ["plot", str(survey), "--trajectory", str(out / "trajectory.csv"),
+          "--out", str(out / "plots")]),
     ]
 
 
