@@ -27,8 +27,15 @@ Steps:
 
        I_theta = H_tt - H_tm H_mm^-1 H_mt,     H = J^T J                               (JU1)
 
-   with each sensor's rows weighted by its residual noise (reported std) or by its class noise
-   (Cramer-Rao bound); the reference rows keep their noise model;
+   with each sensor's rows weighted by its class noise (the Cramer-Rao bound of the joint
+   problem); the reported std scales it by the reduced chi-square of the whole fit::
+
+       cov_std = I_theta^-1 * sum r^2 / (n_r - n_x)                                   (JU2)
+
+   (per-sensor residual RMS are not noise estimates here: the refined motion absorbs part of
+   each sensor's noise, unevenly between sensors). Without a class noise the weights are the
+   known-motion residual RMS, which the reference's noise inflates: the swarm is then
+   under-weighted and the joint estimate stays closer to the known-motion one;
 5. validation against the reference (the validation window has no refined motion), and the
    identifiability report of :mod:`calibration.uncertainty`.
 
@@ -46,7 +53,6 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from calibration import outliers
 from calibration.config import CalibrationConfig
@@ -55,9 +61,8 @@ from calibration.joint_spline import UniformSpline
 from calibration.known_motion import calibrate_known_motion, class_noise, split_windows
 from calibration.motion import ReferenceMotion
 from calibration.parameters import SensorParameters
-from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
-from calibration.uncertainty import (MANOEUVRES, covariance, identifiability_flags,
-                                     sigma_dict)
+from calibration.result import CalibrationResult, SensorEstimate
+from calibration.uncertainty import covariance, identifiability_flags, sigma_dict
 from models import frames
 from models.records import Drive, Swarm
 from models.sim.reference import REFERENCE_PRESETS
@@ -80,16 +85,17 @@ class JointConfig:
     gyro_density_rads_rthz : float, rad/s/sqrt(Hz), the reference's angular-rate white noise
         (default: a tactical-grade unit, 0.1 deg/sqrt(h))
     accel_density_ms2_rthz : float, m/s^2/sqrt(Hz), its specific-force white noise (50 ug/rtHz)
-    max_offset_step_s : float, s, bound on one solve's time-offset step
-    max_rebuilds : int, re-centrings of the time offset
+    solver : {"structured", "ipopt"}, the reduced Gauss-Newton of
+        :mod:`calibration.joint_solver` (the default) or IPOPT on the same NLP (a check)
+    max_iter : int, Gauss-Newton iterations
     ipopt_max_iter : int;  ipopt_tol : float;  threads : int, parallel map evaluations
     """
 
     knot_spacing_s: float | None = None
     gyro_density_rads_rthz: float = _TACTICAL.gyro_density_rads_rthz
     accel_density_ms2_rthz: float = _TACTICAL.accel_density_ms2_rthz
-    max_offset_step_s: float = 0.02
-    max_rebuilds: int = 3
+    solver: str = "structured"
+    max_iter: int = 30
     ipopt_max_iter: int = 100
     ipopt_tol: float = 1e-8
     threads: int = 2
@@ -97,7 +103,9 @@ class JointConfig:
     def __post_init__(self):
         if self.knot_spacing_s is not None and not self.knot_spacing_s > 0:
             raise ValueError(f"knot_spacing_s must be positive, got {self.knot_spacing_s}")
-        for name in ("gyro_density_rads_rthz", "accel_density_ms2_rthz", "max_offset_step_s"):
+        if self.solver not in ("structured", "ipopt"):
+            raise ValueError(f"solver must be 'structured' or 'ipopt', got {self.solver!r}")
+        for name in ("gyro_density_rads_rthz", "accel_density_ms2_rthz"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
@@ -171,18 +179,6 @@ def _problem_data(win: _Window, dt0: float):
                      win.ref_omega[inside], win.ref_f[inside], 1.0 / win.sigma_g,
                      1.0 / win.sigma_f, win.rw_weight)
     return spline, data, inside
-
-
-def _schur_covariance(jac: sp.csc_matrix, n_motion: int) -> np.ndarray:
-    """Eq. (JU1): the covariance of the parameters (all but the first ``n_motion`` variables)
-    from the Gauss-Newton information ``J^T J``."""
-    h = (jac.T @ jac).tocsc()
-    h_mm = h[:n_motion, :n_motion]
-    h_mt = h[:n_motion, n_motion:].toarray()
-    h_tt = h[n_motion:, n_motion:].toarray()
-    lu = spla.splu(h_mm, permc_spec="COLAMD")
-    info = h_tt - h_mt.T @ lu.solve(h_mt)
-    return covariance(0.5 * (info + info.T))
 
 
 def _validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params, dt: float) -> list:
@@ -259,40 +255,30 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     params = [SensorParameters(known.sensors[i].position, known.sensors[i].axis,
                                known.sensors[i].scale, known.sensors[i].bias) for i in active]
     dt = float(known.time_offset_s)
-    timing = {"known_motion_s": t_known, "build_s": 0.0, "ipopt_s": 0.0, "ipopt_iterations": 0}
-    spline = data = inside = problem = sol = None
-    x0 = None
-    for rebuild in range(max(1, joint.max_rebuilds)):
-        report(0.35 + 0.1 * rebuild, f"joint solve {rebuild + 1}")
-        tic = time.perf_counter()
-        spline, data, inside = _problem_data(win, dt)
-        if x0 is None or sol is None:                                          # step 2
-            coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside])
-            coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside])
-        else:
-            coef_w, coef_f = sol.coef_omega, sol.coef_f
-            grid_old = prev_spline
-            t_knots = spline.t0 + (np.arange(spline.n_coef) - 1) * spline.h
-            t_knots = np.clip(t_knots, grid_old.t0, grid_old.t_end)
-            coef_w = spline.fit(t_knots, grid_old.evaluate(coef_w, t_knots))
-            coef_f = spline.fit(t_knots, grid_old.evaluate(coef_f, t_knots))
-        problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter,
-                               joint.ipopt_tol, joint.threads)
-        timing["build_s"] += time.perf_counter() - tic
-        x0 = problem.pack(coef_w, coef_f, params)
-        sol = problem.solve(x0, joint.max_offset_step_s)                       # step 3
-        timing["ipopt_s"] += sol.wall_s
-        timing["ipopt_iterations"] += sol.iterations
-        log.info("joint solve %d: %s, %d iterations, %.2f s, offset step %.3g ms", rebuild + 1,
-                 sol.status, sol.iterations, sol.wall_s, sol.delta * 1e3)
-        if not sol.success:
-            return _fail(known, sol.status, f"IPOPT failed in the joint solve ({sol.status})",
-                         t_start), None
-        params = sol.params
-        dt += sol.delta
-        prev_spline = spline
-        if abs(sol.delta) <= 0.25 * win.h:
-            break
+    timing = {"known_motion_s": t_known}
+    tic = time.perf_counter()
+    spline, data, inside = _problem_data(win, dt)                              # step 2
+    coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside])
+    coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside])
+    problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter, joint.ipopt_tol,
+                           joint.threads, with_ipopt=joint.solver == "ipopt")
+    x0 = problem.pack(coef_w, coef_f, params)
+    timing["build_s"] = time.perf_counter() - tic
+    report(0.4, "joint solve")
+
+    def gn_progress(it, obj):
+        report(min(0.4 + 0.05 * it, 0.75), f"joint Gauss-Newton {it}: objective {obj:.6g}")
+
+    sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
+                        progress=gn_progress)                                  # step 3
+    timing.update({"solve_s": sol.wall_s, "iterations": sol.iterations,
+                   "objective": sol.objective, "solver": joint.solver})
+    log.info("joint solve (%s): %s, %d iterations, %.2f s", joint.solver, sol.status,
+             sol.iterations, sol.wall_s)
+    if not sol.success:
+        return _fail(known, sol.status, f"the joint solve failed ({sol.status})",
+                     t_start), None
+    params = sol.params
     report(0.8, "uncertainty")
 
     # step 4: Gauss-Newton information with the motion eliminated (JU1)
@@ -303,15 +289,16 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     lay = problem.layout
     count = mask.sum(axis=0)
     rms = np.sqrt((r_acc ** 2).sum(axis=0) / np.maximum(count, 1)) * sig     # m/s^2
-    sig_hat = rms * np.sqrt(count / np.maximum(count - lay.size, 1))
-    row_sensor = np.tile(np.arange(len(active)), len(win.t))
-    scale_std = np.ones(jac.shape[0])
-    scale_std[:n_acc] = (sig / sig_hat)[row_sensor]
-    cov_std = _schur_covariance(sp.diags(scale_std) @ jac, problem.n_motion)
-    if sigma_class is not None:
-        cov_crb = _schur_covariance(jac, problem.n_motion)
-    else:
-        cov_crb = cov_std
+    # the residuals' degrees of freedom: the motion absorbs much of each sensor's noise (its
+    # residual RMS is well below its noise), so a per-sensor RMS says little about its noise;
+    # the whole fit's reduced chi-square does (JU2)
+    n_rows = int(count.sum()) + (len(resid) - n_acc)
+    n_free = problem.n_x - 1
+    chi2_red = float(resid @ resid) / max(n_rows - n_free, 1)
+    info = problem.reduced_information(jac)
+    cov_crb = covariance(info)
+    cov_std = cov_crb * max(chi2_red, 1e-12)
+    timing["reduced_chi2"] = chi2_red
     timing["uncertainty_s"] = time.perf_counter() - tic
     report(0.9, "validation")
 
@@ -334,12 +321,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
             noise_std_ms2=sigma_class, residual_rms_ms2=float(rms[k]),
             validation_rms_ms2=val[k], n_identification=int(count[k]),
             n_validation=int(len(windows.valid))))
-    dt_std = float(np.sqrt(cov_std[-1, -1]))
-    dt_crb = float(np.sqrt(cov_crb[-1, -1]))
-    if dt_crb > config.thresholds.time_offset_s:
-        flags.append(IdentifiabilityFlag("", "time_offset", dt_crb,
-                                         config.thresholds.time_offset_s,
-                                         MANOEUVRES["time_offset"]))
+    dt_std, dt_crb = known.time_offset_std_s, known.time_offset_crb_s
+    flags += [f for f in known.identifiability if f.parameter == "time_offset"]
     n_rej = len(ids) - len(active)
     timing.update({"n_motion_variables": problem.n_motion, "n_variables": problem.n_x,
                    "n_residuals": int(jac.shape[0]), "knot_spacing_s": win.h,
@@ -349,7 +332,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
         True, sol.status, f"calibrated {len(active)} of {len(ids)} sensors jointly with the "
         f"motion" + (f" ({n_rej} rejected)" if n_rej else ""), "joint", sensors, dt, dt_std,
         dt_crb, flags, known.identification_span_s, known.validation_span_s,
-        known.iterations + rebuild + 1, time.perf_counter() - t_start, timing)
+        known.iterations + sol.iterations, time.perf_counter() - t_start, timing)
     report(1.0, "done")
     return result, JointMotion(spline, sol.coef_omega, sol.coef_f)
 

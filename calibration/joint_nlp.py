@@ -30,7 +30,6 @@ Jacobian of the stacked residual vector gives the Gauss-Newton information (eq. 
 from __future__ import annotations
 
 import functools
-import os
 import time
 from dataclasses import dataclass
 
@@ -38,6 +37,7 @@ import casadi as ca
 import numpy as np
 import scipy.sparse as sp
 
+from calibration.joint_solver import motion_permutation, reduced_information, solve_structured
 from calibration.nlp import BIAS_BOUND_MS2, CHART_BOUND, POSITION_BOUND_M, PROXIMAL, SCALE_BOUNDS
 from calibration.parameters import (SensorLayout, SensorParameters, axis_error_in_chart,
                                    axis_from_chart)
@@ -185,7 +185,8 @@ class JointProblem:
     """
 
     def __init__(self, data: JointData, centres: list[SensorParameters], n_bias: int = 1,
-                 max_iter: int = 100, tol: float = 1e-8, threads: int = 2):
+                 max_iter: int = 100, tol: float = 1e-8, threads: int = 2,
+                 with_ipopt: bool = True):
         tic = time.perf_counter()
         self.data, self.centres, self.n_bias = data, centres, n_bias
         s, k = len(centres), data.n_coef
@@ -254,23 +255,29 @@ class JointProblem:
         dx = x - ca.vertcat(p_anchor, 0)
         obj = 0.5 * ca.sumsqr(resid) + 0.5 * ca.sumsqr(np.sqrt(prox_w) * dx)
         grad = ca.mtimes(jac.T, resid) + prox_w * dx
+        self.prox_w = prox_w
+        self.residual = ca.Function("joint_residuals", [x], [resid, jac])
+        self.solver = None
+        if with_ipopt:
+            self._build_ipopt(x, p_anchor, obj, grad, jac, prox_w, max_iter, tol)
+        self.build_s = time.perf_counter() - tic
+
+    def _build_ipopt(self, x, p_anchor, obj, grad, jac, prox_w, max_iter, tol):
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", 0)
         prox_h = ca.diag(ca.DM(prox_w))
         hess = lam_f * ca.triu(ca.mtimes(jac.T, jac) + ca.MX(prox_h))             # Gauss-Newton
-        self.residual = ca.Function("joint_residuals", [x], [resid, jac])
         grad_f = ca.Function("grad_f", [x, p_anchor], [obj, grad], ["x", "p"],
                              ["f", "grad_f_x"])
         hess_lag = ca.Function("hess_lag", [x, p_anchor, lam_f, lam_g], [hess],
                                ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
         nlp = {"x": x, "p": p_anchor, "f": obj}
-        opts = {"ipopt.print_level": int(os.environ.get("SWARMNAV_IPOPT_PRINT", "0")), "print_time": False, "ipopt.sb": "yes",
+        opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                 "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol),
                 "ipopt.linear_solver": "mumps", "ipopt.mu_strategy": "adaptive",
                 "ipopt.acceptable_tol": 1e-5, "ipopt.acceptable_iter": 2,
                 "ipopt.acceptable_obj_change_tol": 1e-9, "grad_f": grad_f, "hess_lag": hess_lag}
         self.solver = ca.nlpsol("joint_calibration", "ipopt", nlp, opts)
-        self.build_s = time.perf_counter() - tic
 
     def bounds(self, max_offset_step: float):
         s = len(self.centres)
@@ -308,12 +315,37 @@ class JointProblem:
                   for i, c in enumerate(self.centres)]
         return cw, cf, params, float(x[-1])
 
-    def solve(self, x0, max_offset_step: float = 0.05) -> JointSolution:
+    def anchor(self, x0) -> np.ndarray:
+        """The proximal centres (n_x,): the starting motion, the charts' centres, offset 0."""
+        return np.concatenate([np.asarray(x0, float)[:self.n_motion]]
+                              + [c.theta() for c in self.centres] + [[0.0]])
+
+    def solve(self, x0, solver: str = "structured", max_iter: int = 30,
+              max_offset_step: float = 0.0, progress=None) -> JointSolution:
+        """Minimise eq. (J1) from ``x0``.
+
+        Parameters
+        ----------
+        x0 : (n_x,) start (:meth:`pack`)
+        solver : "structured" (:func:`calibration.joint_solver.solve_structured`, the time
+            offset held at its centre) or "ipopt" (built with ``with_ipopt``)
+        max_iter : int, Gauss-Newton iterations (IPOPT's are set at construction)
+        max_offset_step : float, s, IPOPT only: bound on the offset step (0 holds it)
+        progress : callable(iteration, objective) or None, structured solver only
+        """
+        anchor = self.anchor(x0)
+        if solver == "structured":
+            res = solve_structured(self.residual_jacobian, x0, self.n_motion, self.data.n_coef,
+                                   self.prox_w, anchor, fixed=[self.n_x - self.n_motion - 1],
+                                   max_iter=max_iter, progress=progress)
+            cw, cf, params, delta = self.unpack(res.x)
+            return JointSolution(res.x, cw, cf, params, delta, res.success, res.status,
+                                 res.iterations, res.objective, res.wall_s)
+        if solver != "ipopt" or self.solver is None:
+            raise ValueError(f"solver {solver!r} is not available (IPOPT needs with_ipopt)")
         lb, ub = self.bounds(max_offset_step)
-        anchor = np.concatenate([np.asarray(x0, float)[:self.n_motion]]
-                                + [c.theta() for c in self.centres])
         tic = time.perf_counter()
-        sol = self.solver(x0=x0, lbx=lb, ubx=ub, p=anchor)
+        sol = self.solver(x0=x0, lbx=lb, ubx=ub, p=anchor[:-1])
         wall = time.perf_counter() - tic
         st = self.solver.stats()
         x = np.asarray(sol["x"]).ravel()
@@ -321,6 +353,14 @@ class JointProblem:
         return JointSolution(x, cw, cf, params, delta, bool(st.get("success", False)),
                              str(st.get("return_status", "?")), int(st.get("iter_count", -1)),
                              float(sol["f"]), wall)
+
+    def reduced_information(self, jac) -> np.ndarray:
+        """Eq. (JU1) of :mod:`calibration.joint`: the sensor parameters' Gauss-Newton
+        information (S n_theta, S n_theta) from the Jacobian ``jac`` (possibly row-weighted) of
+        :meth:`residual_jacobian`, the motion eliminated, the time offset held."""
+        cols = np.arange(self.n_x - 1)
+        return reduced_information(sp.csc_matrix(jac)[:, cols], self.prox_w[cols],
+                                   self.n_motion, motion_permutation(self.data.n_coef))
 
     def residual_jacobian(self, x):
         """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``:
