@@ -1,7 +1,8 @@
 """C export speed: the generated window step against the same step in Python (CasADi), and the
-C sliding window's real-time factor. Linear-Gaussian case (the vehicle window's expanded C is
-too large to compile quickly; see the export notes). Prints the machine; JSON to
-benchmarks/results/export_c.json."""
+C sliding window's real-time factor on the linear-Gaussian case; and on a vehicle window (the
+structured NLP on ``map``, 3 sensors, a simulated plain-road drive): generated code size, build
+time, and C step time against the Python step (same NLP, same solver and options). Prints the
+machine; JSON to benchmarks/results/export_c.json."""
 import json
 import os
 import platform
@@ -77,9 +78,61 @@ def main():
         print(f"{solver}: python step {t_py * 1e3:.3f} ms, C step {t_c * 1e3:.3f} ms, "
               f"ratio {t_py / t_c:.1f}x (goal >= 3x); C sliding window {rtf:.0f}x real time "
               f"(goal >= 100x); build {t_build:.1f} s")
+    out["vehicle"] = vehicle()
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/export_c.json", "w") as f:
         json.dump(out, f, indent=2)
+
+
+VEH_N, VEH_SHIFT, VEH_REPEAT, VEH_WINDOWS = 20, 10, 2, (0, 700, 1400)
+
+
+def vehicle():
+    from mhe.arrival import sqrt_information
+    from mhe.export.vehicle import export_vehicle
+    from mhe.initialise import initialise
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from models.sim import SimConfig, simulate
+    drive = simulate(SimConfig(scenario="plain", duration_s=20, n_sensors=3, seed=1))
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    bundle = problem.bundle(drive)
+    keep = np.ones(len(drive.gps), bool)
+    res = {}
+    for solver in ("sqp", "ipopt"):
+        folder = tempfile.mkdtemp(prefix=f"export_c_vehicle_{solver}_")
+        ex = export_vehicle(problem, bundle, folder, VEH_N, VEH_SHIFT, solver)
+        size = os.path.getsize(os.path.join(folder, "mhe_casadi.c"))
+        tic = time.perf_counter()
+        build(ex.generated, opt="-O2")
+        t_build = time.perf_counter() - tic
+        cs = CStep(folder)
+        win = ex.window
+        t_py = t_c = 0.0
+        err = 0.0
+        for k0 in VEH_WINDOWS:
+            x0, p0 = initialise(problem, drive, float(bundle.t_nodes[k0]), keep)
+            args = bundle.window(k0, VEH_N)
+            args.update(x_prior=x0, prior_sqrt_info=sqrt_information(p0),
+                        z0=win.pack(np.tile(x0, (VEH_N + 1, 1)), np.zeros((VEH_N, win.spec.nw))),
+                        lam_x0=np.zeros(win.spec.nz), lam_g0=np.zeros(win.spec.ng))
+            for _ in range(VEH_REPEAT):
+                tic = time.perf_counter()
+                ref = ex.functions.step(**args)
+                t_py += time.perf_counter() - tic
+                tic = time.perf_counter()
+                o, _ = cs.window_solve(**args)
+                t_c += time.perf_counter() - tic
+            err = max(err, float(np.abs(o["x_nodes"] - np.array(ref["x_nodes"])).max()))
+        n = VEH_REPEAT * len(VEH_WINDOWS)
+        r = dict(window_stages=VEH_N, nz=win.spec.nz, ng=win.spec.ng, casadi_c_bytes=size,
+                 build_s=t_build, build_opt="-O2", python_step_s=t_py / n, c_step_s=t_c / n,
+                 ratio=t_py / t_c, goal_ratio=3.0, max_abs_diff=err, **ex.seconds)
+        res[solver] = r
+        print(f"vehicle {solver}: N={VEH_N} nz={win.spec.nz}: mhe_casadi.c {size / 1e6:.2f} MB, "
+              f"generate {ex.seconds['generate_s']:.1f} s, build {t_build:.1f} s (-O2); "
+              f"python step {t_py / n * 1e3:.1f} ms, C step {t_c / n * 1e3:.1f} ms, ratio "
+              f"{t_py / t_c:.2f}x (goal >= 3x); max |C - Python| {err:.1e}")
+    return res
 
 
 if __name__ == "__main__":

@@ -105,7 +105,8 @@ def config_header(win: WindowSolver, fs: StepFunctions, defaults: Defaults, pref
               f"#define MHE_DEFAULT_X_UB {_c_array(defaults.x_ub)}",
               f"#define MHE_DEFAULT_C_LB {_c_array(defaults.c_lb)}",
               f"#define MHE_DEFAULT_C_UB {_c_array(defaults.c_ub)}",
-              f"#define MHE_FEAS_TOL {FEAS_TOL!r}", f"#define MHE_DU_TOL {DU_TOL!r}",
+              f"#define MHE_WITH_COV {int(bool(sp.with_covariance))}",
+             f"#define MHE_FEAS_TOL {FEAS_TOL!r}", f"#define MHE_DU_TOL {DU_TOL!r}",
               extra, "#endif", ""]
     return "\n".join(lines)
 

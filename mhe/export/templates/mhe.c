@@ -342,12 +342,19 @@ int ${prefix}_step(${prefix}_solver* s, const double* data, const double* dt,
     res->first_node = s->solved == 0 ? 0 : N - SH + 1;
     if (!st) {
         memcpy(res->x, s->x_nodes, sizeof res->x);
+#if MHE_WITH_COV
         for (k = 0; k <= N; ++k) {
             int b = k - (N + 1 - MHE_N_REPORT);
             for (i = 0; i < NX; ++i)
                 res->var[k * NX + i] = b >= 0 ? s->cov[(b * NX + i) * NX + i] : NAN;
         }
         memcpy(res->cov_last, s->cov + (MHE_N_REPORT - 1) * NX * NX, sizeof res->cov_last);
+#else
+        /* window built without the KKT covariance: no variances */
+        for (k = 0; k < NX * (N + 1); ++k) res->var[k] = NAN;
+        for (k = 0; k < NX * NX; ++k) res->cov_last[k] = NAN;
+        (void)i;
+#endif
         res->cost = s->status2[0];
         res->infeasibility = s->kkt[0];
         res->stationarity = s->kkt[1];
