@@ -438,10 +438,6 @@ def ipopt_options(spec: WindowSpec, print_level: int = 0) -> dict:
             "ipopt.nlp_scaling_method": "none"}
 
 
-_ipopt_options = ipopt_options     # the name mhe.export imports
-
-
-
 def build_window(spec: WindowSpec) -> WindowSolver:
     """Build the window NLP, its IPOPT solver and the MHE step Function (once per spec)."""
     n, nx, nw, nv, nc = spec.n_stages, spec.nx, spec.nw, spec.nv, spec.nc

@@ -97,11 +97,8 @@ def test_exported_nlp_is_the_window_nlp(exported, solved):
 
 
 def test_the_comparison_can_fail(exported, solved, drive_problem):
-    """Another window's data moves the C solution by far more than the tolerance (IPOPT
-    variant only: the check is about the comparison, and its solve is fast)."""
+    """Another window's data moves the C solution by far more than the tolerance."""
     ex, cstep = exported
-    if ex.functions.solver_name != "ipopt":
-        pytest.skip("checked on the IPOPT variant")
     args, ref, _ = solved[0]
     other = dict(args, data=ex.bundle.window(WINDOWS[1], N_STAGES)["data"])
     out, _ = cstep.window_solve(**other)
