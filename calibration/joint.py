@@ -71,6 +71,9 @@ from models.swarm import readings_np
 log = logging.getLogger(__name__)
 
 _TACTICAL = REFERENCE_PRESETS["tactical"]
+START_SMOOTHING = 100.0      # the start's spline fit to the reference: smoothed, since a spline
+                             # through its noisy rate has a derivative far noisier than the
+                             # swarm allows (far fewer Gauss-Newton steps; the optimum is the same)
 DOMAIN_MARGIN_S = 0.05       # spline domain beyond the first and last sample's reference time
 
 
@@ -88,6 +91,9 @@ class JointConfig:
     solver : {"structured", "ipopt"}, the reduced Gauss-Newton of
         :mod:`calibration.joint_solver` (the default) or IPOPT on the same NLP (a check)
     max_iter : int, Gauss-Newton iterations
+    polish : bool, after the structured solve, IPOPT on the same NLP from its solution (a check
+        that it is the NLP's optimum: ``stats["polish"]`` has IPOPT's status, objective and the
+        largest parameter change)
     ipopt_max_iter : int;  ipopt_tol : float;  threads : int, parallel map evaluations
     """
 
@@ -95,7 +101,8 @@ class JointConfig:
     gyro_density_rads_rthz: float = _TACTICAL.gyro_density_rads_rthz
     accel_density_ms2_rthz: float = _TACTICAL.accel_density_ms2_rthz
     solver: str = "structured"
-    max_iter: int = 30
+    max_iter: int = 60
+    polish: bool = False
     ipopt_max_iter: int = 100
     ipopt_tol: float = 1e-8
     threads: int = 2
@@ -258,10 +265,10 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     timing = {"known_motion_s": t_known}
     tic = time.perf_counter()
     spline, data, inside = _problem_data(win, dt)                              # step 2
-    coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside])
-    coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside])
+    coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside], START_SMOOTHING)
+    coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside], START_SMOOTHING)
     problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter, joint.ipopt_tol,
-                           joint.threads, with_ipopt=joint.solver == "ipopt")
+                           joint.threads, with_ipopt=joint.solver == "ipopt" or joint.polish)
     x0 = problem.pack(coef_w, coef_f, params)
     timing["build_s"] = time.perf_counter() - tic
     report(0.4, "joint solve")
@@ -278,6 +285,11 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     if not sol.success:
         return _fail(known, sol.status, f"the joint solve failed ({sol.status})",
                      t_start), None
+    if joint.polish and joint.solver == "structured":
+        pol = problem.solve(sol.x, solver="ipopt", anchor=problem.anchor(x0))
+        timing["polish"] = {"status": pol.status, "success": pol.success,
+                            "iterations": pol.iterations, "objective": pol.objective,
+                            "theta_change": np.abs(pol.x - sol.x)[problem.n_motion:-1]}
     params = sol.params
     report(0.8, "uncertainty")
 

@@ -321,7 +321,7 @@ class JointProblem:
                               + [c.theta() for c in self.centres] + [[0.0]])
 
     def solve(self, x0, solver: str = "structured", max_iter: int = 30,
-              max_offset_step: float = 0.0, progress=None) -> JointSolution:
+              max_offset_step: float = 0.0, progress=None, anchor=None) -> JointSolution:
         """Minimise eq. (J1) from ``x0``.
 
         Parameters
@@ -332,8 +332,9 @@ class JointProblem:
         max_iter : int, Gauss-Newton iterations (IPOPT's are set at construction)
         max_offset_step : float, s, IPOPT only: bound on the offset step (0 holds it)
         progress : callable(iteration, objective) or None, structured solver only
+        anchor : (n_x,) or None, the proximal centres (None: :meth:`anchor` of ``x0``)
         """
-        anchor = self.anchor(x0)
+        anchor = self.anchor(x0) if anchor is None else np.asarray(anchor, float)
         if solver == "structured":
             res = solve_structured(self.residual_jacobian, x0, self.n_motion, self.data.n_coef,
                                    self.prox_w, anchor, fixed=[self.n_x - self.n_motion - 1],

@@ -13,7 +13,12 @@ of ``H_mm`` is 23, and one step solves::
 
 by a banded Cholesky factorisation (cost linear in the knot count) and a dense one of the
 parameters' Schur complement ``S``. ``lambda`` is the Levenberg-Marquardt damping (``D`` the
-diagonal of ``H``), zero while full Gauss-Newton steps decrease the objective.
+diagonal of ``H``), zero while Gauss-Newton steps (full, or shortened by backtracking) decrease
+the objective. The problem is ill-conditioned (with the motion free, common changes of all
+sensors -- a shift of the whole swarm, say -- are pinned only by the reference's noisy specific
+force and rate; the reduced matrix ``S`` has relative eigenvalues ~1e-6 on short drives), so a
+damping that stays on turns Gauss-Newton into a crawl along those directions: it is removed as
+soon as steps succeed.
 
 The same banded factorisation gives the parameters' information with the motion eliminated
 (eq. (JU1) of :mod:`calibration.joint`).
@@ -33,6 +38,7 @@ log = logging.getLogger(__name__)
 DECREMENT_TOL = 1e-4     # stop when the GN decrement -g.dx (objective units: half chi-square)
                          # falls below this (a step of ~0.01 sigma in the worst direction)
 MAX_DAMPING = 1e8
+BACKTRACK = (1.0, 0.5, 0.25, 0.1)   # step lengths tried before damping more
 
 
 def motion_permutation(n_coef: int) -> np.ndarray:
@@ -148,33 +154,41 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
         cols = np.concatenate([np.arange(n_motion), n_motion + keep])
         h_mm, h_mt, h_tt = split_hessian(jac[:, cols], prox_w[cols], n_motion, perm)
         d_m, d_t = h_mm.diagonal(), np.diag(h_tt).copy()
-        while True:
+        accepted = False
+        while not accepted:
             band = BandedBlock(h_mm + sp.diags(lam * d_m)) if lam else BandedBlock(h_mm)
             y = band.solve(np.column_stack([h_mt, g_m]))
             schur = h_tt + np.diag(lam * d_t) - h_mt.T @ y[:, :-1]
-            dt = -np.linalg.solve(0.5 * (schur + schur.T), g_t - h_mt.T @ y[:, -1])
+            dt = (-np.linalg.solve(0.5 * (schur + schur.T), g_t - h_mt.T @ y[:, -1])
+                  if len(keep) else np.zeros(0))
             dm = -(y[:, -1] + y[:, :-1] @ dt)
             dx = np.zeros(n)
             dx[perm] = dm
             dx[n_motion + keep] = dt
             dec = float(-g @ dx)
-            x_new = x + dx
-            r_new, jac_new = residual_jacobian(x_new)
-            obj_new = objective(r_new, x_new)
-            if obj_new <= obj + 1e-12 * abs(obj) or dec < decrement_tol:
+            if dec < decrement_tol:
                 break
-            lam = max(10.0 * lam, 1e-6)
-            if lam > MAX_DAMPING:
-                status = "damping"
-                break
+            # backtracking along the (damped) Gauss-Newton direction (Armijo), then more damping
+            for step in BACKTRACK:
+                x_new = x + step * dx
+                r_new, jac_new = residual_jacobian(x_new)
+                obj_new = objective(r_new, x_new)
+                if obj_new <= obj - 1e-4 * step * dec:
+                    accepted = True
+                    break
+            if not accepted:
+                lam = max(10.0 * lam, 1e-9)
+                if lam > MAX_DAMPING:
+                    status = "damping"
+                    break
         history.append((obj, dec, lam))
-        log.debug("joint GN %d: objective %.8g, decrement %.3g, damping %.3g", it, obj, dec,
-                  lam)
+        log.debug("joint GN %d: objective %.8g, decrement %.3g, damping %.3g, step %.3g", it,
+                  obj, dec, lam, step if accepted else 0.0)
         if status == "damping":
             break
-        if obj_new <= obj:
+        if accepted:
             x, r, jac, obj = x_new, r_new, jac_new, obj_new
-        lam = lam / 10.0 if lam > 1e-6 else 0.0
+            lam = lam / 10.0 if lam > 1e-8 else 0.0
         if progress is not None:
             progress(it, obj)
         if dec < decrement_tol:
