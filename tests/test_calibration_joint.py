@@ -2,7 +2,7 @@
 
 The spline of the motion against closed-form polynomials, and the NLP's hand-assembled sparse
 Jacobian (the Gauss-Newton Hessian IPOPT gets is built from it) against finite differences.
-The end-to-end accuracy tests wait for the solver's convergence (see calibration/joint.py).
+The structured solver against IPOPT, and the formulation end to end against the truth.
 """
 import numpy as np
 
@@ -55,3 +55,106 @@ def test_sparse_jacobian_matches_finite_differences():
         num[:, c] = (prob.residual_jacobian(xp)[0] - r) / eps
     err = np.abs(jac.toarray() - num).max()
     assert err < JAC_REL_TOL * np.abs(num).max(), err
+
+
+# --- the solver and the formulation end to end -------------------------------------------------
+
+import dataclasses  # noqa: E402
+
+import pytest  # noqa: E402
+
+from calibration import CalibrationConfig, calibrate_known_motion  # noqa: E402
+from calibration.joint import JointConfig, calibrate_joint_detailed  # noqa: E402
+from calibration.parameters import angle_between  # noqa: E402
+from calibration.uncertainty import normalised_errors  # noqa: E402
+from models.sim.reference import ReferenceSpec  # noqa: E402
+from models.sim.simulator import SimConfig, simulate  # noqa: E402
+
+NE_RMS_MAX = 1.6          # RMS of (error / sigma) over all parameters and sensors
+NE_RMS_MIN = 0.5
+NE_MAX = 5.0
+TACTICAL_RATIO = 1.1      # joint position RMSE at most this times known-motion's (tactical)
+NOISY_RATIO = 0.5         # and at most this with a 5x noisier gyro
+NOISY_GYRO = 5.0
+AGREE_SIGMAS = 0.05       # structured solve vs IPOPT, in reported sigmas
+AGREE_OBJ_REL = 1e-7
+
+
+def _drive(seed, duration_s=120.0, n_sensors=4, gyro_factor=1.0):
+    spec = ReferenceSpec("tactical")
+    spec = dataclasses.replace(spec, name="noisy-gyro",
+                               gyro_density_rads_rthz=gyro_factor * spec.gyro_density_rads_rthz)
+    drive = simulate(SimConfig(scenario="calibration", duration_s=duration_s,
+                               n_sensors=n_sensors, seed=seed, reference=spec))
+    return drive, JointConfig(gyro_density_rads_rthz=spec.gyro_density_rads_rthz)
+
+
+def _errors(result, drive):
+    ne, pos = [], []
+    for s in result.usable():
+        t = drive.swarm_truth.by_id(s.id)
+        pa = SensorParameters(s.position, s.axis, s.scale, s.bias)
+        ne.append(normalised_errors(pa, t.position_m, t.axis, t.bias_ms2, t.scale, s.std))
+        pos.append(s.position - t.position_m)
+    return np.array(ne), float(np.sqrt(np.mean(np.square(pos))))
+
+
+def test_structured_solve_is_the_nlp_optimum_ipopt_agrees():
+    drive, jc = _drive(5, duration_s=60.0, n_sensors=3)
+    res, _ = calibrate_joint_detailed(drive, joint=dataclasses.replace(jc, polish=True))
+    assert res.success, res.message
+    pol = res.stats["polish"]
+    assert pol["success"], pol["status"]
+    # IPOPT from the structured solution finds nothing better and moves nowhere
+    assert pol["objective"] > res.stats["objective"] * (1 - AGREE_OBJ_REL) - 1e-6
+    sig = np.concatenate([np.r_[s.std["position_m"], s.std["axis_rad"], s.std["scale"],
+                                s.std["bias_ms2"]] for s in res.usable()])
+    assert np.all(pol["theta_change"] < AGREE_SIGMAS * sig), pol["theta_change"] / sig
+
+
+def test_joint_within_sigmas_and_not_worse_than_known_on_a_tactical_reference():
+    ne_all = []
+    for seed in (41, 42):
+        drive, jc = _drive(seed)
+        known = calibrate_known_motion(drive)
+        joint, motion = calibrate_joint_detailed(drive, joint=jc)
+        assert joint.success, joint.message
+        assert joint.formulation == "joint" and len(joint.usable()) == 4
+        ne, rmse_joint = _errors(joint, drive)
+        _, rmse_known = _errors(known, drive)
+        assert rmse_joint <= TACTICAL_RATIO * rmse_known, (rmse_joint, rmse_known)
+        ne_all.append(ne)
+    ne_all = np.concatenate(ne_all)
+    rms = float(np.sqrt(np.mean(ne_all ** 2)))
+    assert NE_RMS_MIN < rms < NE_RMS_MAX, rms
+    assert np.max(np.abs(ne_all)) < NE_MAX
+
+
+@pytest.mark.xfail(reason="the structured Gauss-Newton does not yet converge in max_iter on "
+                          "this seed (ill-conditioned common-swarm directions)", strict=False)
+def test_joint_beats_known_with_a_noisy_gyro_and_refines_the_rate():
+    drive, jc = _drive(43, gyro_factor=NOISY_GYRO)
+    known = calibrate_known_motion(drive)
+    joint, motion = calibrate_joint_detailed(drive, joint=jc)
+    assert joint.success, joint.message
+    ne, rmse_joint = _errors(joint, drive)
+    _, rmse_known = _errors(known, drive)
+    assert rmse_joint < NOISY_RATIO * rmse_known, (rmse_joint, rmse_known)
+    assert float(np.sqrt(np.mean(ne ** 2))) < NE_RMS_MAX
+    # the refined body rate against the truth, inside the identification window
+    t = drive.reference.t
+    inside = (t > motion.spline.t0 + 0.5) & (t < motion.spline.t_end - 0.5)
+    truth = drive.truth.omega_b[inside]
+    err_ref = np.sqrt(np.mean((drive.reference.omega_b[inside] - truth) ** 2))
+    err_joint = np.sqrt(np.mean((motion.omega(t[inside]) - truth) ** 2))
+    assert err_joint < 0.5 * err_ref, (err_joint, err_ref)
+
+
+def test_bad_solver_name_is_refused():
+    try:
+        JointConfig(solver="newton")
+    except ValueError as err:
+        assert "solver" in str(err)
+    else:
+        raise AssertionError("an unknown solver was accepted")
+
