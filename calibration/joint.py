@@ -39,11 +39,11 @@ Steps:
 5. validation against the reference (the validation window has no refined motion), and the
    identifiability report of :mod:`calibration.uncertainty`.
 
-Status: unfinished. The problem builds in seconds and its derivatives are checked, but IPOPT
-(and a plain Gauss-Newton iteration) reaches the noise floor of the objective in 2-3 steps and
-then converges only linearly (about 0.93 per step), so ``ipopt_max_iter`` ends the solve and
-the result reports ``success`` false. The parameters are not yet validated against the truth,
-and the cost (~1.5 s per iteration for 5 sensors x 60 s) is far from the 12 x 5 min target.
+Status: the time offset is held at the known-motion estimate (its first-order step in (J1)
+made Gauss-Newton converge only linearly) and the solve is the structured Gauss-Newton of
+:mod:`calibration.joint_solver` (IPOPT optional, or as a polish). On 120-s calibration drives it
+converges in 5-15 steps; on some shorter or noisier-gyro drives it still hits ``max_iter``
+(ill-conditioned common-swarm directions), reported as ``success`` false.
 """
 from __future__ import annotations
 
