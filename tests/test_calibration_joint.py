@@ -4,11 +4,18 @@ The spline of the motion against closed-form polynomials, and the NLP's hand-ass
 Jacobian (the Gauss-Newton Hessian IPOPT gets is built from it) against finite differences.
 The structured solver against IPOPT, and the formulation end to end against the truth.
 """
+import dataclasses
+
 import numpy as np
 
+from calibration import calibrate_known_motion
+from calibration.joint import JointConfig, calibrate_joint_detailed
 from calibration.joint_nlp import JointData, JointProblem
 from calibration.joint_spline import UniformSpline
 from calibration.parameters import SensorParameters
+from calibration.uncertainty import normalised_errors
+from models.sim.reference import ReferenceSpec
+from models.sim.simulator import SimConfig, simulate
 
 POLY_TOL = 1e-9          # a cubic is reproduced exactly by a cubic spline (units of the data)
 JAC_REL_TOL = 1e-5       # finite-difference step 1e-6 on O(1) residuals
@@ -58,17 +65,6 @@ def test_sparse_jacobian_matches_finite_differences():
 
 
 # --- the solver and the formulation end to end -------------------------------------------------
-
-import dataclasses  # noqa: E402
-
-import pytest  # noqa: E402
-
-from calibration import CalibrationConfig, calibrate_known_motion  # noqa: E402
-from calibration.joint import JointConfig, calibrate_joint_detailed  # noqa: E402
-from calibration.parameters import angle_between  # noqa: E402
-from calibration.uncertainty import normalised_errors  # noqa: E402
-from models.sim.reference import ReferenceSpec  # noqa: E402
-from models.sim.simulator import SimConfig, simulate  # noqa: E402
 
 NE_RMS_MAX = 1.6          # RMS of (error / sigma) over all parameters and sensors
 NE_RMS_MIN = 0.5
