@@ -29,11 +29,12 @@ accelerometer clock is at reference time ``t + time_offset_s``.
 """
 from calibration.checks import CalibrationInputError
 from calibration.config import CalibrationConfig, OutlierConfig, Thresholds
+from calibration.joint import calibrate_joint
 from calibration.known_motion import DataHistory, calibrate_known_motion, estimates_vs_data
 from calibration.motion import MotionConfig, ReferenceMotion
 from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
 
-FORMULATIONS = {"known": calibrate_known_motion}
+FORMULATIONS = {"known": calibrate_known_motion, "joint": calibrate_joint}
 
 
 def calibrate(drive, config: CalibrationConfig = CalibrationConfig(), guess=None,
@@ -50,4 +51,4 @@ def calibrate(drive, config: CalibrationConfig = CalibrationConfig(), guess=None
 __all__ = ["CalibrationConfig", "CalibrationInputError", "CalibrationResult", "DataHistory",
            "FORMULATIONS", "IdentifiabilityFlag", "MotionConfig", "OutlierConfig",
            "ReferenceMotion", "SensorEstimate", "Thresholds", "calibrate",
-           "calibrate_known_motion", "estimates_vs_data"]
+           "calibrate_joint", "calibrate_known_motion", "estimates_vs_data"]

@@ -69,15 +69,25 @@ def test_too_gentle(tmp_path, capsys):
     assert code == BAD_EXIT and len(err) == 1 and "too gentle" in err[0] and not out.exists()
 
 
-def test_bad_split_and_joint_mode(tmp_path, capsys):
+def test_bad_split(tmp_path, capsys):
     path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2)))
     code, err, out = _bad(tmp_path, capsys, path, "--split", "1.5")
     assert code == BAD_EXIT and "--split" in err[0] and not out.exists()
-    code, err, out = _bad(tmp_path, capsys, path, "--mode", "joint")
-    assert code == BAD_EXIT and "not available yet" in err[0] and not out.exists()
 
 
 def test_ipopt_failure_exit_1_no_file(tmp_path, capsys):
     path = _write(tmp_path, synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=2)))
     code, err, out = _bad(tmp_path, capsys, path, "--max-iter", "1")
     assert code == SOLVER_EXIT and "Maximum_Iterations_Exceeded" in err[0] and not out.exists()
+
+
+def test_joint_mode_writes_a_calibration_close_to_the_truth(tmp_path, capsys):
+    from models.sim import SimConfig, simulate
+    drive = simulate(SimConfig(scenario="calibration", duration_s=120.0, n_sensors=4, seed=3))
+    write_drive(drive, tmp_path / "drive")
+    out = tmp_path / "swarm.json"
+    assert main(["calibrate", str(tmp_path / "drive"), "--mode", "joint", "--out", str(out)]) == 0
+    estimate = read_swarm(out)
+    error = estimate.positions() - drive.swarm_truth.positions()
+    sigma = np.array([s.std["position_m"] for s in estimate.sensors])
+    assert np.sqrt(np.mean((error / sigma) ** 2)) < 2.0      # normalised position errors

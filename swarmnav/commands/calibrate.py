@@ -45,7 +45,9 @@ def add_parser(subparsers):
                    help="fraction of the overlap used for identification (default 0.5)")
     p.add_argument("--mode", choices=("known", "joint"), default="known",
                    help="known: the reference is the motion (default); joint: refine the "
-                        "trajectory too (errors in variables; not available yet)")
+                        "motion together with the sensors (errors in variables: better when the "
+                        "reference's gyro is noisy; slower, and on short or gentle drives it may "
+                        "not converge, which is reported and nothing is written)")
     p.add_argument("--guess", metavar="FILE",
                    help="a swarm.json with the nominal placement (optional: a coarse "
                         "initialisation needs none)")
@@ -109,8 +111,6 @@ def _calibrate(drive, drive_dir, config, guess, mode, cfile=None):
 
 
 def run(args) -> int:
-    if args.mode == "joint" and "joint" not in calibration.FORMULATIONS:
-        raise UsageError("--mode joint is not available yet; use --mode known")
     if args.out is None and not args.compare:
         raise UsageError("--out FILE is needed (or --compare FILE ...)")
     if args.compare and args.constraints:
