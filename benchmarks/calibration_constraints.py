@@ -12,22 +12,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path = [p for p in sys.path if Path(p or ".").resolve() != HERE]   # benchmarks/calibration.py
-sys.path.insert(0, str(HERE.parent))                                  # is not the package
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from calibration import CalibrationConfig, calibrate  # noqa: E402
+from calibration import CalibrationConfig, calibrate
 from calibration.constraints import (AxisInCone, AxisInPlane, Bounds, Common, ConstraintSet,
-                                     Fix, Orthogonal, RigidBoard)  # noqa: E402
-from calibration.constraints_layer import cayley  # noqa: E402
-from models.records import SensorCalibration, Swarm  # noqa: E402
-from models.sim import SimConfig, simulate  # noqa: E402
+                                     Fix, Orthogonal, RigidBoard)
+from calibration.constraints_layer import cayley
+from models.records import SensorCalibration, Swarm
+from models.sim import SimConfig, simulate
+
+HERE = Path(__file__).resolve().parent
 
 OUT = HERE / "results" / "calibration_constraints.json"
 OFFSETS = np.array([[0.0, 0.0, 0.0], [0.03, 0.0, 0.0], [0.0, 0.03, 0.0]])

@@ -10,22 +10,17 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 import time
-from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path = [p for p in sys.path if Path(p or ".").resolve() != HERE]   # this file is not the package
-sys.path.insert(0, str(HERE.parent))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from _machine import save  # noqa: E402
-from calibration import calibrate_known_motion  # noqa: E402
-from calibration.joint import JointConfig, calibrate_joint  # noqa: E402
-from calibration.parameters import axis_error_in_chart  # noqa: E402
-from models.sim import SimConfig, simulate  # noqa: E402
-from models.sim.reference import ReferenceSpec  # noqa: E402
+from _machine import save
+from calibration import calibrate_known_motion
+from calibration.joint import JointConfig, calibrate_joint
+from calibration.parameters import axis_error_in_chart
+from models.sim import SimConfig, simulate
+from models.sim.reference import ReferenceSpec
 
 
 def _errors(res, drive):

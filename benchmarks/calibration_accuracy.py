@@ -1,7 +1,7 @@
 """Calibration benchmark: accuracy and consistency over seeds, identifiability on a plain road,
 speed against the per-sample formulation, and scaling with drive length and sensor count.
 
-    python benchmarks/calibration.py [--seeds 5] [--duration 600]
+    python benchmarks/calibration_accuracy.py [--seeds 5] [--duration 600]
 
 Prints the figures and writes benchmarks/results/calibration.json.
 """
@@ -9,24 +9,21 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
+from calibration import CalibrationConfig, calibrate_known_motion
+from calibration.motion import ReferenceMotion
+from calibration.nlp import build_nlp
+from calibration.initial import coarse_parameters
+from calibration.parameters import axis_error_in_chart
+from calibration.per_sample import solve_per_sample
+from calibration.statistics import swarm_statistics
+from models.sim import SimConfig, simulate
+
 HERE = Path(__file__).resolve().parent
-sys.path = [p for p in sys.path if Path(p or ".").resolve() != HERE]   # this file is not the package
-sys.path.insert(0, str(HERE.parent))
-
-import numpy as np  # noqa: E402
-
-from calibration import CalibrationConfig, calibrate_known_motion  # noqa: E402
-from calibration.motion import ReferenceMotion  # noqa: E402
-from calibration.nlp import build_nlp  # noqa: E402
-from calibration.initial import coarse_parameters  # noqa: E402
-from calibration.parameters import SensorParameters, axis_error_in_chart  # noqa: E402
-from calibration.per_sample import solve_per_sample  # noqa: E402
-from calibration.statistics import swarm_statistics  # noqa: E402
-from models.sim import SimConfig, simulate  # noqa: E402
 
 PARAMS = ["px", "py", "pz", "axis_1", "axis_2", "bias", "scale"]
 TARGETS = {"position_m": 5e-3, "axis_rad": 5e-4, "bias_ms2": 5e-4}
@@ -150,7 +147,7 @@ def main(argv=None):
     result["plain"] = plain_identifiability(args.duration)
     result["speed"] = speed(args.duration, args.per_sample_slice)
     result["scaling"] = scaling([args.duration / 4, args.duration / 2, args.duration], [3, 6, 12])
-    out = HERE / "results" / "calibration.json"
+    out = HERE / "results" / "calibration_accuracy.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(result, indent=2))
     print(f"wrote {out}")
