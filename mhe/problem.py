@@ -123,81 +123,16 @@ class GpsErrorModel:
         return self.correlated_fraction > 0
 
 
-GPS_ERROR_STATES = ("gps_e", "gps_n", "gps_u")
-
-
-def _slip_noise(config: VehicleConfig, base: VehicleModel, xv, w, theta, slip: float):
-    """The noise input with the side-slip equilibrium folded into the lateral jerk: the soft
-    lateral law ``a_by' = -2 z w a_by - w^2 v_by + w_jy`` becomes ``... - w^2 (v_by - v_eq)``
-    with ``v_eq = -k_slip v_bx a_lat`` (the rear axle slides outwards in a turn, as the
-    simulator's van does: it explains its ``v_by`` to 1e-4 m/s)."""
-    if config.nonholonomic != "soft" or slip == 0.0:
-        return w
-    sn = base.state_names
-
-    def get(k):
-        return xv[sn.index(k)]
-
-    wl = 2 * ca.pi * theta[VehicleParameters.names().index("lateral_frequency_hz")]
-    a_lat = get("ay") + get("wz") * get("vx") - get("wx") * get("vz")
-    iy = base.noise_names.index("w_jy")
-    corr = ca.SX.zeros(w.numel())
-    corr[iy] = wl ** 2 * (-slip * get("vx") * a_lat)
-    return w + corr
 
 
 @functools.lru_cache(maxsize=None)
 def estimator_model(config: VehicleConfig, gps_tau_s: float | None,
                     slip_gradient: float = 0.0) -> VehicleModel:
-    """The vehicle model as the estimator uses it: with the Gauss-Markov GPS error states
-    appended when ``gps_tau_s`` is given (``x = [x_vehicle; b_gps]``, ``w = [w_vehicle;
-    w_gps]``), and the side-slip equilibrium of the soft lateral mode (:func:`_slip_noise`,
-    ``slip_gradient`` rad per m/s^2)::
-
-        b(t + dt) = exp(-dt / tau) b + tau (1 - exp(-dt / tau)) w     (w held over dt)
-        fix = p_n + mat_nb antenna_b + b
-    """
-    base = vehicle_model(config)
-    if gps_tau_s is None and slip_gradient == 0.0:
-        return base
-    nx, nw = base.nx, base.nw
-    extra = 0 if gps_tau_s is None else 3
-    x, w = ca.SX.sym("x", nx + extra), ca.SX.sym("w", nw + extra)
-    dt, theta = ca.SX.sym("dt"), ca.SX.sym("theta", base.step.numel_in(3))
-    xv, b = x[:nx], x[nx:]
-    wv = _slip_noise(config, base, xv, w[:nw], theta, slip_gradient)
-    x_next = base.step(xv, wv, dt, theta)
-    xdot = base.ode(xv, wv, theta)
-    if extra:
-        decay = ca.exp(-dt / gps_tau_s)
-        x_next = ca.vertcat(x_next, decay * b + gps_tau_s * (1 - decay) * w[nw:])
-        xdot = ca.vertcat(xdot, -b / gps_tau_s + w[nw:])
-    ode = ca.Function("vehicle_ode", [x, w, theta], [xdot], ["x", "w", "theta"], ["xdot"])
-    step = ca.Function("vehicle_step", [x, w, dt, theta], [x_next],
-                       ["x", "w", "dt", "theta"], ["x_next"])
-    step_jac = ca.Function("vehicle_step_jacobian", [x, w, dt, theta],
-                           [ca.jacobian(x_next, x), ca.jacobian(x_next, w)],
-                           ["x", "w", "dt", "theta"], ["jac_x", "jac_w"])
-    s = config.n_sensors
-    origin = ca.SX.sym("origin", 3)
-    positions, axes = ca.SX.sym("positions", 3, s), ca.SX.sym("axes", 3, s)
-    scale = ca.SX.sym("scale", s)
-    xi = base.accel(xv, origin, positions, axes, scale)
-    a_in = [x, origin, positions, axes, scale]
-    a_names = ["x", "origin", "positions", "axes", "scale"]
-    accel = ca.Function("vehicle_accel", a_in, [xi], a_names, ["xi"])
-    accel_jac = ca.Function("vehicle_accel_jacobian", a_in, [ca.jacobian(xi, x)], a_names,
-                            ["jac_x"])
-    ant = ca.SX.sym("antenna_b", 3)
-    fix = base.gps(xv, ant) + b if extra else base.gps(xv, ant)
-    gps = ca.Function("vehicle_gps", [x, ant], [fix], ["x", "antenna_b"], ["p_ant_n"])
-    gps_jac = ca.Function("vehicle_gps_jacobian", [x, ant], [ca.jacobian(fix, x)],
-                          ["x", "antenna_b"], ["jac_x"])
-    nh = ca.Function("vehicle_nonholonomic", [x], [base.nonholonomic(xv)], ["x"], ["c"])
-    return VehicleModel(config, base.state_names + (GPS_ERROR_STATES if extra else ()),
-                        base.noise_names + (("w_gps_e", "w_gps_n", "w_gps_u") if extra
-                                            else ()), ode, step,
-                        step_jac, accel, accel_jac, gps, gps_jac, nh)
+    """The vehicle model as the estimator uses it: :func:`models.vehicle.vehicle_model` with
+    the Gauss-Markov GPS error states when ``gps_tau_s`` is given and the side-slip
+    equilibrium of the soft lateral mode (``slip_gradient`` rad per m/s^2)."""
+    return vehicle_model(replace(config, gps_error_tau_s=gps_tau_s,
+                                 slip_gradient=float(slip_gradient)))
 
 
 @dataclass(frozen=True)

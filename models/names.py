@@ -18,7 +18,8 @@ alx, aly, alz         rad/s^2 time derivative of (wx, wy, wz)
 
 With the ``suspension`` attitude model four road states follow (the road surface's bank and
 grade angles seen by the body, and their rates): ``road_roll, road_pitch, road_roll_rate,
-road_pitch_rate``. Per-sensor biases ``b00 .. bNN`` (m/s^2) come last.
+road_pitch_rate``. Per-sensor biases ``b00 .. bNN`` (m/s^2) follow, and last, when the GPS
+error is modelled, its time-correlated part ``gps_e, gps_n, gps_u`` (m).
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ ANGULAR_ACCELERATION = ("alx", "aly", "alz")
 KINEMATIC_STATE = (POSITION + ARCLENGTH + EULER + VELOCITY + ACCELERATION + RATE
                    + ANGULAR_ACCELERATION)
 ROAD_STATE = ("road_roll", "road_pitch", "road_roll_rate", "road_pitch_rate")
+GPS_ERROR_STATE = ("gps_e", "gps_n", "gps_u")   # time-correlated GPS error, m (ENU)
 
 
 def bias_names(n_sensors: int) -> tuple[str, ...]:
@@ -40,7 +42,8 @@ def bias_names(n_sensors: int) -> tuple[str, ...]:
     return tuple(f"b{i:02d}" for i in range(n_sensors))
 
 
-def state_names(n_sensors: int = 0, suspension: bool = False) -> tuple[str, ...]:
+def state_names(n_sensors: int = 0, suspension: bool = False,
+                gps_error: bool = False) -> tuple[str, ...]:
     """The full state vector's names for a vehicle model configuration.
 
     Parameters
@@ -49,8 +52,11 @@ def state_names(n_sensors: int = 0, suspension: bool = False) -> tuple[str, ...]
         Number of accelerometers whose biases are states.
     suspension : bool
         Whether the roll/pitch suspension dynamics (and so the road states) are included.
+    gps_error : bool
+        Whether the time-correlated GPS error states follow the biases.
     """
-    return KINEMATIC_STATE + (ROAD_STATE if suspension else ()) + bias_names(n_sensors)
+    return (KINEMATIC_STATE + (ROAD_STATE if suspension else ()) + bias_names(n_sensors)
+            + (GPS_ERROR_STATE if gps_error else ()))
 
 
 def index(names: tuple[str, ...], *wanted: str) -> list[int]:

@@ -10,12 +10,18 @@ accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, p
     euler' = E(pitch, roll)^-1 omega_b                   (2)  inverse of the seed's eq. (2)
     v_b'   = a_b
     a_bx'  = w_jx                                             longitudinal jerk
-    a_by'  = -2 z w a_by - w^2 v_by + w_jy   (soft)           small lateral and vertical body
-    a_bz'  = -2 z w a_bz - w^2 v_bz + w_jz   (soft)           velocity dynamics, ref. [7]
+    a_by'  = -2 z w a_by - w^2 (v_by - v_eq) + w_jy  (soft)   small lateral and vertical body
+    a_bz'  = -2 z w a_bz - w^2 v_bz + w_jz           (soft)   velocity dynamics, ref. [7]
     omega' = alpha
     alpha' = w_alpha                         (kinematic)
     alpha_{x,y}' = (alpha_susp - alpha_{x,y}) / tau + w  (suspension, below)
     b'     = w_b                                              bias random walks
+    g'     = -g / tau_g + w_g                                 GPS error (optional), Gauss-Markov
+
+``v_eq = -k_slip v_bx a_lat`` is the side-slip equilibrium: in a turn the rear axle slides
+outwards (``v_by < 0`` in a left turn), by ``slip_gradient`` rad per m/s^2 of lateral
+acceleration. The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
+the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
 With ``nonholonomic="hard"`` the lateral/vertical lines are plain jerk inputs and the estimator
 imposes ``v_by = v_bz = 0`` (and ``a_by = a_bz = 0``) as equality constraints, read from
@@ -68,12 +74,18 @@ class VehicleConfig:
         angular acceleration.
     earth_rotation : bool
         Coriolis and Earth-rate terms in the measurement model (off reproduces the seed).
+    slip_gradient : float
+        Side-slip equilibrium of the soft lateral mode, rad per m/s^2 (0: none).
+    gps_error_tau_s : float or None
+        Correlation time of the GPS error states, s (None: no such states).
     """
 
     n_sensors: int = 12
     nonholonomic: str = "soft"
     attitude: str = "suspension"
     earth_rotation: bool = True
+    slip_gradient: float = 0.0
+    gps_error_tau_s: float | None = None
 
     def __post_init__(self):
         if not isinstance(self.n_sensors, (int, np.integer)) or self.n_sensors < 0:
@@ -83,10 +95,19 @@ class VehicleConfig:
                              f"got {self.nonholonomic!r}")
         if self.attitude not in ATTITUDE_MODELS:
             raise ValueError(f"attitude must be one of {ATTITUDE_MODELS}, got {self.attitude!r}")
+        if self.gps_error_tau_s is not None and not self.gps_error_tau_s > 0:
+            raise ValueError(f"gps_error_tau_s must be positive or None, got {self.gps_error_tau_s!r}")
 
     @property
     def suspension(self) -> bool:
         return self.attitude == "suspension"
+
+    @property
+    def gps_error(self) -> bool:
+        return self.gps_error_tau_s is not None
+
+    def state_names(self) -> tuple[str, ...]:
+        return names.state_names(self.n_sensors, self.suspension, self.gps_error)
 
 
 @dataclass(frozen=True)
@@ -118,8 +139,9 @@ class VehicleParameters:
 def noise_names(config: VehicleConfig) -> tuple[str, ...]:
     """Names of the process-noise inputs ``w`` in order."""
     road = ("w_road_roll", "w_road_pitch") if config.suspension else ()
+    gps = tuple(f"w_{g}" for g in names.GPS_ERROR_STATE) if config.gps_error else ()
     return (("w_jx", "w_jy", "w_jz", "w_alx", "w_aly", "w_alz") + road
-            + tuple(f"w_{b}" for b in names.bias_names(config.n_sensors)))
+            + tuple(f"w_{b}" for b in names.bias_names(config.n_sensors)) + gps)
 
 
 @dataclass(frozen=True)
@@ -166,7 +188,8 @@ class VehicleModel:
 
 def _dynamics(config: VehicleConfig, x, w, theta):
     """Right-hand side of the continuous dynamics (module docstring), symbolic."""
-    sn = names.state_names(config.n_sensors, config.suspension)
+    sn = config.state_names()
+    nn = noise_names(config)
     get = {k: x[i] for i, k in enumerate(sn)}
     par = {k: theta[i] for i, k in enumerate(VehicleParameters.names())}
     euler = ca.vertcat(get["yaw"], get["pitch"], get["roll"])
@@ -177,19 +200,20 @@ def _dynamics(config: VehicleConfig, x, w, theta):
     euler_rate = frames.euler_rates_from_body_rate(get["pitch"], get["roll"], omega)
 
     p_dot = ca.mtimes(frames.mat_nb(euler[0], euler[1], euler[2]), v_b)
+    a_lat = get["ay"] + get["wz"] * get["vx"] - get["wx"] * get["vz"]     # lateral, of O_B
     jerk = w[0:3]
     if config.nonholonomic == "soft":
         wl = 2 * ca.pi * par["lateral_frequency_hz"]
         zl = par["lateral_damping"]
+        v_eq = -config.slip_gradient * get["vx"] * a_lat                  # side slip
         jerk = ca.vertcat(jerk[0],
-                          -2 * zl * wl * get["ay"] - wl ** 2 * get["vy"] + jerk[1],
+                          -2 * zl * wl * get["ay"] - wl ** 2 * (get["vy"] - v_eq) + jerk[1],
                           -2 * zl * wl * get["az"] - wl ** 2 * get["vz"] + jerk[2])
     alpha_dot = w[3:6]
     road_dot = []
     if config.suspension:
         wr = 2 * ca.pi * par["roll_frequency_hz"]
         wp = 2 * ca.pi * par["pitch_frequency_hz"]
-        a_lat = get["ay"] + get["wz"] * get["vx"] - get["wx"] * get["vz"]
         a_lon = get["ax"] - get["wz"] * get["vy"] + get["wy"] * get["vz"]
         phi_s = get["roll"] - get["road_roll"]
         phi_s_dot = euler_rate[2] - get["road_roll_rate"]
@@ -204,9 +228,15 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                                (aly_susp - get["aly"]) / tau + w[4],
                                w[5])
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"], w[6], w[7]]
-    bias_dot = w[w.numel() - config.n_sensors:] if config.n_sensors else ca.SX(0, 1)
+    first_bias = nn.index(f"w_{names.bias_names(1)[0]}") if config.n_sensors else 0
+    bias_dot = w[first_bias:first_bias + config.n_sensors] if config.n_sensors else ca.SX(0, 1)
+    gps_dot = []
+    if config.gps_error:
+        g = ca.vertcat(*(get[k] for k in names.GPS_ERROR_STATE))
+        w_g = ca.vertcat(*(w[nn.index(f"w_{k}")] for k in names.GPS_ERROR_STATE))
+        gps_dot = [-g / config.gps_error_tau_s + w_g]                      # Gauss-Markov
     return ca.vertcat(p_dot, get["vx"], euler_rate, a_b, jerk, alpha, alpha_dot,
-                      *road_dot, bias_dot)
+                      *road_dot, bias_dot, *gps_dot)
 
 
 def _rk4(f, x, w, dt, theta):
@@ -220,7 +250,7 @@ def _rk4(f, x, w, dt, theta):
 @functools.lru_cache(maxsize=None)
 def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
     """Build (once per configuration, then cached) the compiled vehicle model."""
-    sn = names.state_names(config.n_sensors, config.suspension)
+    sn = config.state_names()
     nn = noise_names(config)
     x = ca.SX.sym("x", len(sn))
     w = ca.SX.sym("w", len(nn))
@@ -246,7 +276,8 @@ def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
                                     part(names.ACCELERATION), part(names.RATE),
                                     part(names.ANGULAR_ACCELERATION), part(names.POSITION),
                                     origin, earth_rotation=config.earth_rotation)
-    bias = x[len(sn) - s:] if s else ca.SX(0, 1)
+    first_bias = sn.index(names.bias_names(1)[0]) if s else 0
+    bias = x[first_bias:first_bias + s] if s else ca.SX(0, 1)
     xi = swarm.readings_sym(f_o, m, positions, axes, bias, scale)
     accel_in = [x, origin, positions, axes, scale]
     accel_names = ["x", "origin", "positions", "axes", "scale"]
@@ -258,6 +289,8 @@ def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
     euler = part(names.EULER)
     p_ant = part(names.POSITION) + ca.mtimes(frames.mat_nb(euler[0], euler[1], euler[2]),
                                              antenna)
+    if config.gps_error:
+        p_ant = p_ant + part(names.GPS_ERROR_STATE)
     gps = ca.Function("vehicle_gps", [x, antenna], [p_ant], ["x", "antenna_b"], ["p_ant_n"])
     gps_jac = ca.Function("vehicle_gps_jacobian", [x, antenna], [ca.jacobian(p_ant, x)],
                           ["x", "antenna_b"], ["jac_x"])

@@ -120,3 +120,28 @@ def test_bias_enters_the_accelerometer_reading():
 def test_bad_configuration_is_named(kwargs, match):
     with pytest.raises(ValueError, match=match):
         VehicleConfig(**kwargs)
+
+
+def test_side_slip_equilibrium_in_a_steady_turn():
+    """Soft lateral mode with a slip gradient: v_by settles at -k v_bx a_lat (outwards)."""
+    k = 1.2e-3
+    model = vehicle_model(VehicleConfig(n_sensors=0, attitude="kinematic", slip_gradient=k))
+    x = propagate(model, state(model, vx=15.0, wz=0.2), 20.0)
+    a_lat = x[model.index("wz")[0]] * x[model.index("vx")[0]] + x[model.index("ay")[0]]
+    assert abs(x[model.index("vy")[0]] - (-k * 15.0 * a_lat)) < 1e-6
+    assert x[model.index("vy")[0]] < 0                   # a left turn: the rear slides right
+
+
+def test_gps_error_states_decay_and_enter_the_fix():
+    tau = 30.0
+    model = vehicle_model(VehicleConfig(n_sensors=2, gps_error_tau_s=tau))
+    assert model.state_names[-3:] == names.GPS_ERROR_STATE
+    assert model.noise_names[-3:] == ("w_gps_e", "w_gps_n", "w_gps_u")
+    x = state(model, gps_e=0.02, gps_u=-0.01)
+    fix = np.array(model.gps(x, np.zeros(3))).ravel()
+    np.testing.assert_allclose(fix, [0.02, 0.0, -0.01], atol=1e-15)
+    later = propagate(model, x, 3.0)
+    np.testing.assert_allclose(later[model.index("gps_e", "gps_u")],
+                               np.array([0.02, -0.01]) * np.exp(-3.0 / tau), rtol=1e-9)
+    with pytest.raises(ValueError, match="gps_error_tau_s"):
+        VehicleConfig(gps_error_tau_s=0.0)
