@@ -15,7 +15,7 @@ from mhe.export.build import build
 from mhe.export.functions import step_functions
 from mhe.export.generate import Defaults, generate
 from mhe.export.load import CStep
-from mhe.linear import linear_bundle, linear_case, transition
+from mhe.linear import linear_bundle, linear_case, simulate_linear
 from mhe.linear import linear_spec
 from mhe.window import build_window
 
@@ -26,14 +26,8 @@ REPEAT = 200
 
 def _record(k=600, seed=1):
     case = linear_case(2)
-    rng = np.random.default_rng(seed)
-    x, xs = np.array([0.0, 0.0, 1.0, -0.5]), []
-    for _ in range(k):
-        xs.append(x)
-        a, qd = transition(case, DT_S, Q)
-        x = a @ x + rng.multivariate_normal(np.zeros(4), qd)
-    t = np.arange(k + 1) * DT_S
-    return case, t, np.array(xs)[:, :2] + SIGMA_M * rng.normal(size=(k, 2))
+    t, y = simulate_linear(case, k, DT_S, Q, SIGMA_M, np.random.default_rng(seed))
+    return case, t, y
 
 
 def main():

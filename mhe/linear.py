@@ -54,6 +54,29 @@ def transition(case: LinearCase, dt: float, q: np.ndarray) -> tuple[np.ndarray, 
     return a, g @ np.diag(np.asarray(q, float) / dt) @ g.T
 
 
+def simulate_linear(case: LinearCase, k: int, dt: float, q, sigma: float,
+                    rng: np.random.Generator, x0=None) -> tuple[np.ndarray, np.ndarray]:
+    """A seeded record of the linear-Gaussian case: ``k`` stages of ``dt`` s with process noise
+    intensities ``q`` and measurement noise ``sigma``.
+
+    Returns
+    -------
+    t : (k + 1,) s, the node times;  y : (k, dim) the measurements at the first k nodes
+    """
+    d = case.dim
+    if x0 is None:                        # at the origin, moving at (1, -0.5, 0, ...) m/s
+        x0 = np.zeros(2 * d)
+        x0[d:d + 2] = (1.0, -0.5)[:d]
+    x = np.asarray(x0, float)
+    a, qd = transition(case, dt, q)
+    xs = []
+    for _ in range(k):
+        xs.append(x)
+        x = a @ x + rng.multivariate_normal(np.zeros(2 * d), qd)
+    y = np.array(xs)[:, :d] + sigma * rng.normal(size=(k, d))
+    return np.arange(k + 1) * dt, y
+
+
 def kalman_filter(case: LinearCase, t_nodes, y, sigma, q, x0, p0):
     """Textbook Kalman filter, measurements at the nodes ``y`` (K, d) (NaN = missing).
 

@@ -11,7 +11,7 @@ from mhe.export.build import build
 from mhe.export.functions import step_functions
 from mhe.export.generate import Defaults, generate
 from mhe.export.load import CStep
-from mhe.linear import kalman_filter, linear_bundle, linear_case, linear_spec, transition
+from mhe.linear import kalman_filter, linear_bundle, linear_case, linear_spec, simulate_linear
 from mhe.window import build_window
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
@@ -26,14 +26,7 @@ Q = np.array([0.5, 0.2])   # (m/s^2)^2 / Hz
 
 def _record(seed, k=24):
     case = linear_case(2)
-    rng = np.random.default_rng(seed)
-    x, xs = np.array([0.0, 0.0, 1.0, -0.5]), []
-    for _ in range(k):
-        xs.append(x)
-        a, qd = transition(case, DT_S, Q)
-        x = a @ x + rng.multivariate_normal(np.zeros(4), qd)
-    t = np.arange(k + 1) * DT_S
-    y = np.array(xs)[:, :2] + SIGMA_M * rng.normal(size=(k, 2))
+    t, y = simulate_linear(case, k, DT_S, Q, SIGMA_M, np.random.default_rng(seed))
     return case, t, y
 
 

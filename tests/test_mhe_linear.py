@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from mhe.filter import FilterConfig, SlidingWindow, _window_starts
-from mhe.linear import kalman_filter, linear_bundle, linear_case, linear_spec, transition
+from mhe.linear import (kalman_filter, linear_bundle, linear_case, linear_spec, simulate_linear,
+                        transition)
 from mhe.window import build_window
 
 ATOL_STATE = 1e-6          # m, m/s: MHE vs Kalman filter (the figure)
@@ -16,15 +17,7 @@ Q = np.array([0.5, 0.2])   # (m/s^2)^2 / Hz, acceleration noise intensity per ax
 
 def _record(seed, k=40, missing=(17,)):
     case = linear_case(2)
-    rng = np.random.default_rng(seed)
-    t = np.arange(k + 1) * DT_S
-    x = np.array([0.0, 0.0, 1.0, -0.5])
-    xs = [x]
-    for _ in range(k):
-        a, qd = transition(case, DT_S, Q)
-        x = a @ x + rng.multivariate_normal(np.zeros(4), qd)
-        xs.append(x)
-    y = np.array(xs)[:-1, :2] + SIGMA_M * rng.normal(size=(k, 2))
+    t, y = simulate_linear(case, k, DT_S, Q, SIGMA_M, np.random.default_rng(seed))
     y[list(missing)] = np.nan
     return case, t, y
 
