@@ -52,13 +52,13 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from calibration import outliers
 from calibration.config import CalibrationConfig
 from calibration.joint_nlp import JointData, JointProblem
 from calibration.joint_spline import UniformSpline
-from calibration.known_motion import calibrate_known_motion, class_noise, split_windows
+from calibration.known_motion import (calibrate_known_motion, class_noise, split_windows,
+                                      validation_rms)
 from calibration.motion import ReferenceMotion
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, SensorEstimate
@@ -66,7 +66,6 @@ from calibration.uncertainty import covariance, identifiability_flags, sigma_dic
 from models import frames
 from models.records import Drive, Swarm
 from models.sim.reference import REFERENCE_PRESETS
-from models.swarm import readings_np
 
 log = logging.getLogger(__name__)
 
@@ -188,23 +187,6 @@ def _problem_data(win: _Window, dt0: float):
     return spline, data, inside
 
 
-def _validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params, dt: float) -> list:
-    """Per sensor (in ``params``' order, columns ``cols``) validation residual RMS against the
-    reference's motion terms, as the known-motion formulation computes it."""
-    out = [None] * len(params)
-    if not len(valid_idx):
-        return out
-    mv = ref.at(drive.accel_t[valid_idx], dt)
-    x_val = np.asarray(drive.accel, float)[valid_idx]
-    pred = readings_np(mv.f_o, mv.m, [p.position for _, p in params], [p.axis for _, p in params],
-                       [p.bias[-1] for _, p in params], [p.scale for _, p in params])
-    for k, (col, _) in enumerate(params):
-        ok = np.isfinite(x_val[:, col]) & ~outliers.clipped_mask(x_val[:, col], drive.range_ms2)
-        if ok.any():
-            out[k] = float(np.sqrt(np.mean((x_val[ok, col] - pred[ok, k]) ** 2)))
-    return out
-
-
 def _fail(known: CalibrationResult, status: str, message: str, t0: float) -> CalibrationResult:
     return CalibrationResult(False, status, message, "joint",
                              [SensorEstimate(s.id, status="rejected", reason=message)
@@ -315,7 +297,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     report(0.9, "validation")
 
     # step 5: validation and the report
-    val = _validation_rms(drive, ref, windows.valid, list(zip(active, params)), dt)
+    val_rms = validation_rms(drive, ref, windows.valid, dict(zip(active, params)), dt)
     sensors, flags = [], []
     n_theta = lay.size
     for i, s in enumerate(known.sensors):
@@ -331,7 +313,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
             ids[i], position=pa.position, axis=pa.axis, scale=pa.scale, bias=pa.bias,
             bias_times=windows.bias_times, std=sigma_dict(cov_std[sl, sl], lay), crb=crb,
             noise_std_ms2=sigma_class, residual_rms_ms2=float(rms[k]),
-            validation_rms_ms2=val[k], n_identification=int(count[k]),
+            validation_rms_ms2=val_rms.get(i), n_identification=int(count[k]),
             n_validation=int(len(windows.valid))))
     dt_std, dt_crb = known.time_offset_std_s, known.time_offset_crb_s
     flags += [f for f in known.identifiability if f.parameter == "time_offset"]

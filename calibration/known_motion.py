@@ -199,6 +199,28 @@ def _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, acti
     return dt, layer, poses, status, iterations, ipopt_iters
 
 
+def validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params: dict,
+                   dt: float) -> dict:
+    """Validation residual RMS (m/s^2) per sensor column: the readings of the held-back
+    samples ``valid_idx`` against eq. (7) with the estimated ``params`` (``{column:
+    SensorParameters}``) and the reference's motion at time offset ``dt``; samples that are
+    missing or clipped at the range are left out. Returns ``{column: rms}``."""
+    out = {}
+    if not len(valid_idx) or not params:
+        return out
+    cols = list(params)
+    mv = ref.at(drive.accel_t[valid_idx], dt)
+    x_val = np.asarray(drive.accel, float)[valid_idx]
+    pred = readings_np(mv.f_o, mv.m, [params[i].position for i in cols],
+                       [params[i].axis for i in cols], [params[i].bias[-1] for i in cols],
+                       [params[i].scale for i in cols])
+    for k, i in enumerate(cols):
+        ok = np.isfinite(x_val[:, i]) & ~outliers.clipped_mask(x_val[:, i], drive.range_ms2)
+        if ok.any():
+            out[i] = float(np.sqrt(np.mean((x_val[ok, i] - pred[ok, k]) ** 2)))
+    return out
+
+
 def calibrate_known_motion(drive: Drive, config: CalibrationConfig = CalibrationConfig(),
                            guess: Swarm | None = None, progress=None) -> CalibrationResult:
     """Calibrate every sensor of a drive against its reference (the known-motion formulation).
@@ -418,18 +440,7 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         cov_crb = manifold_covariance(info_crb, layer, act_params, poses, rate_terms)
 
     t_val = drive.accel_t[win.valid]
-    val_rms = {}
-    if len(win.valid):
-        mv = ref.at(t_val, dt)
-        x_val = np.asarray(drive.accel, float)[win.valid]
-        pred = readings_np(mv.f_o, mv.m, [params[i].position for i in active],
-                           [params[i].axis for i in active],
-                           [params[i].bias[-1] for i in active],
-                           [params[i].scale for i in active])
-        for k, i in enumerate(active):
-            ok = np.isfinite(x_val[:, i]) & ~outliers.clipped_mask(x_val[:, i], drive.range_ms2)
-            if ok.any():
-                val_rms[i] = float(np.sqrt(np.mean((x_val[ok, i] - pred[ok, k]) ** 2)))
+    val_rms = validation_rms(drive, ref, win.valid, {i: params[i] for i in active}, dt)
 
     sensors, flags = [], []
     for i in range(n_s):
