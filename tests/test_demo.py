@@ -25,3 +25,10 @@ def test_demo_refuses_a_used_folder_without_overwrite(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path)]) == 2
     assert "--overwrite" in capsys.readouterr().err
     assert (tmp_path / "old.txt").read_text() == "keep me"
+
+
+def test_demo_checks_its_outage_before_any_step(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--outage", "500:60"]) == 2
+    assert "inside the 180-s survey drive" in capsys.readouterr().err
+    assert not out.exists()

@@ -23,3 +23,14 @@ def test_plot_with_a_trajectory_draws_track_and_errors(tmp_path):
                  "--out", str(out)]) == 0
     for name in FILES.values():
         assert (out / name).stat().st_size > 10_000
+
+
+def test_a_broken_trajectory_writes_no_figure(tmp_path, capsys):
+    drive = simulate(SimConfig(scenario="plain", duration_s=10.0, n_sensors=2, seed=2))
+    write_drive(drive, tmp_path / "drive")
+    (tmp_path / "bad.csv").write_text("t_s,lat_deg\n0,1\n")
+    out = tmp_path / "plots"
+    assert main(["plot", str(tmp_path / "drive"), "--trajectory", str(tmp_path / "bad.csv"),
+                 "--out", str(out)]) == 2
+    assert "bad.csv:1" in capsys.readouterr().err
+    assert not out.exists()

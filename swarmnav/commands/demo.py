@@ -71,6 +71,11 @@ def steps(args) -> list[tuple[str, list[str]]]:
 
 def run(args) -> int:
     from swarmnav.cli import main
+    from swarmnav.commands.simulate import parse_outage
+    start, length = parse_outage(args.outage)          # checked before any step runs
+    if start < 0 or length <= 0 or start + length > args.duration:
+        raise UsageError(f"--outage {args.outage} must lie inside the {args.duration:g}-s survey "
+                         "drive (see --duration)")
     out = Path(args.out)
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise UsageError(f"--out {out} exists and is not empty; pass --overwrite to replace "

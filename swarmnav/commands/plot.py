@@ -39,12 +39,15 @@ def run(args) -> int:
     elif (Path(args.drive) / NOMINAL_SWARM).is_file():
         swarm = read_swarm(Path(args.drive) / NOMINAL_SWARM)
         title = "Nominal sensor placement (nominal_swarm.json, positions guessed)"
+    trajectory = None
+    if args.trajectory:                       # read every input before writing any figure
+        from swarmnav.io import read_trajectory
+        trajectory = read_trajectory(args.trajectory)
     out = Path(args.out) if args.out else Path(args.drive) / "plots"
     written = plot_drive(drive, out, swarm=swarm, swarm_title=title)
-    if args.trajectory:
-        from swarmnav.io import read_trajectory
+    if trajectory is not None:
         from swarmnav.plots.trajectory import plot_trajectory
-        written += plot_trajectory(read_trajectory(args.trajectory), drive.truth, out)
+        written += plot_trajectory(trajectory, drive.truth, out)
     for path in written:
         sys.stdout.write(f"wrote {path}\n")
     if swarm is None:
