@@ -36,7 +36,8 @@ from calibration.motion import MotionSamples, ReferenceMotion
 from calibration.nlp import build_constrained_nlp, build_nlp
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
-from calibration.statistics import chunk_statistics, feature_matrix, swarm_statistics
+from calibration.statistics import (band_statistics, chunk_statistics, feature_matrix,
+                                    swarm_statistics)
 from calibration.uncertainty import (MANOEUVRES, constrained_covariance,
                                      correlation_inflation, covariance, identifiability_flags,
                                      information_matrix, sigma_dict)
@@ -45,6 +46,51 @@ from models.swarm import readings_np
 
 log = logging.getLogger(__name__)
 COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
+REWEIGHTS = 2                  # per-sensor solves re-weighted with the sensor's own eq. (B1)
+# the weighting of a sensor not yet solved: a lever arm of 1 m across a unit axis (eq. (B1))
+NOMINAL = SensorParameters(np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
+
+
+class WindowStatistics:
+    """The statistics of the identification window at one time offset.
+
+    With a reference noise model (``noise``, :class:`calibration.motion.MotionNoise`) they are
+    the band statistics of eq. (B2), weighted per sensor by its eq.-(B1) density and
+    corrected for the regressor errors; without, the plain eq. (S1) ones.
+    """
+
+    def __init__(self, motion: MotionSamples, readings, masks, windows: "Windows",
+                 with_rate: bool, noise, rate_hz: float):
+        self.noise = noise
+        if noise is None:
+            self.plain = swarm_statistics(motion, readings, masks, windows.segment,
+                                          windows.n_bias, with_rate)
+            self.bands = None
+        else:
+            self.plain = None
+            self.bands = band_statistics(motion, readings, masks, windows.segment,
+                                         windows.n_bias, with_rate, noise, rate_hz)
+
+    def sensor(self, i: int, params: SensorParameters | None, sigma: float,
+               correct: bool = True):
+        """Sensor ``i``'s statistics (eq. (B2) weights for ``params`` and noise ``sigma``)."""
+        if self.bands is None:
+            return self.plain[i]
+        return self.bands.sensor(i, params if params is not None else NOMINAL, sigma,
+                                 self.noise, correct)
+
+    def residual_rms(self, i: int, params: SensorParameters, sigma: float) -> float:
+        """Whitened residual RMS (m/s^2) of sensor ``i`` at ``params`` (base features): about
+        ``sigma`` when eq. (B1) describes its residuals."""
+        st = self.sensor(i, params, sigma, correct=False)
+        st = st.without_rate() if st.with_rate else st
+        return st.rms(params.coefficients(with_rate=False))
+
+    def known_motion(self, i: int):
+        """The unweighted, uncorrected statistics (the motion taken as exact)."""
+        if self.bands is None:
+            return self.plain[i]
+        return self.bands.sensor(i, None, 1.0, None)
 
 
 @dataclass
@@ -143,11 +189,11 @@ def manifold_covariance(info: np.ndarray, layer: ConstraintLayer, params, poses,
     return constrained_covariance(full, a)[:n, :n]
 
 
-def _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active, rms,
-                        rw_var, dt, ids):
+def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids):
     """The common solve under ``config.constraints`` over the ``active`` sensors: the offset
     re-linearised as in the unconstrained loop (or held, without offset estimation). Updates
-    ``stats``, ``params`` and ``rms`` in place; returns ``(dt, layer, poses, status,
+    ``stats``, ``params`` and ``rms`` in place (``restat(dt)`` gives the
+    :class:`WindowStatistics` at an offset and ``restat.sigma`` the weighting noise); returns ``(dt, layer, poses, status,
     iterations, ipopt_iterations)`` or a failed :class:`CalibrationResult` (an infeasible set
     names the constraints it leaves violated)."""
     rate_terms = config.estimate_time_offset
@@ -186,31 +232,51 @@ def _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, acti
         if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
             return _failure("offset_out_of_bounds", f"the time offset left its bound "
                             f"(+-{config.max_time_offset_s} s)", ids, 0.0)
-        motion = ref.at(t_id, dt)
-        sub = swarm_statistics(motion, x_id[:, active], masks[:, active], win.segment,
-                               win.n_bias, True)
-        for i, st in zip(active, sub):
-            stats[i] = st
+        ws = restat(dt)
+        for i in active:
+            stats[i] = ws.sensor(i, params[i], restat.sigma[i])
+            rms[i] = ws.residual_rms(i, params[i], restat.sigma[i])
         if abs(sol.dt_step) < config.offset_tolerance_s:
             break
-    for i in active:
-        rms[i] = stats[i].without_rate().rms(params[i].coefficients(with_rate=False)) \
-            if stats[i].with_rate else stats[i].rms(params[i].coefficients(with_rate=False))
+    if not rate_terms:
+        ws = restat(dt)
+        for i in active:
+            rms[i] = ws.residual_rms(i, params[i], restat.sigma[i])
     return dt, layer, poses, status, iterations, ipopt_iters
 
 
 def validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params: dict,
-                   dt: float) -> dict:
+                   dt: float, noise=None, sigmas: dict | None = None) -> dict:
     """Validation residual RMS (m/s^2) per sensor column: the readings of the held-back
     samples ``valid_idx`` against eq. (7) with the estimated ``params`` (``{column:
     SensorParameters}``) and the reference's motion at time offset ``dt``; samples that are
-    missing or clipped at the range are left out. Returns ``{column: rms}``."""
+    missing or clipped at the range are left out. Returns ``{column: rms}``.
+
+    With ``noise`` (:class:`calibration.motion.MotionNoise`) and ``sigmas`` (``{column:
+    m/s^2}``) the residual is whitened by eq. (B1) (each frequency band weighted by
+    ``sigma^2 / V``), so the figure is comparable with the sensor's own noise even where the
+    reference's angular-acceleration noise, times the lever arm, dominates the raw residual;
+    without, the raw residual against the smoothed motion."""
     out = {}
     if not len(valid_idx) or not params:
         return out
     cols = list(params)
-    mv = ref.at(drive.accel_t[valid_idx], dt)
     x_val = np.asarray(drive.accel, float)[valid_idx]
+    if noise is not None and sigmas is not None and len(valid_idx) > 16:
+        mv = ref.at(drive.accel_t[valid_idx], dt)
+        ok = np.isfinite(x_val)
+        for i in cols:
+            ok[:, i] &= ~outliers.clipped_mask(x_val[:, i], drive.range_ms2)
+        bands = band_statistics(mv, x_val[:, cols], ok[:, cols], np.zeros(len(mv), int), 1,
+                                False, noise, float(drive.accel_rate_hz))
+        for k, i in enumerate(cols):
+            pa = params[i]
+            one = SensorParameters(pa.position, pa.axis, pa.scale, pa.bias[-1:])
+            st = bands.sensor(k, one, sigmas[i], noise, correct=False)
+            if st.count:
+                out[i] = st.rms(one.coefficients(with_rate=False))
+        return out
+    mv = ref.at(drive.accel_t[valid_idx], dt, smoothed=True)
     pred = readings_np(mv.f_o, mv.m, [params[i].position for i in cols],
                        [params[i].axis for i in cols], [params[i].bias[-1] for i in cols],
                        [params[i].scale for i in cols])
@@ -259,6 +325,7 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     x_id = np.asarray(drive.accel, float)[win.ident]
     rate = float(drive.accel_rate_hz)
     sigma_class = class_noise(drive, config)
+    noise = ref.noise()
     timing = {}
     report(0.05, "screening readings")
 
@@ -275,8 +342,17 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     timing["motion_s"] = time.perf_counter() - tic
     checks.check_excitation(motion.f_o, config.min_excitation_ms2)
     tic = time.perf_counter()
-    stats = swarm_statistics(motion, x_id, masks, win.segment, win.n_bias, rate_terms)
+    ws = WindowStatistics(motion, x_id, masks, win, rate_terms, noise, rate)
     timing["statistics_s"] = time.perf_counter() - tic
+    sig_w: dict[int, float] = {}           # the noise each sensor's weights assume (eq. (B1))
+    for i in range(n_s):
+        if sigma_class is not None:
+            sig_w[i] = sigma_class
+        else:   # unknown class: start from the plain residual (an overestimate), then refine
+            plain = ws.known_motion(i)
+            plain = plain.without_rate() if plain.with_rate else plain
+            sig_w[i] = max(np.sqrt(plain.reduced()[2] / max(plain.count, 1)), 1e-9)
+    stats = {i: ws.sensor(i, None, sig_w[i]) for i in range(n_s)}
     active = [i for i in range(n_s) if reasons[i] is None]
     if not active:
         return _failure("no_usable_sensor", "every sensor failed the reading checks", ids,
@@ -299,7 +375,7 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         step = min(COARSE_OFFSET_STEP_S, config.max_time_offset_s)
         dt += float(np.clip(np.median(dts), -step, step))
         motion = ref.at(t_id, dt)
-        stats = swarm_statistics(motion, x_id, masks, win.segment, win.n_bias, rate_terms)
+        ws = WindowStatistics(motion, x_id, masks, win, rate_terms, noise, rate)
     report(0.3, "per-sensor solves")
 
     # step 5: per-sensor NLPs at fixed offset, residual and pose tests
@@ -309,17 +385,22 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     ipopt_iters = 0
     failed_status = None
     for i in active:
-        base = stats[i].without_rate() if rate_terms else stats[i]
-        sig0 = sigma_class or max(np.sqrt(base.reduced()[2] / max(base.count, 1)), 1e-9)
-        sol = single.solve([base], [params[i]], [sig0],
-                           None if rw_var is None else rw_var[i:i + 1])
-        ipopt_iters += sol.iterations
-        if not sol.success:
-            reasons[i] = f"solver failed on this sensor (IPOPT status {sol.status})"
-            failed_status = sol.status
-            continue
-        params[i] = sol.params[0]
-        rms[i] = base.rms(params[i].coefficients(with_rate=False))
+        for rep in range(REWEIGHTS if noise is not None else 1):
+            stats[i] = ws.sensor(i, params[i], sig_w[i])
+            base = stats[i].without_rate() if rate_terms else stats[i]
+            sol = single.solve([base], [params[i]], [sig_w[i]],
+                               None if rw_var is None else rw_var[i:i + 1])
+            ipopt_iters += sol.iterations
+            if not sol.success:
+                reasons[i] = f"solver failed on this sensor (IPOPT status {sol.status})"
+                failed_status = sol.status
+                break
+            params[i] = sol.params[0]
+            rms[i] = ws.residual_rms(i, params[i], sig_w[i])
+            if sigma_class is None and noise is not None:
+                sig_w[i] = max(rms[i], 1e-9)
+        if reasons[i] is None:
+            stats[i] = ws.sensor(i, params[i], sig_w[i])
     active = [i for i in active if reasons[i] is None]
     if not active and failed_status is not None:
         return _failure(failed_status, f"IPOPT failed on every sensor ({failed_status})", ids,
@@ -336,13 +417,19 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             log.info("sensor %s rejected: %s", ids[i], r)
 
     # step 6: common time offset, re-linearised (with the constraints: one constrained NLP)
+    def restat(at_dt):
+        if restat.last[0] != at_dt:
+            restat.last = (at_dt, WindowStatistics(ref.at(t_id, at_dt), x_id, masks, win,
+                                                   rate_terms, noise, rate))
+        return restat.last[1]
+    restat.sigma = sig_w
+    restat.last = (dt, ws)
     iterations = 0
     status, success = "Solve_Succeeded", True
     layer = poses = None
     if constraints:
         report(0.4, "constrained common solve")
-        out = _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active,
-                                  rms, rw_var, dt, ids)
+        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids)
         if isinstance(out, CalibrationResult):
             out.solve_time_s = time.perf_counter() - t_start
             return out
@@ -379,12 +466,12 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
                 return _failure("offset_out_of_bounds", f"the time offset left its bound "
                                 f"(+-{config.max_time_offset_s} s)", ids, t_start)
-            motion = ref.at(t_id, dt)
-            sub = swarm_statistics(motion, x_id[:, active], masks[:, active], win.segment,
-                                   win.n_bias, True)
-            for i, st in zip(active, sub):
-                stats[i] = st
-                rms[i] = st.without_rate().rms(params[i].coefficients(with_rate=False))
+            ws = restat(dt)
+            for i in active:
+                stats[i] = ws.sensor(i, params[i], sig_w[i])
+                rms[i] = ws.residual_rms(i, params[i], sig_w[i])
+                if sigma_class is None and noise is not None:
+                    sig_w[i] = max(rms[i], 1e-9)
             if abs(step) < config.offset_tolerance_s:
                 break
     # the residual test again at the final offset (a wrong early offset inflates every residual)
@@ -401,8 +488,7 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
     if constraints and dropped:
         # the constraints over the remaining sensors (the offset re-estimated without them)
-        out = _constrained_common(config, ref, t_id, x_id, masks, win, stats, params, active,
-                                  rms, rw_var, dt, ids)
+        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids)
         if isinstance(out, CalibrationResult):
             out.solve_time_s = time.perf_counter() - t_start
             return out
@@ -412,13 +498,16 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     report(0.85, "uncertainty and validation")
 
     # step 7: uncertainty (eq. U1), validation, identifiability
-    act_stats = [stats[i] for i in active]
+    ws = restat(dt)
     act_params = [params[i] for i in active]
     lay = act_params[0].layout()
     dof = lay.size
+    for i in active:
+        rms[i] = ws.residual_rms(i, params[i], sig_w[i])
     sig_hat = [rms[i] * np.sqrt(stats[i].count / max(stats[i].count - dof, 1)) for i in active]
-    if config.correlated_residuals:
+    if noise is None and config.correlated_residuals:
         # residuals of a smoothed reference are correlated in time: widen sigma (HAC, Bartlett)
+        motion = ref.at(t_id, dt)
         pred = readings_np(motion.f_o, motion.m, [params[i].position for i in active],
                            [params[i].axis for i in active], [0.0] * len(active),
                            [params[i].scale for i in active])
@@ -430,17 +519,26 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
             sig_hat[k] *= np.sqrt(infl)
     sig_crb = [sigma_class or s for s in sig_hat]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
-    info_std = information_matrix(act_stats, act_params, sig_hat, rate_terms, rw_act)
-    info_crb = information_matrix(act_stats, act_params, sig_crb, rate_terms, rw_act)
+    # eq. (U1) on the eq.-(B2) statistics: the errors-in-variables information (the reference's
+    # noise in the weights and the correction); the motion-known bound beside it
+    std_stats = [ws.sensor(i, params[i], sig_hat[k]) for k, i in enumerate(active)]
+    crb_stats = [ws.sensor(i, params[i], sig_crb[k]) for k, i in enumerate(active)]
+    info_std = information_matrix(std_stats, act_params, sig_hat, rate_terms, rw_act)
+    info_crb = information_matrix(crb_stats, act_params, sig_crb, rate_terms, rw_act)
+    info_known = (information_matrix([ws.known_motion(i) for i in active], act_params, sig_crb,
+                                     rate_terms, rw_act) if noise is not None else info_crb)
     if layer is None:
-        cov_std, cov_crb = covariance(info_std), covariance(info_crb)
+        cov_std, cov_crb, cov_known = (covariance(info_std), covariance(info_crb),
+                                       covariance(info_known))
     else:
         # eq. (U2): on the constraint manifold, the board variables appended
         cov_std = manifold_covariance(info_std, layer, act_params, poses, rate_terms)
         cov_crb = manifold_covariance(info_crb, layer, act_params, poses, rate_terms)
+        cov_known = manifold_covariance(info_known, layer, act_params, poses, rate_terms)
 
     t_val = drive.accel_t[win.valid]
-    val_rms = validation_rms(drive, ref, win.valid, {i: params[i] for i in active}, dt)
+    val_rms = validation_rms(drive, ref, win.valid, {i: params[i] for i in active}, dt,
+                             noise, {i: sig_w[i] for i in active})
 
     sensors, flags = [], []
     for i in range(n_s):
@@ -460,12 +558,14 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
         sensors.append(SensorEstimate(
             ids[i], position=pa.position, axis=pa.axis, scale=pa.scale, bias=pa.bias,
             bias_times=win.bias_times, std=sigma_dict(cov_std[sl, sl], lay), crb=crb,
+            crb_known_motion=sigma_dict(cov_known[sl, sl], lay),
             noise_std_ms2=sigma_class, residual_rms_ms2=rms[i],
             validation_rms_ms2=val_rms.get(i), n_identification=stats[i].count,
             n_validation=int(len(win.valid))))
     dt_std = dt_crb = None
     if rate_terms:
         dt_std, dt_crb = float(np.sqrt(cov_std[-1, -1])), float(np.sqrt(cov_crb[-1, -1]))
+        timing["time_offset_crb_known_motion_s"] = float(np.sqrt(cov_known[-1, -1]))
         if dt_crb > config.thresholds.time_offset_s:
             flags.append(IdentifiabilityFlag("", "time_offset", dt_crb,
                                              config.thresholds.time_offset_s,

@@ -7,14 +7,15 @@ force ``f_O`` (3,) of ``O_B`` and ``M = [alpha_ib x] + [omega_ib x]^2`` (3, 3) (
 * ``f_O`` is the reference's own specific force ``f_b`` (it already holds gravity where the
   vehicle is and the Coriolis term), interpolated by a cubic spline;
 * ``omega`` is the reference body rate, interpolated by a cubic spline;
-* ``alpha = d omega / dt`` is *not* obtained by differencing the noisy rates: a local
-  polynomial (Savitzky-Golay, cubic over ``smoothing_s``, one window per body axis) fit to the
-  rates gives the smoothed derivative, which a cubic spline then interpolates. Roll and pitch
-  rates carry road-roughness content up to ~20 Hz, yaw is driver-slow, hence a short window on
-  x/y and a longer one on z (on the simulator's tactical reference these windows gave the least
-  error against the exact alpha: about 0.017, 0.012, 0.003 rad/s^2 RMS; a raw spline
-  derivative gave 0.035 on every axis). That residual error of ``alpha``, times the lever arm,
-  is what limits the known-motion formulation with a noisy reference;
+* ``alpha = d omega / dt``: by default (``derivative="central8"``) the eighth-order central
+  difference of the rates (eq. (D1) below), whose gain is within 0.7 % of the exact derivative up
+  to 20 Hz at 100 Hz, so the road-roughness content of roll and pitch (up to ~20 Hz) is kept; its
+  noise, the reference gyro's white noise times ``|D(f)|``, grows with frequency and is *not*
+  smoothed away here: the calibration weighs every frequency band by its true error (the
+  sensor's noise plus the reference's, :class:`ReferenceNoise`, :mod:`calibration.statistics`)
+  and removes the bias such regressor noise causes. Smoothing instead (``derivative="savgol"``,
+  a local cubic fit over ``smoothing_s`` per body axis) trades noise for lost signal, an error
+  the noise model cannot describe (it limited the former formulation to 10-20 times its bound);
 * the Earth's rate is added as in :mod:`models.swarm`: ``omega_ib = omega + mat_bn Omega_n``,
   ``alpha_ib = alpha - omega x (mat_bn Omega_n)``.
 
@@ -22,10 +23,19 @@ The time offset convention: the reference time of an accelerometer sample stampe
 ``t + dt`` (``dt`` = ``time_offset_s``). For the first-order expansion in ``dt`` the
 time derivatives ``f_O'`` and ``M'`` are returned too (smoothed the same way; they only steer
 the offset's Gauss-Newton step, the solution itself is re-interpolated at each new offset).
+
+The derivative filter (eq. (D1)), on rates sampled every ``h``::
+
+    alpha_k = sum_{j=1..4} c_j (omega_{k+j} - omega_{k-j}) / h,   c = (4/5, -1/5, 4/105, -1/280)
+    D(f) = 2 sum_j c_j sin(2 pi f j h) / h           (its gain; the exact derivative is 2 pi f)
+
+so white gyro noise of per-sample variance ``sigma_g^2`` gives an angular-acceleration error of
+spectral density ``sigma_g^2 |D(f)|^2`` (per-sample units), which :func:`derivative_gain2`
+returns for the error model.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -35,6 +45,90 @@ from models import frames
 from models.records import NavTrack
 
 UNIFORM_TOLERANCE = 1e-3     # relative spread of reference steps still treated as uniform
+CENTRAL8 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])     # eq. (D1)
+DEG = np.pi / 180
+UG = 9.80665e-6              # micro-g, m/s^2
+
+
+@dataclass(frozen=True)
+class ReferenceNoise:
+    """The reference GPS/INS's error model (what the known-motion formulation treats as errors
+    in its variables). Defaults: a tactical-grade unit (0.1 deg/sqrt(h) angle random walk,
+    1 deg/h gyro bias, 50 ug/sqrt(Hz) and 100 ug for its accelerometers).
+
+    Attributes
+    ----------
+    gyro_density_rads_rthz : float, rad/s/sqrt(Hz), white noise of the body rate
+    gyro_bias_rads : float, rad/s, constant bias (enters only through ``omega x omega x p``,
+        below 1e-5 m/s^2 per metre of lever arm: not modelled)
+    accel_density_ms2_rthz : float, m/s^2/sqrt(Hz), white noise of the specific force
+    accel_bias_ms2 : float, m/s^2, constant bias of the specific force (per axis; it is
+        indistinguishable from the sensors' biases and bounds them)
+    rate_hz : float or None, Hz, the rate the densities are sampled at (None: the reference's)
+
+    The reference's attitude noise does not enter: ``f_O`` is the reference's own specific
+    force and the attitude only rotates the Earth's rate (1e-9 m/s^2 effects).
+    """
+
+    gyro_density_rads_rthz: float = 0.1 * DEG / 60
+    gyro_bias_rads: float = 1.0 * DEG / 3600
+    accel_density_ms2_rthz: float = 50 * UG
+    accel_bias_ms2: float = 100 * UG
+    rate_hz: float | None = None
+
+    def __post_init__(self):
+        for name in ("gyro_density_rads_rthz", "gyro_bias_rads", "accel_density_ms2_rthz",
+                     "accel_bias_ms2"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"ReferenceNoise {name} must be finite and >= 0, got {v!r}")
+        if self.rate_hz is not None and not self.rate_hz > 0:
+            raise ValueError(f"ReferenceNoise rate_hz must be > 0, got {self.rate_hz!r}")
+
+
+@dataclass(frozen=True)
+class MotionNoise:
+    """Per-sample errors of the motion terms at the accelerometer samples (see
+    :meth:`ReferenceMotion.noise`): ``f_var`` (m/s^2)^2 white specific-force variance per axis,
+    ``f_bias_var`` (m/s^2)^2 its constant bias, ``gyro_var`` (rad/s)^2 the rate's white variance
+    per sample of the reference, ``h_ref`` s the reference's step (for ``D(f)`` of eq. (D1)),
+    ``derivative`` the filter that made ``alpha``."""
+
+    f_var: float
+    f_bias_var: float
+    gyro_var: float
+    h_ref: float
+    derivative: str = "central8"
+
+    def alpha_gain2(self, freq_hz) -> np.ndarray:
+        """``|D(f)|^2`` (1/s^2) of the derivative filter at ``freq_hz``."""
+        return derivative_gain2(freq_hz, self.h_ref, self.derivative)
+
+
+def derivative_gain2(freq_hz, h: float, derivative: str = "central8") -> np.ndarray:
+    """Squared gain ``|D(f)|^2`` (1/s^2) of eq. (D1) (``"central8"``) at ``freq_hz`` for step
+    ``h`` s; for ``"savgol"`` the exact derivative's ``(2 pi f)^2`` (an approximation: the
+    local fit's own gain is lower at high frequency)."""
+    f = np.asarray(freq_hz, float)
+    if derivative == "central8":
+        th = 2 * np.pi * f * h
+        d = 2 * sum(c * np.sin((j + 1) * th) for j, c in enumerate(CENTRAL8)) / h
+        return d ** 2
+    return (2 * np.pi * f) ** 2
+
+
+def central8(x: np.ndarray, h: float) -> np.ndarray:
+    """Eq. (D1) along axis 0 of ``x`` (N, k); the first and last four samples from
+    ``numpy.gradient`` (second order)."""
+    x = np.asarray(x, float)
+    y = np.gradient(x, h, axis=0)
+    n = len(x)
+    if n > 2 * len(CENTRAL8):
+        inner = np.zeros_like(x[4:n - 4])
+        for j, c in enumerate(CENTRAL8, 1):
+            inner += c * (x[4 + j:n - 4 + j] - x[4 - j:n - 4 - j])
+        y[4:n - 4] = inner / h
+    return y
 
 
 @dataclass(frozen=True)
@@ -44,14 +138,26 @@ class MotionConfig:
     Attributes
     ----------
     smoothing_s : (3,) float, s
-        Windows of the local cubic fits that give the angular acceleration about the body x, y,
-        z axes (and the derivative terms of the time-offset expansion).
+        Windows of the local cubic fits of the derivative terms of the time-offset expansion
+        (and of the angular acceleration with ``derivative="savgol"``), body x, y, z.
     earth_rotation : bool
         Add the Earth's rate to the body rate (as :mod:`models.swarm` does by default).
+    derivative : {"central8", "savgol"}
+        How ``alpha`` is obtained from the rates (see the module docstring).
+    reference_noise : ReferenceNoise or None
+        The reference's error model; None treats the motion as exact (no error weighting, the
+        bounds are the motion-known ones).
     """
 
     smoothing_s: tuple = (0.09, 0.09, 0.21)
     earth_rotation: bool = True
+    derivative: str = "central8"
+    reference_noise: ReferenceNoise | None = field(default_factory=ReferenceNoise)
+
+    def __post_init__(self):
+        if self.derivative not in ("central8", "savgol"):
+            raise ValueError(f"MotionConfig derivative must be 'central8' or 'savgol', got "
+                             f"{self.derivative!r}")
 
 
 @dataclass
@@ -126,6 +232,7 @@ class ReferenceMotion:
         if np.any(np.diff(t) <= 0):
             raise ValueError("reference times must be strictly increasing")
         self.config = config
+        self.h = float(np.median(np.diff(t)))
         self.t_start, self.t_end = float(t[0]), float(t[-1])
         yaw = np.unwrap(reference.euler[:, 0])
         euler = np.column_stack([yaw, reference.euler[:, 1:]])
@@ -134,31 +241,46 @@ class ReferenceMotion:
         windows = [max(5, int(round(w / h)) | 1) for w in np.broadcast_to(config.smoothing_s, 3)]
         wide = max(windows)
         f_rate = savgol_filter(vals[:, 0:3], wide, 3, deriv=1, delta=h, axis=0)
-        alpha = np.column_stack([savgol_filter(vals[:, 3 + j], windows[j], 3, deriv=1, delta=h)
-                                 for j in range(3)])
+        smooth_alpha = np.column_stack([savgol_filter(vals[:, 3 + j], windows[j], 3, deriv=1,
+                                                      delta=h) for j in range(3)])
+        alpha = central8(vals[:, 3:6], h) if config.derivative == "central8" else smooth_alpha
         alpha_rate = savgol_filter(vals[:, 3:6], wide, 3, deriv=2, delta=h, axis=0)
         self._f = CubicSpline(t, reference.f_b, axis=0)
         self._omega = CubicSpline(t, reference.omega_b, axis=0)
-        self._smooth = CubicSpline(tu, np.column_stack([f_rate, alpha, alpha_rate]), axis=0)
+        self._smooth = CubicSpline(tu, np.column_stack([f_rate, alpha, alpha_rate,
+                                                        smooth_alpha]), axis=0)
         self._euler = CubicSpline(t, euler, axis=0)
         lat0 = np.radians(origin_deg[0])
         self._earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
                          if config.earth_rotation else np.zeros(3))
+
+    def noise(self) -> MotionNoise | None:
+        """The per-sample error model of the motion terms (None without a reference noise
+        model): the white variances from the densities at the reference's rate."""
+        rn = self.config.reference_noise
+        if rn is None:
+            return None
+        rate = rn.rate_hz or 1.0 / self.h
+        return MotionNoise(rn.accel_density_ms2_rthz ** 2 * rate, rn.accel_bias_ms2 ** 2,
+                           rn.gyro_density_rads_rthz ** 2 * rate, self.h, self.config.derivative)
 
     def covers(self, t) -> np.ndarray:
         """Boolean mask of the times inside the reference's span."""
         t = np.asarray(t, float)
         return (t >= self.t_start) & (t <= self.t_end)
 
-    def at(self, t, time_offset_s: float = 0.0) -> MotionSamples:
+    def at(self, t, time_offset_s: float = 0.0, smoothed: bool = False) -> MotionSamples:
         """Motion terms at accelerometer times ``t`` (N,) s, i.e. reference times
-        ``t + time_offset_s``; times outside the reference are the caller's to exclude."""
+        ``t + time_offset_s``; times outside the reference are the caller's to exclude.
+        ``smoothed``: the angular acceleration of the local cubic fits whatever
+        ``config.derivative`` says (for residuals looked at without the error weighting)."""
         t = np.asarray(t, float)
         tr = t + float(time_offset_s)
         f_o = self._f(tr)
         omega = self._omega(tr)
         smooth = self._smooth(tr)
-        f_rate, alpha, alpha_rate = smooth[:, 0:3], smooth[:, 3:6], smooth[:, 6:9]
+        f_rate, alpha_rate = smooth[:, 0:3], smooth[:, 6:9]
+        alpha = smooth[:, 9:12] if smoothed else smooth[:, 3:6]
         euler = self._euler(tr)
         mat_nb = frames.mat_nb_np(euler[:, 0], euler[:, 1], euler[:, 2])
         earth_b = np.einsum("nji,j->ni", mat_nb, self._earth_n)       # mat_bn Omega_n

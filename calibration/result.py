@@ -27,7 +27,10 @@ class SensorEstimate:
     position : (3,) m;  axis : (3,) unit vector;  scale : float
     bias : (K,) m/s^2, segment values;  bias_times : (K + 1,) s, the segments' edges
     std, crb : dict or None, keys of FORMATS.md: ``position_m`` (3,), ``axis_rad`` (2,) (the
-        chart's tangent-plane angles at ``axis``), ``bias_ms2``, ``scale``
+        chart's tangent-plane angles at ``axis``), ``bias_ms2``, ``scale``; with a reference
+        noise model both count the reference's errors (errors in variables)
+    crb_known_motion : dict or None, the same keys: the bound if the reference's motion were
+        exact (not written to ``swarm.json``; it shows what the reference's noise costs)
     noise_std_ms2 : float or None, the sensor class's noise (per sample)
     residual_rms_ms2 : float or None, identification residual RMS
     validation_rms_ms2 : float or None, validation residual RMS
@@ -44,6 +47,7 @@ class SensorEstimate:
     bias_times: np.ndarray | None = None
     std: dict | None = None
     crb: dict | None = None
+    crb_known_motion: dict | None = None
     noise_std_ms2: float | None = None
     residual_rms_ms2: float | None = None
     validation_rms_ms2: float | None = None

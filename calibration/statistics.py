@@ -200,3 +200,181 @@ def chunk_statistics(motion: MotionSamples, readings, mask, n_chunks: int
     edges = np.linspace(0, len(motion), n_chunks + 1).astype(int)
     return [sensor_statistics(phi[a:b], np.asarray(readings)[a:b], np.asarray(mask)[a:b], 1,
                               False) for a, b in zip(edges[:-1], edges[1:])]
+
+
+# --- frequency-band statistics: the errors-in-variables weighting ----------------------------
+#
+# With the motion taken from a noisy reference, the features ``phi_k`` carry errors ``e_k``
+# (the reference's specific-force noise in the ``f_O`` columns, its angular-acceleration noise
+# ``[delta_alpha x]`` in the ``M`` columns), so the residual of sensor ``i`` is
+# ``r_k = n_k - e_k . w_i``: its spectral density (per-sample units) is::
+#
+#     V_i(f) = sigma_i^2 + s_i^2 (beta_i^T Q_f beta_i + |p_i x beta_i|^2 sigma_g^2 |D(f)|^2)
+#              (+ N s_i^2 beta_i^T Q_fb beta_i at f = 0, the reference's constant bias)     (B1)
+#
+# and the regressor noise biases the normal equations by its own power (the errors-in-
+# variables attenuation). The weighted, corrected statistics of sensor ``i``::
+#
+#     G_i = sum_b W_ib (Gamma_b - E_b),  h_i = sum_b W_ib eta_bi,  c_i = sum_b W_ib kappa_bi,
+#     W_ib = sigma_i^2 / V_i(f_b)                                                           (B2)
+#
+# with ``Gamma_b, eta_b, kappa_b`` the band-limited parts (Parseval over the DFT bins of band
+# ``b``) of ``phi^T phi``, ``phi^T xi`` and ``xi^T xi``, and ``E_b`` the expected band power of
+# the regressor errors (the attenuation, subtracted). Weighting each band by the inverse of its
+# residual density is the generalised least squares of the stationary (circulant) residual
+# covariance; ``G_i / sigma_i^2`` is then the errors-in-variables Fisher information. Sums over
+# all bands with unit weights and no correction give back eq. (S1) exactly.
+
+N_BANDS = 72                 # log-spaced frequency bands (besides the zero-frequency bin)
+ALPHA_FEATURES = {0: ((5, -1.0), (7, 1.0)),     # [a x] row-major: entries carrying a_x,
+                  1: ((2, 1.0), (6, -1.0)),     # a_y and a_z with their signs
+                  2: ((1, -1.0), (3, 1.0))}
+
+
+def alpha_error_pattern() -> np.ndarray:
+    """``P`` (9, 9): ``E[vec[e x] vec[e x]^T] = var * P`` for an isotropic error ``e`` of
+    per-axis variance ``var`` (``vec`` row-major, as ``M.reshape(9)``)."""
+    p = np.zeros((9, 9))
+    for entries in ALPHA_FEATURES.values():
+        v = np.zeros(9)
+        for k, sign in entries:
+            v[k] = sign
+        p += np.outer(v, v)
+    return p
+
+
+@dataclass
+class BandStatistics:
+    """Band-limited statistics of S sensors over N samples (eq. (B2) before weighting).
+
+    Attributes
+    ----------
+    gram : (B, F, F) or per-mask dict, ``Gamma_b``;  moment : (B, F, S), ``eta_b``
+    sumsq : (B, S), ``kappa_b``;  count : (B,) samples' worth of each band (sums to N)
+    alpha_gain2 : (B,) 1/s^2, mean ``|D(f)|^2`` over the band (eq. (D1))
+    freq_hz : (B,) band centre;  n_samples : (S,) samples used per sensor
+    n_bias, with_rate : the feature layout
+    sensor_gram : dict {sensor index: (B, F, F)} for sensors with excluded samples
+    """
+
+    gram: np.ndarray
+    moment: np.ndarray
+    sumsq: np.ndarray
+    count: np.ndarray
+    alpha_gain2: np.ndarray
+    freq_hz: np.ndarray
+    n_samples: np.ndarray
+    n_bias: int
+    with_rate: bool
+    sensor_gram: dict
+
+    def error_gram(self, noise) -> np.ndarray:
+        """``E_b`` (B, F, F): expected band power of the regressor errors under ``noise``
+        (:class:`calibration.motion.MotionNoise`): ``Q_f`` on the ``f_O`` columns and the
+        angular-acceleration pattern on the ``M`` columns (the derivative columns are left
+        uncorrected: they only steer the offset's Gauss-Newton step)."""
+        f = self.gram.shape[1]
+        out = np.zeros((len(self.count), f, f))
+        out[:, 0:3, 0:3] = np.eye(3) * (noise.f_var * self.count)[:, None, None]
+        pat = alpha_error_pattern()
+        out[:, 3:12, 3:12] = pat * (noise.gyro_var * self.alpha_gain2 * self.count)[:, None, None]
+        return out
+
+    def densities(self, i: int, params, sigma: float, noise) -> np.ndarray:
+        """Eq. (B1): ``V_i(f_b)`` (B,) (m/s^2)^2 of sensor ``i`` with ``params``."""
+        v = np.full(len(self.count), float(sigma) ** 2)
+        if noise is None:
+            return v
+        u = params.scale * params.axis
+        lever = np.cross(params.position, u)
+        v += noise.f_var * float(u @ u) + noise.gyro_var * float(lever @ lever) * self.alpha_gain2
+        v[0] += self.count[0] * noise.f_bias_var * float(u @ u)
+        return v
+
+    def sensor(self, i: int, params=None, sigma: float = 1.0, noise=None,
+               correct: bool = True) -> SensorStatistics:
+        """Eq. (B2) for sensor ``i``: the statistics weighted by ``sigma^2 / V_i`` (with its
+        ``params`` and ``noise``; unit weights without ``noise``), corrected by the regressor
+        errors' power when ``correct``. The result is used with noise ``sigma`` as eq. (S1)."""
+        gram = self.sensor_gram.get(i, self.gram)
+        if noise is None or params is None:
+            w = np.ones(len(self.count))
+            g = np.einsum("b,bij->ij", w, gram)
+        else:
+            w = float(sigma) ** 2 / self.densities(i, params, sigma, noise)
+            frac = self.n_samples[i] / max(float(self.count.sum()), 1.0)
+            corr = self.error_gram(noise) * frac if correct else 0.0
+            g = np.einsum("b,bij->ij", w, gram - corr)
+        return SensorStatistics(0.5 * (g + g.T), self.moment[:, :, i].T @ w,
+                                float(self.sumsq[:, i] @ w), int(self.n_samples[i]),
+                                self.n_bias, self.with_rate)
+
+    def information_gram(self, i: int, params, sigma: float, noise) -> np.ndarray:
+        """``sigma^2 sum_b (Gamma_b - E_b) / V_i(f_b)`` (F, F): with noise ``sigma`` in
+        eq. (U1) this is the errors-in-variables information of sensor ``i``."""
+        return self.sensor(i, params, sigma, noise, True).gram
+
+
+def _band_edges(n_bins: int, n_bands: int) -> np.ndarray:
+    """Bin edges: the zero-frequency bin alone, then log-spaced bands over the rest."""
+    if n_bins <= 2:
+        return np.arange(n_bins + 1)
+    inner = np.unique(np.round(np.geomspace(1, n_bins, n_bands)).astype(int))
+    return np.unique(np.concatenate([[0, 1], inner, [n_bins]]))
+
+
+def _band_products(spec_a: np.ndarray, spec_b: np.ndarray | None, weights: np.ndarray,
+                   edges: np.ndarray) -> np.ndarray:
+    """``Re sum_{bins of b} w a^H b`` for each band (B, Fa, Fb) (``b = a`` when None)."""
+    out = []
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        sw = np.sqrt(weights[lo:hi])[:, None]
+        a = spec_a[lo:hi] * sw
+        ar = np.concatenate([a.real, a.imag])
+        if spec_b is None:
+            out.append(ar.T @ ar)
+        else:
+            b = spec_b[lo:hi] * sw
+            out.append(ar.T @ np.concatenate([b.real, b.imag]))
+    return np.array(out)
+
+
+def band_statistics(motion: MotionSamples, readings, masks, segment, n_bias: int,
+                    with_rate: bool = True, noise=None, rate_hz: float | None = None,
+                    n_bands: int = N_BANDS) -> BandStatistics:
+    """The band statistics of eq. (B2) for every sensor: ``readings`` and ``masks`` (N, S).
+
+    Excluded samples (mask false) are zeroed in both the readings and the sensor's features
+    (the Gram of such a sensor is computed on its own). ``noise``: the motion's error model
+    (:class:`calibration.motion.MotionNoise`, for the derivative filter's gain ``|D(f)|^2``;
+    None: the exact derivative's). ``rate_hz``: the sample rate (default: from the time
+    stamps).
+    """
+    phi = feature_matrix(motion, segment, n_bias, with_rate)
+    x = np.asarray(readings, float)
+    masks = np.asarray(masks, bool) & np.isfinite(x)
+    x = np.where(masks, x, 0.0)
+    n = len(phi)
+    h = 1.0 / rate_hz if rate_hz else float(np.median(np.diff(motion.t)))
+    spec_phi = np.fft.rfft(phi, axis=0)
+    spec_x = np.fft.rfft(x, axis=0)
+    freq = np.fft.rfftfreq(n, h)
+    wbin = np.full(len(freq), 2.0 / n)                 # Parseval weights of the one-sided DFT
+    wbin[0] = 1.0 / n
+    if n % 2 == 0:
+        wbin[-1] = 1.0 / n
+    edges = _band_edges(len(freq), n_bands)
+    gram = _band_products(spec_phi, None, wbin, edges)
+    moment = _band_products(spec_phi, spec_x, wbin, edges)
+    power = np.abs(spec_x) ** 2 * wbin[:, None]
+    sumsq = np.add.reduceat(power, edges[:-1], axis=0)
+    count = np.add.reduceat(wbin, edges[:-1]) * n
+    sensor_gram = {}
+    for i in np.flatnonzero(~masks.all(axis=0)):
+        sp = np.fft.rfft(phi * masks[:, i:i + 1], axis=0)
+        sensor_gram[int(i)] = _band_products(sp, None, wbin, edges)
+    gain = np.add.reduceat(wbin * (noise.alpha_gain2(freq) if noise is not None
+                                          else (2 * np.pi * freq) ** 2), edges[:-1]) * n / count
+    centre = np.add.reduceat(wbin * freq, edges[:-1]) * n / count
+    return BandStatistics(gram, moment, sumsq, count, gain, centre,
+                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram)
