@@ -4,7 +4,9 @@ truth (the defaults of :class:`mhe.problem.NoiseIntensities`).
 The truth motion of a drive is sampled at the accelerometer rate and the residual of each noise
 input of the model is reconstructed from it: longitudinal jerk ``d a_bx/dt``; the soft
 lateral/vertical mode's residual ``a_b' + 2 z w a_b + w^2 (v_b - v_eq)`` (y, z; the lateral one
-about the side-slip equilibrium ``v_eq = -k_slip v_bx a_lat``); the angular jerk ``d alpha/dt``
+about the side-slip equilibrium ``v_eq = -k_slip v_bx a_lat``, the vertical one about the
+body-z component of the velocity along the road, ``v_bx sin(theta_s)``, at the heave mode's
+frequency and damping); the angular jerk ``d alpha/dt``
 (kinematic model) and the suspension law's residual ``alpha' - (alpha_susp -
 alpha) / tau`` with the road's own bank and grade (suspension model); the road's
 ``d^2 angle / dt^2``. A white input of intensity ``q`` held over a lag ``h`` has discrete
@@ -55,6 +57,7 @@ def residuals(scenario: str, duration: float, seed: int, rate_hz: float = 100.0)
     aly_susp = (-wp ** 2 * (euler[:, 1] - road_pitch + par.pitch_gradient * a_lon)
                 - 2 * par.pitch_damping * wp * (euler_rate[:, 1] - rp_dot))
     wl, zl = 2 * np.pi * par.lateral_frequency_hz, par.lateral_damping
+    wh, zh = 2 * np.pi * par.heave_frequency_hz, par.heave_damping
     tau = par.suspension_lag_s
 
     def rate(x, k):            # derivative over a lag of k samples
@@ -64,10 +67,11 @@ def residuals(scenario: str, duration: float, seed: int, rate_hz: float = 100.0)
     for h in LAGS_S:
         k = max(1, int(round(h / dt)))
         root = np.sqrt(k * dt)
-        v_eq = np.stack([-SLIP_GRADIENT * v_b[:, 0] * a_lat, np.zeros(t.size)], axis=1)
-        soft = [rate(a_b[:, i], k) + (2 * zl * wl * a_b[:-k, i]
-                                      + wl ** 2 * (v_b[:-k, i] - v_eq[:-k, i - 1]))
-                for i in (1, 2)]
+        v_eq = np.stack([-SLIP_GRADIENT * v_b[:, 0] * a_lat,
+                         v_b[:, 0] * np.sin(euler[:, 1] - road_pitch)], axis=1)
+        soft = [rate(a_b[:, i], k) + (2 * z * w * a_b[:-k, i]
+                                      + w ** 2 * (v_b[:-k, i] - v_eq[:-k, i - 1]))
+                for i, w, z in ((1, wl, zl), (2, wh, zh))]
         susp = [rate(alpha[:, 0], k) - (alx_susp[:-k] - alpha[:-k, 0]) / tau,
                 rate(alpha[:, 1], k) - (aly_susp[:-k] - alpha[:-k, 1]) / tau]
         out[f"{h:g}s"] = {

@@ -45,7 +45,8 @@ class NoiseIntensities:
     ``sqrt(q) = std(residual over a lag h) * sqrt(h)`` taken at the lag (0.01 .. 5 s) and
     scenario (plain, mountain) where it is largest, with a margin of about 1.25. Measured
     (plain / mountain, worst lag): jerk x 0.31 / 0.16 (at 5 s: the driver's slow
-    accelerations), y 0.017 / 0.031, z (heave) 1.23 / 1.58; angular jerk x 1.38 / 1.82,
+    accelerations), y 0.017 / 0.031, z (heave, about the vertical equilibrium of
+    :mod:`models.vehicle`, at one sample) 1.19 / 1.53; angular jerk x 1.38 / 1.82,
     y 0.90 / 1.18 (road roughness, content up to ~20 Hz), z 0.012 / 0.024; suspension-law
     residual at one sample x 1.26 / 1.67, y 0.82 / 1.10; road curvature 0.0028 / 0.0085
     rad/s^2/sqrt(Hz).

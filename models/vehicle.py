@@ -11,7 +11,7 @@ accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, p
     v_b'   = a_b
     a_bx'  = w_jx                                             longitudinal jerk
     a_by'  = -2 z w a_by - w^2 (v_by - v_eq) + w_jy  (soft)   small lateral and vertical body
-    a_bz'  = -2 z w a_bz - w^2 v_bz + w_jz           (soft)   velocity dynamics, ref. [7]
+    a_bz'  = -2 z_h w_h a_bz - w_h^2 (v_bz - v_zeq) + w_jz    velocity dynamics, ref. [7]
     omega' = alpha
     alpha' = w_alpha                         (kinematic)
     alpha_{x,y}' = (alpha_susp - alpha_{x,y}) / tau + w  (suspension, below)
@@ -20,7 +20,14 @@ accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, p
 
 ``v_eq = -k_slip v_bx a_lat`` is the side-slip equilibrium: in a turn the rear axle slides
 outwards (``v_by < 0`` in a left turn), by ``slip_gradient`` rad per m/s^2 of lateral
-acceleration. The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
+acceleration. ``v_zeq = v_bx sin(theta_s)`` is the vertical one (suspension attitude model; 0 in
+the kinematic one): the wheels follow the road, so with the body pitched by ``theta_s = pitch -
+road_pitch`` on its suspension ``O_B``'s velocity along the road has that body-z component (the
+simulator's ``v_bz = v sin(theta_s) + h'``); what remains is the heave ``h'``, a mode at the
+heave frequency. Without it the mode pulled ``v_bz`` to zero and the estimate of the pitch to
+the road's grade, and the heave noise had to absorb the difference: over a 120-s outage of a
+200-s plain drive (seeds 1-3, smoothed) the altimetric error was 0.137 / 0.260 / 0.199 m, with
+it 0.058 / 0.037 / 0.069 m. The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
 the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
 With ``nonholonomic="hard"`` the lateral/vertical lines are plain jerk inputs and the estimator
@@ -124,8 +131,10 @@ class VehicleParameters:
     pitch_damping: float = 0.4
     pitch_gradient: float = np.radians(2.0) / 9.81    # 2 deg/g
     suspension_lag_s: float = 0.05
-    lateral_frequency_hz: float = 1.0                 # soft nonholonomic mode
+    lateral_frequency_hz: float = 1.0                 # soft nonholonomic mode, lateral
     lateral_damping: float = 0.7
+    heave_frequency_hz: float = 1.3                   # soft nonholonomic mode, vertical
+    heave_damping: float = 0.35
 
     def vector(self) -> np.ndarray:
         """The parameters as the ``theta`` input, shape (P,)."""
@@ -205,10 +214,16 @@ def _dynamics(config: VehicleConfig, x, w, theta):
     if config.nonholonomic == "soft":
         wl = 2 * ca.pi * par["lateral_frequency_hz"]
         zl = par["lateral_damping"]
+        wh = 2 * ca.pi * par["heave_frequency_hz"]
+        zh = par["heave_damping"]
         v_eq = -config.slip_gradient * get["vx"] * a_lat                  # side slip
+        # the wheels follow the road: with the body pitched by theta_s on its suspension,
+        # O_B's velocity along the road has the body-z component v_bx sin(theta_s)
+        vz_eq = (get["vx"] * ca.sin(get["pitch"] - get["road_pitch"]) if config.suspension
+                 else 0.0)
         jerk = ca.vertcat(jerk[0],
                           -2 * zl * wl * get["ay"] - wl ** 2 * (get["vy"] - v_eq) + jerk[1],
-                          -2 * zl * wl * get["az"] - wl ** 2 * get["vz"] + jerk[2])
+                          -2 * zh * wh * get["az"] - wh ** 2 * (get["vz"] - vz_eq) + jerk[2])
     alpha_dot = w[3:6]
     road_dot = []
     if config.suspension:
