@@ -80,11 +80,14 @@ class WindowStatistics:
                                  self.noise, correct)
 
     def residual_rms(self, i: int, params: SensorParameters, sigma: float) -> float:
-        """Whitened residual RMS (m/s^2) of sensor ``i`` at ``params`` (base features): about
-        ``sigma`` when eq. (B1) describes its residuals."""
-        st = self.sensor(i, params, sigma, correct=False)
-        st = st.without_rate() if st.with_rate else st
-        return st.rms(params.coefficients(with_rate=False))
+        """The sensor's own noise (m/s^2) from its residual at ``params``: eq. (B3) with a
+        reference noise model (the reference's modelled share removed), the plain residual
+        RMS without."""
+        if self.bands is None:
+            st = self.plain[i]
+            st = st.without_rate() if st.with_rate else st
+            return st.rms(params.coefficients(with_rate=False))
+        return float(np.sqrt(self.bands.noise_estimate(i, params, self.noise)))
 
     def known_motion(self, i: int):
         """The unweighted, uncorrected statistics (the motion taken as exact)."""
@@ -252,11 +255,11 @@ def validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params: dict,
     SensorParameters}``) and the reference's motion at time offset ``dt``; samples that are
     missing or clipped at the range are left out. Returns ``{column: rms}``.
 
-    With ``noise`` (:class:`calibration.motion.MotionNoise`) and ``sigmas`` (``{column:
-    m/s^2}``) the residual is whitened by eq. (B1) (each frequency band weighted by
-    ``sigma^2 / V``), so the figure is comparable with the sensor's own noise even where the
-    reference's angular-acceleration noise, times the lever arm, dominates the raw residual;
-    without, the raw residual against the smoothed motion."""
+    With ``noise`` (:class:`calibration.motion.MotionNoise`) the figure is the sensor's own
+    noise estimated from that residual by eq. (B3) (the reference's modelled share removed),
+    comparable with the sensor class's noise even where the reference's angular-acceleration
+    noise, times the lever arm, dominates the raw residual; without, the raw residual RMS
+    against the smoothed motion. ``sigmas`` is accepted for the caller's bookkeeping."""
     out = {}
     if not len(valid_idx) or not params:
         return out
@@ -272,9 +275,8 @@ def validation_rms(drive: Drive, ref: ReferenceMotion, valid_idx, params: dict,
         for k, i in enumerate(cols):
             pa = params[i]
             one = SensorParameters(pa.position, pa.axis, pa.scale, pa.bias[-1:])
-            st = bands.sensor(k, one, sigmas[i], noise, correct=False)
-            if st.count:
-                out[i] = st.rms(one.coefficients(with_rate=False))
+            if bands.n_samples[k]:
+                out[i] = float(np.sqrt(bands.noise_estimate(k, one, noise)))      # (B3)
         return out
     mv = ref.at(drive.accel_t[valid_idx], dt, smoothed=True)
     pred = readings_np(mv.f_o, mv.m, [params[i].position for i in cols],

@@ -31,6 +31,15 @@ CHART_BOUND = 1.0            # |d| box of the axis chart (re-centred, so far ins
 SCALE_BOUNDS = (0.1, 10.0)
 BIAS_BOUND_MS2 = 50.0
 PROXIMAL = 1e-6              # weight of the proximal term (objective units per unit^2)
+# IPOPT statuses taken as converged: its step fell below machine precision relative to x (on
+# these tiny least-squares problems that happens at the optimum, the gradient already ~1e-9)
+CONVERGED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level",
+                      "Search_Direction_Becomes_Too_Small")
+
+
+def converged(stats: dict) -> bool:
+    """IPOPT's verdict (``solver.stats()``) read with :data:`CONVERGED_STATUSES`."""
+    return bool(stats.get("success", False)) or stats.get("return_status") in CONVERGED_STATUSES
 
 
 @dataclass(frozen=True)
@@ -102,7 +111,7 @@ class KnownMotionNlp:
         n = self.n_theta
         new = [pa.from_theta(x[i * n:(i + 1) * n]) for i, pa in enumerate(params)]
         return NlpSolution(new, float(x[-1]) if self.with_offset else 0.0,
-                           bool(st.get("success", False)), str(st.get("return_status", "?")),
+                           converged(st), str(st.get("return_status", "?")),
                            int(st.get("iter_count", -1)), float(sol["f"]), wall)
 
 
@@ -211,7 +220,7 @@ class ConstrainedNlp:
         z = x[s * n:s * n + layer.n_extra]
         new_poses = layer.update_poses(poses, z)
         violated = layer.violated(new, new_poses)
-        success = bool(st.get("success", False))
+        success = converged(st)
         return ConstrainedSolution(new, new_poses, float(x[-1]) if self.with_offset else 0.0,
                                    success, str(st.get("return_status", "?")),
                                    int(st.get("iter_count", -1)), float(sol["f"]), wall,

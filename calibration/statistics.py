@@ -226,6 +226,7 @@ def chunk_statistics(motion: MotionSamples, readings, mask, n_chunks: int
 # all bands with unit weights and no correction give back eq. (S1) exactly.
 
 N_BANDS = 72                 # log-spaced frequency bands (besides the zero-frequency bin)
+MIN_BAND_SAMPLES = 20        # bands with fewer samples' worth do not set eq. (B3)'s floor
 ALPHA_FEATURES = {0: ((5, -1.0), (7, 1.0)),     # [a x] row-major: entries carrying a_x,
                   1: ((2, 1.0), (6, -1.0)),     # a_y and a_z with their signs
                   2: ((1, -1.0), (3, 1.0))}
@@ -288,7 +289,7 @@ class BandStatistics:
         u = params.scale * params.axis
         lever = np.cross(params.position, u)
         v += noise.f_var * float(u @ u) + noise.gyro_var * float(lever @ lever) * self.alpha_gain2
-        v[0] += self.count[0] * noise.f_bias_var * float(u @ u)
+        v[0] += float(self.count.sum()) * noise.f_bias_var * float(u @ u)   # (B1), f = 0
         return v
 
     def sensor(self, i: int, params=None, sigma: float = 1.0, noise=None,
@@ -308,6 +309,42 @@ class BandStatistics:
         return SensorStatistics(0.5 * (g + g.T), self.moment[:, :, i].T @ w,
                                 float(self.sumsq[:, i] @ w), int(self.n_samples[i]),
                                 self.n_bias, self.with_rate)
+
+    def residual_power(self, i: int, w) -> np.ndarray:
+        """``P_b`` (B,) (m/s^2)^2: the residual's power in each band at coefficients ``w``
+        (the base features' length or the full one)."""
+        w = np.asarray(w, float)
+        f = len(w)
+        gram = self.sensor_gram.get(i, self.gram)[:, :f, :f]
+        return (self.sumsq[:, i] - 2 * self.moment[:, :f, i] @ w
+                + np.einsum("bij,i,j->b", gram, w, w))
+
+    def noise_estimate(self, i: int, params, noise, w=None) -> float:
+        """The sensor's own white-noise variance (m/s^2)^2 from its residual::
+
+            sigma_hat^2 = sum_b W_b^2 (P_b - R_b) / sum_b W_b^2 n_b,   W_b = 1 / V_b      (B3)
+
+        ``R_b = (V_b - sigma^2) n_b`` the reference's modelled share, ``n_b`` the band's sample
+        count; unbiased under eq. (B1) whatever the sensor's noise, and weighted towards the
+        bands where the reference's noise is small (a white-noise excess, a noisy sensor,
+        shows there). ``w``: the coefficients (default: ``params``' base ones). Floored at
+        zero."""
+        w = params.coefficients(with_rate=False) if w is None else w
+        power = self.residual_power(i, w)
+        if noise is None:
+            return float(max(power.sum(), 0.0) / max(self.n_samples[i], 1))
+        ref = self.densities(i, params, 0.0, noise)
+        frac = self.n_samples[i] / max(float(self.count.sum()), 1.0)
+        n_b = self.count * frac
+        dense = n_b >= MIN_BAND_SAMPLES
+        # floor: every band's density is at least sigma^2 (eq. (B1)), so half the least one
+        # bounds an estimate that an overstated reference model would drive below zero
+        floor = 0.5 * float(np.min(power[dense] / n_b[dense])) if dense.any() else 0.0
+        var = max(float(power.sum() / max(self.n_samples[i], 1)), 1e-30)
+        for _ in range(3):      # the weights' own noise level, refined (converges in 2-3)
+            wt = 1.0 / (var + ref) ** 2
+            var = max(float(wt @ (power - ref * n_b) / (wt @ n_b)), floor, 1e-30)
+        return var
 
     def information_gram(self, i: int, params, sigma: float, noise) -> np.ndarray:
         """``sigma^2 sum_b (Gamma_b - E_b) / V_i(f_b)`` (F, F): with noise ``sigma`` in

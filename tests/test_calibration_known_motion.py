@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from calibration import CalibrationConfig, calibrate_known_motion
+from calibration.motion import MotionConfig, ReferenceNoise
 from calibration.parameters import SensorParameters, angle_between
 from calibration.uncertainty import normalised_errors
 from models.records import SensorCalibration, Swarm
@@ -16,6 +17,14 @@ NE_MAX = 5.0              # no single normalised error beyond this
 OFFSET_SIGMAS = 4.0
 SIX_DEG_AXIS_RAD = 1e-3   # the inclined sensor's axis recovered to 1 mrad
 SIX_DEG_POS_M = 0.01
+
+
+def _matching(cfg: SynthConfig, **kw) -> CalibrationConfig:
+    """The configuration whose reference noise model is the synthetic drive's (white rate and
+    specific-force noise per sample, no biases)."""
+    rn = ReferenceNoise(cfg.gyro_noise_rads / np.sqrt(cfg.rate_hz), 0.0,
+                        cfg.f_noise_ms2 / np.sqrt(cfg.rate_hz), 0.0)
+    return CalibrationConfig(motion=MotionConfig(reference_noise=rn), **kw)
 
 
 def _normalised(result, drive):
@@ -33,7 +42,7 @@ def test_accuracy_within_reported_sigmas_over_seeds():
         cfg = SynthConfig(duration_s=80.0, n_sensors=5, noise_ms2=2e-3, gyro_noise_rads=2e-5,
                           f_noise_ms2=5e-4, time_offset_s=0.04, seed=seed)
         drive = synthetic_drive(cfg)
-        res = calibrate_known_motion(drive)
+        res = calibrate_known_motion(drive, _matching(cfg))
         assert res.success, res.message
         assert len(res.usable()) == cfg.n_sensors
         ne.append(_normalised(res, drive))
@@ -47,7 +56,7 @@ def test_accuracy_within_reported_sigmas_over_seeds():
 
 def test_validation_residual_matches_noise_and_crb_below_std():
     cfg = SynthConfig(duration_s=60.0, n_sensors=3, noise_ms2=3e-3, seed=21)
-    res = calibrate_known_motion(synthetic_drive(cfg))
+    res = calibrate_known_motion(synthetic_drive(cfg), _matching(cfg))
     for s in res.usable():
         assert 0.8 * cfg.noise_ms2 < s.validation_rms_ms2 < 1.3 * cfg.noise_ms2
         # the bound uses the class noise, the std the residuals (here the same noise)
@@ -60,11 +69,12 @@ def test_six_degree_inclined_sensor_assumed_horizontal():
     tilt = np.radians(6.0)
     true_axis = np.array([np.cos(tilt), 0.0, np.sin(tilt)])
     sw.sensors[0].axis = true_axis
-    drive = synthetic_drive(SynthConfig(duration_s=80.0, seed=31), swarm=sw)
+    cfg = SynthConfig(duration_s=80.0, seed=31)
+    drive = synthetic_drive(cfg, swarm=sw)
     guess = Swarm([SensorCalibration(s.id, s.position_m.copy(),
                                      np.array([1.0, 0.0, 0.0]) if k == 0 else s.axis.copy())
                    for k, s in enumerate(sw.sensors)])
-    res = calibrate_known_motion(drive, guess=guess)
+    res = calibrate_known_motion(drive, _matching(cfg), guess=guess)
     est = res.by_id("a00")
     assert est.ok, est.reason
     assert angle_between(est.axis, true_axis) < SIX_DEG_AXIS_RAD
@@ -82,7 +92,7 @@ def test_each_faulty_kind_is_rejected_and_the_others_calibrate():
     guess = Swarm([SensorCalibration(s.id, s.position_m + (np.array([0.5, 0, 0]) if k == 5
                                                            else 0.0), s.axis.copy())
                    for k, s in enumerate(sw.sensors)])
-    res = calibrate_known_motion(drive, guess=guess)
+    res = calibrate_known_motion(drive, _matching(cfg), guess=guess)
     assert res.success
     expected = {"a01": "dead", "a02": "stuck", "a03": "noisy", "a04": "saturates",
                 "a05": "far from its nominal pose"}
@@ -101,8 +111,7 @@ def test_yaw_only_motion_flags_pz_with_its_manoeuvre():
     cfg = SynthConfig(duration_s=60.0, n_sensors=3, roll_pitch_rad=0.0, seed=51)
     # the offset held fixed: with p_z unexcited IPOPT does not converge on the common solve
     # within its iteration limit (a known weakness, see the calibration notes)
-    res = calibrate_known_motion(synthetic_drive(cfg),
-                                 CalibrationConfig(estimate_time_offset=False))
+    res = calibrate_known_motion(synthetic_drive(cfg), _matching(cfg, estimate_time_offset=False))
     assert res.success, res.message
     flagged = {(f.sensor, f.parameter) for f in res.identifiability}
     for s in res.usable():
@@ -124,8 +133,8 @@ def test_piecewise_bias_follows_a_step():
     drive = synthetic_drive(cfg)
     n = len(drive.accel_t)
     drive.accel[n // 4:, 0] += 0.02                  # inside the identification half
-    res = calibrate_known_motion(drive, CalibrationConfig(bias_segment_s=10.0,
-                                                          bias_random_walk=1e-2))
+    res = calibrate_known_motion(drive, _matching(cfg, bias_segment_s=10.0,
+                                                  bias_random_walk=1e-2))
     b = res.by_id("a00").bias
     assert len(b) == 4
     true_b = drive.swarm_truth.sensors[0].bias_ms2
