@@ -13,17 +13,21 @@ cannot inline). It is solved by one of two plugins:
 * ``"sqp"``: CasADi's ``sqpmethod`` with the ``qrqp`` QP solver on the same Gauss-Newton
   Hessian (the generated C is self-contained C99, libm only).
 
-Three Functions are exported:
+Four Functions are exported:
 
 ``step``
     ``pre -> nlpsol -> post`` of the window (the inputs and outputs of ``WindowSolver.step``) plus
     ``kkt = [primal infeasibility, stationarity]`` of the returned point: ``|grad f + J_g' lam_g
     + lam_x|_inf`` (a solver-independent convergence check; sqpmethod's C code has no return
     status).
-``arrival``
-    The EKF-style arrival update of :mod:`mhe.arrival` over the ``shift`` dropped stages,
-    linearised at the window's solution: ``(m, P, x_nodes, ws, data, dt, theta, sqrt_q, cpar,
-    huber_k) -> (m_next, P_next)``.
+``kalman``
+    The Kalman pass of :mod:`mhe.kalman` over the window about its solution: the predicted
+    prior of every node (the arrival prior of a window shifted by that many stages, the
+    EKF-style update of :mod:`mhe.arrival`) and the smoothed marginal variances the Python
+    driver hands out (:func:`_kalman_function`).
+``ekf``
+    The EKF through the window from the prior (the cold start of :class:`mhe.filter.
+    SlidingWindow` and its fallback when both solves fail).
 ``predict``
     ``(x, dt, theta) -> x_next``: one stage with zero noise (the warm start's new tail).
 """
@@ -48,12 +52,13 @@ class StepFunctions:
     solver_name: str
     shift: int
     step: ca.Function
-    arrival: ca.Function
+    kalman: ca.Function
+    ekf: ca.Function
     predict: ca.Function
     nlpsol: ca.Function
 
     def functions(self) -> tuple:
-        return (self.step, self.arrival, self.predict)
+        return (self.step, self.kalman, self.ekf, self.predict)
 
 
 def _nlp_of(win: WindowSolver) -> dict:
@@ -160,50 +165,103 @@ def _step_function(win: WindowSolver, solver: ca.Function, name: str) -> ca.Func
                        list(ref.name_in()), list(ref.name_out()) + ["kkt"])
 
 
-def _arrival_function(win: WindowSolver, shift: int, name: str) -> ca.Function:
-    """The EKF-style update of :func:`mhe.arrival.stage_update` over ``shift`` stages (MX)."""
+def _stage_update(win: WindowSolver, m, p, x_lin, w_lin, d, dt, theta, sqrt_q, cpar,
+                  huber_k, pseudo):
+    """One stage of :mod:`mhe.arrival` (augmented ``z = [x; ws]``, Joseph form), symbolic (MX):
+    ``(mu, sigma, m_next, p_next)``, ``sigma`` the covariance of ``z`` and ``(m_next, p_next)``
+    the prediction of the next node."""
     sp = win.spec
     nx, nw = sp.nx, sp.nw
+    e, jx, jw, ew, xn, fx, fw = win.stage_lin(x_lin, w_lin, dt, d, theta, sqrt_q, cpar, huber_k)
+    jac = ca.horzcat(jx, jw)
+    r = 1.0 / ew
+    if pseudo is not None:
+        c, jc = pseudo(x_lin)
+        e = ca.vertcat(e, c / PSEUDO_SIGMA)
+        jac = ca.vertcat(jac, ca.horzcat(jc, ca.MX(jc.shape[0], nw)) / PSEUDO_SIGMA)
+        r = ca.vertcat(r, ca.DM.ones(c.shape[0]))
+    z_lin = ca.vertcat(x_lin, w_lin)
+    m_z = ca.vertcat(m, ca.DM.zeros(nw))
+    p_z = ca.diagcat(p, ca.DM.eye(nw))
+    innov = -(e + ca.mtimes(jac, m_z - z_lin))
+    pj = ca.mtimes(p_z, jac.T)
+    s_mat = ca.mtimes(jac, pj) + ca.diag(r)
+    gain = ca.solve(s_mat, pj.T, "qr").T                   # K = P_z J' S^-1
+    mu = m_z + ca.mtimes(gain, innov)
+    ikj = ca.DM.eye(nx + nw) - ca.mtimes(gain, jac)
+    sigma = ca.mtimes([ikj, p_z, ikj.T]) + ca.mtimes(gain, ca.mtimes(ca.diag(r), gain.T))
+    sigma = 0.5 * (sigma + sigma.T)                         # Joseph form
+    phi = ca.horzcat(fx, fw)
+    m_next = xn + ca.mtimes(phi, mu - z_lin)
+    p_next = ca.mtimes([phi, sigma, phi.T])
+    return mu, sigma, phi, m_next, 0.5 * (p_next + p_next.T)
+
+
+def _pseudo(win: WindowSolver):
+    sp = win.spec
+    if not (sp.nc and sp.equality_constraint):
+        return None
+    xc = ca.SX.sym("x", sp.nx)
+    c = sp.node_constraint(xc)
+    return ca.Function("pseudo", [xc], [c, ca.jacobian(c, xc)])
+
+
+def _kalman_function(win: WindowSolver, name: str, ekf: bool) -> ca.Function:
+    """The Kalman pass over a whole window (symbolic, N stages), as :mod:`mhe.kalman`.
+
+    ``ekf=False`` (the pass about the window's solution ``x_nodes, ws``): ``(m, P, x_nodes, ws,
+    data, dt, theta, sqrt_q, cpar, huber_k) -> (m_pred, P_pred, var)`` with the predicted mean
+    ``m_pred[:, k]`` and covariance ``P_pred[:, k nx:(k+1) nx]`` of node ``k`` (``k = 0``: the
+    prior; the arrival prior of the window shifted by ``k`` stages) and ``var`` the smoothed
+    (RTS) marginal variances of every node (the Gauss-Newton information's, what
+    :class:`mhe.filter.SlidingWindow` hands out).
+
+    ``ekf=True`` (the cold start and the fallback: each stage linearised at the filter's own
+    prediction with zero noise): ``(m, P, data, dt, theta, sqrt_q, cpar, huber_k) -> (x_filt,
+    var_filt, m_pred, P_pred)``, ``x_filt[:, k]`` the filtered node ``k`` (the last the
+    prediction).
+    """
+    sp = win.spec
+    nx, nw, n = sp.nx, sp.nw, sp.n_stages
     m, p = ca.MX.sym("m", nx), ca.MX.sym("P", nx, nx)
-    xl, wl = ca.MX.sym("x_nodes", nx, shift), ca.MX.sym("ws", nw, shift)
-    data, dt = ca.MX.sym("data", sp.n_data, shift), ca.MX.sym("dt", 1, shift)
+    xl, wl = ca.MX.sym("x_nodes", nx, n + 1), ca.MX.sym("ws", nw, n)
+    data, dt = ca.MX.sym("data", sp.n_data, n), ca.MX.sym("dt", 1, n)
     theta, sqrt_q = ca.MX.sym("theta", sp.n_theta), ca.MX.sym("sqrt_q", nw)
     cpar, huber_k = ca.MX.sym("cpar", sp.n_cpar), ca.MX.sym("huber_k")
-    ins = [m, p, xl, wl, data, dt, theta, sqrt_q, cpar, huber_k]
-    pseudo = None
-    if sp.nc and sp.equality_constraint:
-        xc = ca.SX.sym("x", nx)
-        c = sp.node_constraint(xc)
-        pseudo = ca.Function("pseudo", [xc], [c, ca.jacobian(c, xc)])
-    nz = nx + nw
-    for k in range(shift):
-        e, jx, jw, ew, xn, fx, fw = win.stage_lin(xl[:, k], wl[:, k], dt[0, k], data[:, k],
-                                                  theta, sqrt_q, cpar, huber_k)
-        jac = ca.horzcat(jx, jw)
-        r = 1.0 / ew
-        if pseudo is not None:
-            c, jc = pseudo(xl[:, k])
-            e = ca.vertcat(e, c / PSEUDO_SIGMA)
-            jac = ca.vertcat(jac, ca.horzcat(jc, ca.MX(jc.shape[0], nw)) / PSEUDO_SIGMA)
-            r = ca.vertcat(r, ca.DM.ones(c.shape[0]))
-        z_lin = ca.vertcat(xl[:, k], wl[:, k])
-        m_z = ca.vertcat(m, ca.DM.zeros(nw))
-        p_z = ca.diagcat(p, ca.DM.eye(nw))
-        innov = -(e + ca.mtimes(jac, m_z - z_lin))
-        pj = ca.mtimes(p_z, jac.T)
-        s_mat = ca.mtimes(jac, pj) + ca.diag(r)
-        gain = ca.solve(s_mat, pj.T, "qr").T                   # K = P_z J' S^-1
-        mu = m_z + ca.mtimes(gain, innov)
-        ikj = ca.DM.eye(nz) - ca.mtimes(gain, jac)
-        sigma = ca.mtimes([ikj, p_z, ikj.T]) + ca.mtimes(gain, ca.mtimes(ca.diag(r), gain.T))
-        sigma = 0.5 * (sigma + sigma.T)                         # Joseph form
-        phi = ca.horzcat(fx, fw)
-        m = xn + ca.mtimes(phi, mu - z_lin)
-        p = ca.mtimes([phi, sigma, phi.T])
-        p = 0.5 * (p + p.T)
-    return ca.Function(name, ins, [m, p],
-                       ["m", "P", "x_nodes", "ws", "data", "dt", "theta", "sqrt_q", "cpar",
-                        "huber_k"], ["m_next", "P_next"])
+    pseudo = _pseudo(win)
+    m_pred, p_pred, x_filt, var_filt, store = [m], [p], [], [], []
+    for k in range(n):
+        x_lin = m if ekf else xl[:, k]
+        w_lin = ca.MX.zeros(nw) if ekf else wl[:, k]
+        mu, sigma, phi, m, p = _stage_update(win, m, p, x_lin, w_lin, data[:, k], dt[0, k],
+                                             theta, sqrt_q, cpar, huber_k, pseudo)
+        x_filt.append(mu[:nx])
+        var_filt.append(ca.diag(sigma[:nx, :nx]))
+        store.append((mu, sigma, phi))
+        m_pred.append(m)
+        p_pred.append(p)
+    consts = [data, dt, theta, sqrt_q, cpar, huber_k]
+    names = ["data", "dt", "theta", "sqrt_q", "cpar", "huber_k"]
+    if ekf:
+        x_filt.append(m)
+        var_filt.append(ca.diag(p))
+        return ca.Function(name, [m_pred[0], p_pred[0], *consts],
+                           [ca.horzcat(*x_filt), ca.horzcat(*var_filt), ca.horzcat(*m_pred),
+                            ca.horzcat(*p_pred)],
+                           ["m", "P", *names], ["x_filt", "var_filt", "m_pred", "P_pred"])
+    # Rauch-Tung-Striebel: C = Sigma Phi' P+^-1, P^s = Sigma_x + C_x (P^s_next - P+) C_x'
+    p_s = p_pred[n]
+    var = [ca.diag(p_s)]
+    for k in range(n - 1, -1, -1):
+        mu, sigma, phi = store[k]
+        gain = ca.solve(p_pred[k + 1], ca.mtimes(phi, sigma), "qr").T
+        cx = gain[:nx, :]
+        p_s = sigma[:nx, :nx] + ca.mtimes([cx, p_s - p_pred[k + 1], cx.T])
+        p_s = 0.5 * (p_s + p_s.T)
+        var.append(ca.diag(p_s))
+    return ca.Function(name, [m_pred[0], p_pred[0], xl, wl, *consts],
+                       [ca.horzcat(*m_pred), ca.horzcat(*p_pred), ca.horzcat(*var[::-1])],
+                       ["m", "P", "x_nodes", "ws", *names], ["m_pred", "P_pred", "var"])
 
 
 def _predict_function(win: WindowSolver, name: str) -> ca.Function:
@@ -222,9 +280,10 @@ def step_functions(win: WindowSolver, solver: str = "sqp", shift: int = 1,
     win : WindowSolver
     solver : {"ipopt", "sqp"}
     shift : int
-        Stages per MHE step (1..N; the arrival update covers this many).
+        Stages per MHE step (1..N).
     prefix : str
-        C name prefix: ``<prefix>_window``, ``<prefix>_arrival``, ``<prefix>_predict``.
+        C name prefix: ``<prefix>_window``, ``<prefix>_kalman``, ``<prefix>_ekf``,
+        ``<prefix>_predict``.
     """
     if solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
@@ -232,5 +291,6 @@ def step_functions(win: WindowSolver, solver: str = "sqp", shift: int = 1,
         raise ValueError(f"shift must be in 1..{win.spec.n_stages}, got {shift}")
     nlpsol = build_nlpsol(win, solver, f"{prefix}_nlp")
     return StepFunctions(solver, shift, _step_function(win, nlpsol, f"{prefix}_window"),
-                         _arrival_function(win, shift, f"{prefix}_arrival"),
+                         _kalman_function(win, f"{prefix}_kalman", ekf=False),
+                         _kalman_function(win, f"{prefix}_ekf", ekf=True),
                          _predict_function(win, f"{prefix}_predict"), nlpsol)

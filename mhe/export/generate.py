@@ -115,14 +115,16 @@ def _render(name: str, **subs) -> str:
     return string.Template((TEMPLATES / name).read_text()).substitute(**subs)
 
 
-def casadi_sources(fs: StepFunctions, prefix: str, work: Path) -> tuple[str, str]:
-    """CasADi's code generation of the exported Functions: ``(c_source, header)``."""
+def casadi_sources(fs: StepFunctions, prefix: str, work: Path,
+                   extra: tuple = ()) -> tuple[str, str]:
+    """CasADi's code generation of the exported Functions (and ``extra`` ones):
+    ``(c_source, header)``."""
     work.mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
     try:
         os.chdir(work)
         cg = ca.CodeGenerator(f"{prefix}_casadi.c", {"with_header": True})
-        for f in fs.functions():
+        for f in (*fs.functions(), *extra):
             cg.add(f)
         cg.generate()
         c_src = Path(f"{prefix}_casadi.c").read_text()
@@ -133,8 +135,12 @@ def casadi_sources(fs: StepFunctions, prefix: str, work: Path) -> tuple[str, str
 
 
 def _write_if_changed(path: Path, text: str) -> None:
+    """Write ``text`` unless the file holds it already (through a temporary name and a rename,
+    so that a reader never sees half a file)."""
     if not path.exists() or path.read_text() != text:
-        path.write_text(text)
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
 
 
 def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
@@ -148,15 +154,19 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
     out_dir : path
     prefix : str, the C prefix
     driver : dict or None
-        Substitutions of the driver program template (vehicle exports; None: no program).
+        The driver program (vehicle exports; None: no program): ``config`` (C text appended to
+        ``<prefix>_config.h``), ``functions`` (extra CasADi Functions it calls) and the
+        substitutions of its template ``mhe_run.c``.
     """
     from mhe.export import build as _build        # the build files belong to build.py
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if fs.step.name() != f"{prefix}_window":
         raise ValueError(f"the functions were built with another prefix ({fs.step.name()})")
-    c_src, h_src = casadi_sources(fs, prefix, out / ".casadi")
+    driver = dict(driver) if driver is not None else None
     extra = driver.pop("config", "") if driver else ""
+    c_src, h_src = casadi_sources(fs, prefix, out / ".casadi",
+                                  driver.pop("functions", ()) if driver else ())
     files = {f"{prefix}_casadi.c": c_src, f"{prefix}_casadi.h": h_src,
              f"{prefix}_config.h": config_header(win, fs, defaults, prefix, extra)}
     body = {}

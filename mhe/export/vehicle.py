@@ -12,11 +12,21 @@ import logging
 import time
 from dataclasses import dataclass
 
+import casadi as ca
+import numpy as np
+
+from models import names
+from models.records import Drive
 from mhe.export.functions import StepFunctions, step_functions
-from mhe.export.generate import Defaults, Generated, generate
+from mhe.export.generate import Defaults, Generated, _c_array, generate
+from mhe.initialise import SIGMA, InitialisationConfig
 from mhe.problem import VehicleProblem, with_config
 from mhe.stages import Bundle
 from mhe.window import WindowSolver, build_window
+
+# states the program reads by index (-1 when the model has none)
+PROGRAM_STATES = ("e", "n", "u", "yaw", "pitch", "roll", "vx", "vy", "vz", "ax", "wx", "wy",
+                  "wz", "road_pitch", "road_roll")
 
 log = logging.getLogger(__name__)
 
@@ -47,8 +57,61 @@ def defaults_of(bundle: Bundle) -> Defaults:
                     bundle.x_ub, bundle.c_lb, bundle.c_ub)
 
 
+def level_function(problem: VehicleProblem, name: str) -> ca.Function:
+    """``(x, cpar) -> (readings (S,), d readings / d [pitch, roll] (S, 2))``: eq. (7) through the
+    swarm channel, for the initial levelling of :func:`mhe.initialise.initialise`."""
+    swarm = problem.channels()[0].fn
+    model = problem.model
+    x = ca.SX.sym("x", model.nx)
+    cpar = ca.SX.sym("cpar", swarm.numel_in(1) + 3)        # + the antenna lever arm
+    y = swarm(x, cpar[:swarm.numel_in(1)])
+    ip, ir = model.index("pitch", "roll")
+    jac = ca.jacobian(y, x)
+    return ca.Function(name, [x, cpar], [y, ca.densify(ca.horzcat(jac[:, ip], jac[:, ir]))],
+                       ["x", "cpar"], ["readings", "jac_pitch_roll"])
+
+
+def program_config(problem: VehicleProblem, drive: Drive,
+                   init: InitialisationConfig = InitialisationConfig()) -> str:
+    """The ``MHE_RUN_*`` constants of the driver program: what :meth:`VehicleProblem.bundle` and
+    :func:`mhe.initialise.initialise` take from the swarm, the problem and the rig (sensor ids,
+    slots per stage, accelerometer sigma, origin, the GPS error model, bias bounds, the initial
+    sigmas); the drive-dependent parts (node grid, bias bound over the record's span, the GPS
+    error sigma from the fixes' median sigmas) the program computes from the CSVs."""
+    model, cfg = problem.model, problem.config
+    sn = model.state_names
+    idx = {k: (sn.index(k) if k in sn else -1) for k in PROGRAM_STATES}
+    b_idx = model.index(*names.bias_names(problem.vehicle.n_sensors))
+    gps_state = sn.index("gps_e") if "gps_e" in sn else -1
+    walk = cfg.noise.vector(problem.vehicle)[-1]
+    ids = "{" + ", ".join('"' + str(i).replace('"', '') + '"' for i in problem.sensor_ids) + "}"
+    lines = ["/* the driver program's constants (generated) */",
+             f"#define MHE_RUN_NS {len(problem.sensor_ids)}",
+             f"#define MHE_RUN_SENSOR_IDS {ids}",
+             f"#define MHE_RUN_ACCEL_SLOTS {problem.accel_slots}",
+             f"#define MHE_RUN_GPS_SLOTS {problem.gps_slots}",
+             f"#define MHE_RUN_ACCEL_SIGMA {problem.accel_sigma(drive)!r}",
+             f"#define MHE_RUN_ORIGIN_DEG {_c_array(drive.origin_deg)}",
+             f"#define MHE_RUN_GPS_FRACTION {float(cfg.gps_error.correlated_fraction)!r}",
+             f"#define MHE_RUN_GPS_TAU {float(problem.gps_tau_s or 0.0)!r}",
+             f"#define MHE_RUN_GPS_STATE {gps_state}",
+             f"#define MHE_RUN_BIAS_IDX {{{', '.join(str(i) for i in b_idx)}}}",
+             f"#define MHE_RUN_BIAS_CAL {_c_array(problem.bias_cal)}",
+             f"#define MHE_RUN_BIAS_SIGMA {_c_array(problem.bias_sigma)}",
+             f"#define MHE_RUN_BIAS_K {float(cfg.bias_k)!r}",
+             f"#define MHE_RUN_BIAS_WALK {float(walk)!r}",
+             f"#define MHE_RUN_SIGMA0 {_c_array([SIGMA.get(k, 0.0) for k in sn])}",
+             f"#define MHE_RUN_FIT_S {float(init.fit_s)!r}",
+             f"#define MHE_RUN_LEVEL_S {float(init.level_s)!r}",
+             f"#define MHE_RUN_MOVING_MS {float(init.moving_ms)!r}",
+             f"#define MHE_RUN_DEPART_M {float(init.depart_m)!r}"]
+    lines += [f"#define MHE_RUN_I_{k.upper()} {v}" for k, v in idx.items()]
+    return "\n".join(lines) + "\n"
+
+
 def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: int,
-                   shift: int, solver: str = "sqp", prefix: str = "mhe") -> VehicleExport:
+                   shift: int, solver: str = "sqp", prefix: str = "mhe",
+                   drive: Drive | None = None) -> VehicleExport:
     """Generate the C export of the vehicle window into ``out_dir`` (no build).
 
     Parameters
@@ -58,6 +121,10 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     n_stages : int, window stages ``N``;  shift : int, stages per step (``N % shift == 0``)
     solver : {"sqp", "ipopt"}
     prefix : str, C name prefix
+    drive : Drive or None
+        The drive of ``bundle``: with it the folder also gets the program ``<prefix>_run``
+        (reads a drive's ``accel.csv`` and ``gps.csv`` of the same rig, writes
+        ``trajectory.csv``), its rig constants taken from this drive.
     """
     if n_stages < 1 or not 1 <= shift <= n_stages or n_stages % shift:
         raise ValueError(f"need 1 <= shift <= window and window % shift == 0, got window "
@@ -70,7 +137,11 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     fs = step_functions(win, solver, shift=shift, prefix=prefix)
     sec["functions_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    gen = generate(win, fs, defaults_of(bundle), out_dir, prefix=prefix)
+    driver = None
+    if drive is not None:
+        driver = {"config": program_config(problem, drive),
+                  "functions": (level_function(problem, f"{prefix}_level"),)}
+    gen = generate(win, fs, defaults_of(bundle), out_dir, prefix=prefix, driver=driver)
     sec["generate_s"] = time.perf_counter() - tic
     log.info("vehicle export: %s", sec)
     return VehicleExport(problem, win, fs, gen, bundle, sec)

@@ -22,7 +22,7 @@ static const double x_scale[NX] = MHE_X_SCALE;
 
 struct ${prefix}_solver {
     ${prefix}_params prm;
-    int mem_window, mem_arrival, mem_predict;
+    int mem_window, mem_kalman, mem_ekf, mem_predict;
     const casadi_real** arg;
     casadi_real** res;
     casadi_int* iw;
@@ -33,6 +33,11 @@ struct ${prefix}_solver {
     int have_warm;                 /* previous solution available */
     double data[ND * N], dt[N];
     double m[NX], p[NX * NX];      /* arrival prior of the window's first node */
+    int inflate_next;              /* the last window was predicted: inflate the next prior */
+    double m_pred[NX * (N + 1)];   /* predicted prior of each node of the last window */
+    double p_pred[NX * NX * (N + 1)];
+    double var[NX * (N + 1)];      /* smoothed variances of the last window's nodes */
+    double x_filt[NX * (N + 1)], var_filt[NX * (N + 1)];   /* the EKF through the window */
     double sqrt_info[NX * NX];
     double z[NZ], lam_x[NZ], lam_g[NG + 1];          /* previous solution */
     double z0[NZ], lx0[NZ], lg0[NG + 1];             /* warm start */
@@ -152,15 +157,15 @@ void ${prefix}_default_params(${prefix}_params* prm) {
 ${prefix}_solver* ${prefix}_create(const ${prefix}_params* prm) {
     ${prefix}_solver* s;
     casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0, a, r, iw, w, nzmax = 0, i;
-    int (*work[3])(casadi_int*, casadi_int*, casadi_int*, casadi_int*) = {
-        ${prefix}_window_work, ${prefix}_arrival_work, ${prefix}_predict_work};
+    int (*work[4])(casadi_int*, casadi_int*, casadi_int*, casadi_int*) = {
+        ${prefix}_window_work, ${prefix}_kalman_work, ${prefix}_ekf_work, ${prefix}_predict_work};
     if (!prm || !all_finite(prm->x0, NX) || !all_finite(prm->p0, NX * NX)
         || !all_finite(prm->cpar, MHE_NCPAR_A) || !all_finite(prm->theta, MHE_NTHETA_A)
         || !all_finite(prm->sqrt_q, NW) || !isfinite(prm->huber_k)) return NULL;
     s = (${prefix}_solver*)calloc(1, sizeof *s);
     if (!s) return NULL;
     s->prm = *prm;
-    for (i = 0; i < 3; ++i) {
+    for (i = 0; i < 4; ++i) {
         work[i](&a, &r, &iw, &w);
         if (a > sz_arg) sz_arg = a;
         if (r > sz_res) sz_res = r;
@@ -169,7 +174,10 @@ ${prefix}_solver* ${prefix}_create(const ${prefix}_params* prm) {
     }
     for (i = 0; i < ${prefix}_window_n_out(); ++i) nzmax += nnz_of(${prefix}_window_sparsity_out(i));
     r = 0;
-    for (i = 0; i < ${prefix}_arrival_n_out(); ++i) r += nnz_of(${prefix}_arrival_sparsity_out(i));
+    for (i = 0; i < ${prefix}_kalman_n_out(); ++i) r += nnz_of(${prefix}_kalman_sparsity_out(i));
+    if (r > nzmax) nzmax = r;
+    r = 0;
+    for (i = 0; i < ${prefix}_ekf_n_out(); ++i) r += nnz_of(${prefix}_ekf_sparsity_out(i));
     if (r > nzmax) nzmax = r;
     s->arg = (const casadi_real**)calloc((size_t)sz_arg + 1, sizeof(casadi_real*));
     s->res = (casadi_real**)calloc((size_t)sz_res + 1, sizeof(casadi_real*));
@@ -178,10 +186,12 @@ ${prefix}_solver* ${prefix}_create(const ${prefix}_params* prm) {
     s->nzbuf = (double*)calloc((size_t)nzmax + 1, sizeof(double));
     if (!s->arg || !s->res || !s->iw || !s->w || !s->nzbuf) { ${prefix}_destroy(s); return NULL; }
     ${prefix}_window_incref();
-    ${prefix}_arrival_incref();
+    ${prefix}_kalman_incref();
+    ${prefix}_ekf_incref();
     ${prefix}_predict_incref();
     s->mem_window = ${prefix}_window_checkout();
-    s->mem_arrival = ${prefix}_arrival_checkout();
+    s->mem_kalman = ${prefix}_kalman_checkout();
+    s->mem_ekf = ${prefix}_ekf_checkout();
     s->mem_predict = ${prefix}_predict_checkout();
     memcpy(s->m, prm->x0, sizeof s->m);
     memcpy(s->p, prm->p0, sizeof s->p);
@@ -192,10 +202,12 @@ void ${prefix}_destroy(${prefix}_solver* s) {
     if (!s) return;
     if (s->w && s->nzbuf) {
         ${prefix}_window_release(s->mem_window);
-        ${prefix}_arrival_release(s->mem_arrival);
+        ${prefix}_kalman_release(s->mem_kalman);
+        ${prefix}_ekf_release(s->mem_ekf);
         ${prefix}_predict_release(s->mem_predict);
         ${prefix}_window_decref();
-        ${prefix}_arrival_decref();
+        ${prefix}_kalman_decref();
+        ${prefix}_ekf_decref();
         ${prefix}_predict_decref();
     }
     free((void*)s->arg);
@@ -220,52 +232,76 @@ static int predict(${prefix}_solver* s, const double* x, double dt, double* x_ne
                       s->mem_predict);
 }
 
-/* nodes predicted from the prior mean over the window, with zero noise; cold start */
-static int cold_start(${prefix}_solver* s, double* nodes) {
-    int k;
-    memcpy(nodes, s->m, NX * sizeof(double));
-    for (k = 0; k < N; ++k)
-        if (predict(s, nodes + k * NX, s->dt[k], nodes + (k + 1) * NX)) return -1;
+/* The EKF through the window from the prior (mhe.kalman with the linearisation at the filter's
+ * own prediction): x_filt, var_filt, and the predicted prior of every node. */
+static int ekf(${prefix}_solver* s) {
+    const double* in[8];
+    double* out[4];
+    in[0] = s->m; in[1] = s->p; in[2] = s->data; in[3] = s->dt; in[4] = s->prm.theta;
+    in[5] = s->prm.sqrt_q; in[6] = s->prm.cpar; in[7] = &s->prm.huber_k;
+    out[0] = s->x_filt; out[1] = s->var_filt; out[2] = s->m_pred; out[3] = s->p_pred;
+    if (eval_dense(s, ${prefix}_ekf, ${prefix}_ekf_sparsity_out, 8, 4, in, out, s->mem_ekf))
+        return -1;
+    return all_finite(s->x_filt, NX * (N + 1)) && all_finite(s->p_pred, NX * NX * (N + 1))
+        ? 0 : -1;
+}
+
+/* The Kalman pass about the window's solution: predicted priors and smoothed variances. */
+static int kalman(${prefix}_solver* s) {
+    const double* in[10];
+    double* out[3];
+    in[0] = s->m; in[1] = s->p; in[2] = s->x_nodes; in[3] = s->ws; in[4] = s->data;
+    in[5] = s->dt; in[6] = s->prm.theta; in[7] = s->prm.sqrt_q; in[8] = s->prm.cpar;
+    in[9] = &s->prm.huber_k;
+    out[0] = s->m_pred; out[1] = s->p_pred; out[2] = s->var;
+    if (eval_dense(s, ${prefix}_kalman, ${prefix}_kalman_sparsity_out, 10, 3, in, out,
+                   s->mem_kalman)) return -1;
+    return all_finite(s->m_pred, NX * (N + 1)) && all_finite(s->p_pred, NX * NX * (N + 1))
+        ? 0 : -1;
+}
+
+/* cold start: the EKF's nodes, zero noise, zero multipliers */
+static int cold_start(${prefix}_solver* s) {
+    int k, i;
+    if (ekf(s)) return -1;
     memset(s->z0, 0, sizeof s->z0);
     memset(s->lx0, 0, sizeof s->lx0);
     memset(s->lg0, 0, sizeof s->lg0);
-    for (k = 0; k <= N; ++k) {
-        int i;
-        for (i = 0; i < NX; ++i) s->z0[k * NZS + i] = nodes[k * NX + i] / x_scale[i];
-    }
+    for (k = 0; k <= N; ++k)
+        for (i = 0; i < NX; ++i) s->z0[k * NZS + i] = s->x_filt[k * NX + i] / x_scale[i];
     return 0;
 }
 
-/* the previous solution shifted by SH stages, the new tail predicted (primal and dual) */
-static int warm_start(${prefix}_solver* s) {
+/* the previous solution shifted by c stages, the new tail predicted (primal and dual) */
+static int warm_start(${prefix}_solver* s, int c) {
     int k, i;
     double xn[NX], xp[NX];
     memset(s->z0, 0, sizeof s->z0);
     memset(s->lx0, 0, sizeof s->lx0);
     memset(s->lg0, 0, sizeof s->lg0);
-    /* stage blocks k < N - SH and nodes k <= N - SH move down by SH */
-    for (k = 0; k + SH < N; ++k)
+    /* stage blocks k < N - c and nodes k <= N - c move down by c */
+    for (k = 0; k + c < N; ++k)
         for (i = 0; i < NZS; ++i) {
-            s->z0[k * NZS + i] = s->z[(k + SH) * NZS + i];
-            s->lx0[k * NZS + i] = s->lam_x[(k + SH) * NZS + i];
+            s->z0[k * NZS + i] = s->z[(k + c) * NZS + i];
+            s->lx0[k * NZS + i] = s->lam_x[(k + c) * NZS + i];
         }
     for (i = 0; i < NX; ++i) {
-        s->z0[(N - SH) * NZS + i] = s->z[N * NZS + i];
-        s->lx0[(N - SH) * NZS + i] = s->lam_x[N * NZS + i];
+        s->z0[(N - c) * NZS + i] = s->z[N * NZS + i];
+        s->lx0[(N - c) * NZS + i] = s->lam_x[N * NZS + i];
     }
     for (i = 0; i < NX; ++i) xp[i] = s->z[N * NZS + i] * x_scale[i];
-    for (k = N - SH; k < N; ++k) {
+    for (k = N - c; k < N; ++k) {
         if (predict(s, xp, s->dt[k], xn)) return -1;
         for (i = 0; i < NX; ++i) s->z0[(k + 1) * NZS + i] = xn[i] / x_scale[i];
         memcpy(xp, xn, sizeof xp);
     }
-    /* constraint duals: stage k holds [defect (NX); node constraint of node k (NC)], the
-     * last node's constraint comes last; both move down by SH stages */
-    for (k = 0; k + SH < N; ++k)
-        for (i = 0; i < NX; ++i) s->lg0[k * (NX + NC) + i] = s->lam_g[(k + SH) * (NX + NC) + i];
-    for (k = 0; k + SH <= N; ++k)
+    /* constraint multipliers: stage k holds [defect (NX); node constraint of node k (NC)],
+     * the last node's constraint comes last; both move down by c stages */
+    for (k = 0; k + c < N; ++k)
+        for (i = 0; i < NX; ++i) s->lg0[k * (NX + NC) + i] = s->lam_g[(k + c) * (NX + NC) + i];
+    for (k = 0; k + c <= N; ++k)
         for (i = 0; i < NC; ++i) {
-            int j = k + SH;
+            int j = k + c;
             double v = j < N ? s->lam_g[j * (NX + NC) + NX + i] : s->lam_g[N * (NX + NC) + i];
             if (k < N) s->lg0[k * (NX + NC) + NX + i] = v;
             else s->lg0[N * (NX + NC) + i] = v;
@@ -284,95 +320,84 @@ static int solve_window(${prefix}_solver* s) {
     out[0] = s->z; out[1] = s->lam_x; out[2] = s->lam_g; out[3] = s->x_nodes; out[4] = s->ws;
     out[5] = s->cov; out[6] = s->status2; out[7] = s->kkt;
     flag = ${prefix}_window_solve(s, in, out);
-    if (flag) return -1;
-    if (!all_finite(s->z, NZ) || !all_finite(s->cov, NX * NX * MHE_N_REPORT)
-        || !all_finite(s->kkt, 2)) return 1;
+    if (flag) return 1;      /* an evaluation error inside the solve: a failed solve */
+    if (!all_finite(s->z, NZ) || !all_finite(s->kkt, 2)) return 1;
     if (!(s->kkt[0] <= s->prm.feas_tol) || !(s->kkt[1] <= s->prm.du_tol)) return 1;
     return 0;
 }
 
-static int arrival(${prefix}_solver* s, const double* nodes, const double* ws) {
-    const double* in[10];
-    double* out[2];
-    double m[NX], p[NX * NX];
-    in[0] = s->m; in[1] = s->p; in[2] = nodes; in[3] = ws; in[4] = s->data; in[5] = s->dt;
-    in[6] = s->prm.theta; in[7] = s->prm.sqrt_q; in[8] = s->prm.cpar; in[9] = &s->prm.huber_k;
-    out[0] = m; out[1] = p;
-    if (eval_dense(s, ${prefix}_arrival, ${prefix}_arrival_sparsity_out, 10, 2, in, out,
-                   s->mem_arrival)) return -1;
-    if (!all_finite(m, NX) || !all_finite(p, NX * NX)) return -1;
-    memcpy(s->m, m, sizeof m);
-    memcpy(s->p, p, sizeof p);
-    return 0;
-}
-
-int ${prefix}_step(${prefix}_solver* s, const double* data, const double* dt,
-                   ${prefix}_result* res) {
-    int k, i, st, status = MHE_OK;
-    double nodes[NX * (N + 1)], ws0[NW * N + 1];
+int ${prefix}_step_n(${prefix}_solver* s, const double* data, const double* dt, int count,
+                     ${prefix}_result* res) {
+    int k, i, st, status = MHE_OK, slide, ekf_ran = 0;
     if (!s || !data || !dt || !res) return MHE_BAD_INPUT;
-    if (!all_finite(data, ND * SH) || !all_finite(dt, SH)) return res->status = MHE_BAD_INPUT;
-    for (k = 0; k < SH; ++k) if (!(dt[k] > 0.0)) return res->status = MHE_BAD_INPUT;
+    slide = s->buffered == N;
+    if (count < 1 || count > (slide ? N : N - s->buffered)) return res->status = MHE_BAD_INPUT;
+    if (!all_finite(data, ND * count) || !all_finite(dt, count))
+        return res->status = MHE_BAD_INPUT;
+    for (k = 0; k < count; ++k) if (!(dt[k] > 0.0)) return res->status = MHE_BAD_INPUT;
     /* slide the buffer (once full) and append the new stages */
-    if (s->buffered == N) {
-        memmove(s->data, s->data + ND * SH, (size_t)(ND * (N - SH)) * sizeof(double));
-        memmove(s->dt, s->dt + SH, (size_t)(N - SH) * sizeof(double));
-        s->buffered = N - SH;
+    if (slide) {
+        memmove(s->data, s->data + ND * count, (size_t)(ND * (N - count)) * sizeof(double));
+        memmove(s->dt, s->dt + count, (size_t)(N - count) * sizeof(double));
+        s->buffered = N - count;
+        /* the prior of the new first node: the last window's pass predicted it */
+        memcpy(s->m, s->m_pred + count * NX, sizeof s->m);
+        memcpy(s->p, s->p_pred + count * NX * NX, sizeof s->p);
+        if (s->inflate_next)
+            for (k = 0; k < NX * NX; ++k) s->p[k] *= s->prm.inflate;
+        s->inflate_next = 0;
     }
-    memcpy(s->data + ND * s->buffered, data, (size_t)(ND * SH) * sizeof(double));
-    memcpy(s->dt + s->buffered, dt, (size_t)SH * sizeof(double));
-    s->buffered += SH;
+    memcpy(s->data + ND * s->buffered, data, (size_t)(ND * count) * sizeof(double));
+    memcpy(s->dt + s->buffered, dt, (size_t)count * sizeof(double));
+    s->buffered += count;
     res->first_node = 0;
     res->iterations_warm_failed = 0;
     if (s->buffered < N) return res->status = MHE_FILLING;
     if (sqrt_information(s->p, s->sqrt_info)) return res->status = MHE_EVAL_ERROR;
     st = 1;
     if (s->have_warm) {
-        if (warm_start(s)) return res->status = MHE_EVAL_ERROR;
+        if (warm_start(s, count)) return res->status = MHE_EVAL_ERROR;
         st = solve_window(s);
-        if (st < 0) return res->status = MHE_EVAL_ERROR;
         if (st) res->iterations_warm_failed = 1;
     }
     if (st) {
-        if (cold_start(s, nodes)) return res->status = MHE_EVAL_ERROR;
+        if (cold_start(s)) return res->status = MHE_EVAL_ERROR;
+        ekf_ran = 1;
         st = solve_window(s);
-        if (st < 0) return res->status = MHE_EVAL_ERROR;
         if (!st && s->have_warm) status = MHE_RETRIED;
     }
-    res->first_node = s->solved == 0 ? 0 : N - SH + 1;
+    res->first_node = s->solved == 0 ? 0 : N - count + 1;
+    if (!st && kalman(s)) st = 1;   /* no pass about the solution: treated as a failure */
     if (!st) {
         memcpy(res->x, s->x_nodes, sizeof res->x);
+        memcpy(res->var, s->var, sizeof res->var);
 #if MHE_WITH_COV
-        for (k = 0; k <= N; ++k) {
-            int b = k - (N + 1 - MHE_N_REPORT);
-            for (i = 0; i < NX; ++i)
-                res->var[k * NX + i] = b >= 0 ? s->cov[(b * NX + i) * NX + i] : NAN;
-        }
         memcpy(res->cov_last, s->cov + (MHE_N_REPORT - 1) * NX * NX, sizeof res->cov_last);
 #else
-        /* window built without the KKT covariance: no variances */
-        for (k = 0; k < NX * (N + 1); ++k) res->var[k] = NAN;
         for (k = 0; k < NX * NX; ++k) res->cov_last[k] = NAN;
-        (void)i;
 #endif
         res->cost = s->status2[0];
         res->infeasibility = s->kkt[0];
         res->stationarity = s->kkt[1];
-        if (arrival(s, s->x_nodes, s->ws)) return res->status = MHE_EVAL_ERROR;
         s->have_warm = 1;
     } else {
-        /* the prediction, never the failed solve; the prior is carried along it, inflated */
+        /* the EKF through the window, never the failed solve; the next prior is inflated
+         * (cold_start ran the EKF from this window's prior) */
         status = MHE_PREDICTED;
-        if (cold_start(s, nodes)) return res->status = MHE_EVAL_ERROR;
-        memcpy(res->x, nodes, sizeof res->x);
-        for (k = 0; k < NX * (N + 1); ++k) res->var[k] = NAN;
-        memset(res->cov_last, 0, sizeof res->cov_last);
+        if (!ekf_ran && ekf(s)) return res->status = MHE_EVAL_ERROR;
+        memcpy(res->x, s->x_filt, sizeof res->x);
+        memcpy(res->var, s->var_filt, sizeof res->var);
+        for (k = 0; k < NX * NX; ++k) res->cov_last[k] = NAN;
         res->cost = res->infeasibility = res->stationarity = NAN;
-        memset(ws0, 0, sizeof ws0);
-        if (arrival(s, nodes, ws0)) return res->status = MHE_EVAL_ERROR;
-        for (k = 0; k < NX * NX; ++k) s->p[k] *= s->prm.inflate;
+        s->inflate_next = 1;
         s->have_warm = 0;
     }
+    (void)i;
     s->solved += 1;
     return res->status = status;
+}
+
+int ${prefix}_step(${prefix}_solver* s, const double* data, const double* dt,
+                   ${prefix}_result* res) {
+    return ${prefix}_step_n(s, data, dt, SH, res);
 }
