@@ -27,6 +27,7 @@ import logging
 import time
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from mhe.arrival import constraint_jacobian, sqrt_information
@@ -83,12 +84,32 @@ def _window_starts(n_total: int, n: int, shift: int) -> list[int]:
     return starts
 
 
+_PREDICTORS: dict = {}
+
+
+def _predictor(step: ca.Function, count: int) -> ca.Function:
+    """``(x0 (nx), dt (1, count), theta (P, count)) -> nodes (nx, count)``: ``count`` steps of
+    ``step`` with zero noise in one call (``mapaccum``; one Python call per stage cost more
+    than the steps)."""
+    key = (step, count)
+    if key not in _PREDICTORS:
+        x = ca.SX.sym("x", step.numel_in(0))
+        dt = ca.SX.sym("dt")
+        theta = ca.SX.sym("theta", step.numel_in(3))
+        one = ca.Function("predict_one", [x, dt, theta],
+                          [step(x, ca.SX.zeros(step.numel_in(1)), dt, theta)])
+        _PREDICTORS[key] = one.mapaccum(f"predict_{count}", count)
+    return _PREDICTORS[key]
+
+
 def _predict(step, nw: int, bundle: Bundle, k0: int, x0: np.ndarray, count: int) -> np.ndarray:
     """Nodes ``(count+1, nx)`` predicted from ``x0`` at node ``k0`` with zero noise."""
-    xs = [np.asarray(x0, float)]
-    for k in range(k0, k0 + count):
-        xs.append(np.array(step(xs[-1], np.zeros(nw), bundle.dt[k], bundle.theta)).ravel())
-    return np.vstack(xs)
+    x0 = np.asarray(x0, float)
+    if count == 0:
+        return x0[None, :]
+    theta = np.repeat(np.asarray(bundle.theta, float).reshape(-1, 1), count, axis=1)
+    out = np.array(_predictor(step, count)(x0, bundle.dt[None, k0:k0 + count], theta))
+    return np.vstack([x0, out.T])
 
 
 def _shift_duals(win: WindowSolver, lam_x: np.ndarray, lam_g: np.ndarray, s: int):

@@ -50,14 +50,26 @@ class Linearisation:
     xn: np.ndarray      # (K, nx) f(x_k, ws_k)
     fx: np.ndarray      # (K, nx, nx)
     fw: np.ndarray      # (K, nx, nw)
-    active: np.ndarray = None   # (K, ne) rows with information (computed on demand)
-    noise_rows: np.ndarray = None  # (K,) whether any row depends on the held noise
+    packed: np.ndarray = None   # (K, n_packed) the rows these arrays view, when they do
+    patterns: tuple = None      # CSR (row pointers, columns) of fx's and fw's nonzeros, or None
 
-    def __post_init__(self):
-        if self.active is None:
-            self.active = (self.e != 0) | np.any(self.jx != 0, axis=2) | np.any(self.jw != 0,
-                                                                                axis=2)
-            self.noise_rows = np.any(self.jw != 0, axis=(1, 2))
+    @functools.cached_property
+    def active(self) -> np.ndarray:
+        """(K, ne) rows with information."""
+        return (self.e != 0) | np.any(self.jx != 0, axis=2) | np.any(self.jw != 0, axis=2)
+
+    @functools.cached_property
+    def noise_rows(self) -> np.ndarray:
+        """(K,) whether any row depends on the held noise."""
+        return np.any(self.jw != 0, axis=(1, 2))
+
+
+def _csr(sp: ca.Sparsity) -> tuple[np.ndarray, np.ndarray]:
+    """Row pointers and column indices (int32) of a sparsity pattern, rows in order."""
+    rows, cols = (np.asarray(a) for a in sp.get_triplet())
+    order = np.lexsort((cols, rows))
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=sp.size1()))])
+    return ptr.astype(np.int32), cols[order].astype(np.int32)
 
 
 class StageModel:
@@ -92,9 +104,14 @@ class StageModel:
                     ca.vertcat(outs[2], ca.SX.zeros(nc, self.nw)),
                     ca.vertcat(outs[3], ca.SX.ones(nc)), *outs[4:]]
             self.ne += nc
+        # structural nonzeros of the transition Jacobians (CSR, row-major), what the C pass's
+        # sparse products run over
+        self.patterns = tuple(_csr(o.sparsity()) for o in outs[5:7])
         const = ca.vertcat(*ins[4:])
         self.n_const = const.numel()
-        packed = ca.vertcat(*(ca.vec(ca.densify(o)) for o in outs))
+        # each output row-major (the vec of its transpose), so that a stage's block of the
+        # packed vector reshapes to C-ordered (ne, nx) etc. without a transposed copy
+        packed = ca.vertcat(*(ca.vec(ca.densify(o).T) for o in outs))
         fn = ca.Function("stage_packed", [ins[0], ins[1], ins[2], ins[3], const], [packed])
         self._sizes = [int(np.prod(o.shape)) for o in outs]
         self.fn = compiled(fn) if compile_ else fn
@@ -104,19 +121,24 @@ class StageModel:
         """The stage-independent inputs ``[theta; sqrt_q; cpar; huber_k]`` of a bundle."""
         return np.concatenate([bundle.theta, bundle.sqrt_q, bundle.cpar, [bundle.huber_k]])
 
+    @property
+    def offsets(self) -> np.ndarray:
+        """Start of each output ``e, jx, jw, ew, xn, fx, fw`` in a stage's packed row (and the
+        row length last)."""
+        return np.concatenate([[0], np.cumsum(self._sizes)])
+
     def _split(self, v: np.ndarray, k: int) -> Linearisation:
+        """Views into the packed rows ``v`` (k, n_packed) (row-major outputs, see __init__)."""
         ne, nx, nw = self.ne, self.nx, self.nw
-        o = np.concatenate([[0], np.cumsum(self._sizes)])
-        # CasADi's vec is column-major: the transposed C-order reshape
-        vt = v.T
-        e = vt[:, o[0]:o[1]]
-        jx = vt[:, o[1]:o[2]].reshape(k, nx, ne).transpose(0, 2, 1)
-        jw = vt[:, o[2]:o[3]].reshape(k, nw, ne).transpose(0, 2, 1)
-        ew = vt[:, o[3]:o[4]]
-        xn = vt[:, o[4]:o[5]]
-        fx = vt[:, o[5]:o[6]].reshape(k, nx, nx).transpose(0, 2, 1)
-        fw = vt[:, o[6]:o[7]].reshape(k, nw, nx).transpose(0, 2, 1)
-        return Linearisation(e, jx, jw, ew, xn, fx, fw)
+        o = self.offsets
+        e = v[:, o[0]:o[1]]
+        jx = v[:, o[1]:o[2]].reshape(k, ne, nx)
+        jw = v[:, o[2]:o[3]].reshape(k, ne, nw)
+        ew = v[:, o[3]:o[4]]
+        xn = v[:, o[4]:o[5]]
+        fx = v[:, o[5]:o[6]].reshape(k, nx, nx)
+        fw = v[:, o[6]:o[7]].reshape(k, nx, nw)
+        return Linearisation(e, jx, jw, ew, xn, fx, fw, v, self.patterns)
 
     def one(self, x, ws, dt, d, const) -> Linearisation:
         """The linearisation of one stage (arrays with a leading axis of 1), evaluated through
@@ -135,14 +157,15 @@ class StageModel:
         self._in[3][:] = d
         self._in[4][:] = const
         self._eval()
-        return self._split(self._out.copy().reshape(-1, 1), 1)
+        return self._split(self._out.copy().reshape(1, -1), 1)
 
     def all(self, bundle: Bundle, x: np.ndarray, ws: np.ndarray, k0: int = 0,
-            n: int | None = None) -> Linearisation:
+            n: int | None = None, copy: bool = True) -> Linearisation:
         """Stages ``k0 .. k0+n-1`` of a bundle linearised at ``x`` (n, nx) (the nodes ``k``,
         or n+1 of them: the last is ignored) and ``ws`` (n, nw), in one mapped call (through
         the zero-copy buffer interface: a C-ordered ``(n, m)`` array is CasADi's column-major
-        ``(m, n)``)."""
+        ``(m, n)``). ``copy=False`` returns views into the call's buffer, valid until the next
+        call with the same ``n``."""
         n = bundle.n_stages - k0 if n is None else n
         if n not in self._mapped:
             buf, ev = self.fn.map(n).buffer()
@@ -160,7 +183,7 @@ class StageModel:
         ins[3][:] = bundle.data[:, k0:k0 + n].T
         ins[4][:] = self.const(bundle)[None, :]
         ev()
-        return self._split(out.copy().T, n)
+        return self._split(out.copy() if copy else out, n)
 
 
 @dataclass
@@ -307,7 +330,7 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
     at = (m.copy(), p.copy()) if cov_at == 0 else None
     for k in range(0, k_total, LIN_BLOCK):
         nb = min(LIN_BLOCK, k_total - k)
-        lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb)
+        lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb, copy=False)
         if lin.noise_rows.any():
             return None
         if kalman_c.forward(lin, x_lin[k:k + nb], ws_lin[k:k + nb], m, p, cov_at, out,
@@ -435,6 +458,18 @@ def damped(alpha: float, step: float, previous: float) -> float:
     return max(alpha / 2, MIN_DAMPING) if step > previous else alpha
 
 
+BOUND_MARGIN = 1e-6     # relative slack of the filtered-variance lower bound (rounding)
+
+
+def lower_step(res, x: np.ndarray, scale: np.ndarray) -> float:
+    """A lower bound of :func:`normalised_step` from the pass's filtered variances: a node's
+    smoothed variance is at most its filtered one (the RTS recursion only adds information),
+    so the change in filtered sigmas is at most the change in smoothed sigmas. It needs no
+    smoothed covariances, the dearer half of the backward pass."""
+    sig = np.sqrt(np.maximum(res.var_filt, (1e-6 * scale) ** 2))
+    return float(np.max(np.abs(res.x_smooth - x) / sig))
+
+
 def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: float,
                  max_iter: int, k0: int = 0, n: int | None = None, cov_at: int | None = None,
                  progress=None):
@@ -443,23 +478,45 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     pass about the iterate, the step damped by :func:`damped`, converged when the step is below
     ``tol`` in posterior sigmas (:func:`normalised_step`; the full step is then taken).
 
+    The first iteration's pass skips the smoothed covariances when the lower bound
+    :func:`lower_step` already shows that it has not converged (it has no previous step to
+    damp against); should the second step need the first one's exact size (to decide whether
+    it grew), that pass is repeated with them. The iterates, the decisions and the result are
+    those of the plain iteration; only ``steps[0]`` may be the lower bound.
+
     Returns
     -------
     (converged, steps, res, x, ws) : the last :class:`Pass` (None when not converged), the
     final nodes and noise
     """
     steps, alpha = [], 1.0
+    first_point = None          # (x, ws) of a first iteration whose step is a lower bound
     for it in range(max_iter):
-        res = forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n, cov_at=cov_at)
+        skip = it == 0 and it + 1 < max_iter
+        res = forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n, cov_at=cov_at,
+                               smooth_cov=not skip)
         if not (np.all(np.isfinite(res.x_smooth)) and np.all(np.isfinite(res.ws_smooth))):
             steps.append(float("nan"))
             return False, steps, None, x, ws
-        step = normalised_step(res, x, scale)
+        if skip:
+            step = lower_step(res, x, scale)
+            if step >= tol * (1 + BOUND_MARGIN):
+                first_point = (x, ws)
+            else:               # may have converged: the exact step
+                res = forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n, cov_at=cov_at)
+                step = normalised_step(res, x, scale)
+        else:
+            step = normalised_step(res, x, scale)
         steps.append(step)
         if progress is not None:
             progress(it + 1, max_iter)
         if step < tol:
             return True, steps, res, res.x_smooth, res.ws_smooth
+        if it == 1 and first_point is not None and step > steps[0]:
+            # did the step grow? the first step's exact size decides
+            x1, ws1 = first_point
+            r1 = forward_backward(model, bundle, m, p, x1, ws1, k0=k0, n=n, cov_at=cov_at)
+            steps[0] = normalised_step(r1, x1, scale)
         alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
         x = x + alpha * (res.x_smooth - x)
         ws = ws + alpha * (res.ws_smooth - ws)

@@ -3,8 +3,11 @@ linearisation, in C (built once with the system compiler, cached by content hash
 ctypes).
 
 The same equations as :func:`mhe.kalman._update` (the case where no measurement depends on the
-held noise) and the RTS pass, on row-major dense matrices; in Python each stage costs tens of
-small numpy calls, here one loop over the stages. :func:`available` says whether the library
+held noise) and the RTS pass; in Python each stage costs tens of small numpy calls, here one
+loop over the stages. The dense products and factorisations call the BLAS and LAPACK that scipy
+is linked with (through its Cython capsules: optimised kernels, several times faster than plain
+loops on these 40 x 40 matrices); the products with the sparse transition Jacobian skip its
+zeros. :func:`available` says whether the library
 could be built; callers fall back to the numpy recursion otherwise, and for any stage whose
 measurements depend on the held noise.
 """
@@ -28,71 +31,79 @@ SOURCE = r"""
 #include <math.h>
 #include <string.h>
 
-/* L L' = A (n x n, row-major, lower triangle written into L); 0 when positive definite */
-static int chol(const double* a, double* l, int n) {
-    for (int i = 0; i < n; ++i) {
-        for (int j = 0; j <= i; ++j) {
-            double s = a[i * n + j];
-            for (int k = 0; k < j; ++k) s -= l[i * n + k] * l[j * n + k];
-            if (i == j) {
-                if (!(s > 0.0)) return 1;
-                l[i * n + i] = sqrt(s);
-            } else {
-                l[i * n + j] = s / l[j * n + j];
-            }
-        }
-        for (int j = i + 1; j < n; ++j) l[i * n + j] = 0.0;
-    }
-    return 0;
+/* BLAS and LAPACK (Fortran calling convention, column-major), as scipy exports them; set once
+   by kalman_set_blas. A row-major n x m array is the column-major m x n one, and the
+   covariances are symmetric, so most products below read the buffers either way. */
+typedef void (*gemm_t)(char*, char*, int*, int*, int*, double*, double*, int*, double*, int*,
+                       double*, double*, int*);
+typedef void (*syrk_t)(char*, char*, int*, int*, double*, double*, int*, double*, double*,
+                       int*);
+typedef void (*trsm_t)(char*, char*, char*, char*, int*, int*, double*, double*, int*, double*,
+                       int*);
+typedef void (*potrf_t)(char*, int*, double*, int*, int*);
+static gemm_t dgemm_p = 0;
+static syrk_t dsyrk_p = 0;
+static trsm_t dtrsm_p = 0;
+static potrf_t dpotrf_p = 0;
+
+void kalman_set_blas(void* gemm, void* syrk, void* trsm, void* potrf) {
+    dgemm_p = (gemm_t)gemm;
+    dsyrk_p = (syrk_t)syrk;
+    dtrsm_p = (trsm_t)trsm;
+    dpotrf_p = (potrf_t)potrf;
 }
 
-/* solve L L' X = B in place, B (n x m) row-major */
-static void chol_solve(const double* l, double* b, int n, int m) {
+/* C (m x n) = alpha op(A) op(B) + beta C, column-major */
+static void gemm(char ta, char tb, int m, int n, int k, double alpha, const double* a, int lda,
+                 const double* b, int ldb, double beta, double* c, int ldc) {
+    dgemm_p(&ta, &tb, &m, &n, &k, &alpha, (double*)a, &lda, (double*)b, &ldb, &beta, c, &ldc);
+}
+
+/* lower Cholesky factor of the column-major n x n a, in place; 0 when positive definite */
+static int potrf(double* a, int n) {
+    char lo = 'L';
+    int info = 0;
+    dpotrf_p(&lo, &n, a, &n, &info);
+    return info != 0;
+}
+
+/* B (m x n) := B op(L)^-1 for the lower factor L (n x n): op 'T' then 'N' is B S^-1 */
+static void trsm_right(char op, const double* l, int n, double* b, int m) {
+    char side = 'R', lo = 'L', diag = 'N';
+    double one = 1.0;
+    dtrsm_p(&side, &lo, &op, &diag, &m, &n, &one, (double*)l, &n, b, &m);
+}
+
+/* x := L^-1 x, then (back) L'^-1 x, for the column-major lower L (n x n) */
+static void lower_solve(const double* l, double* x, int n) {
     for (int i = 0; i < n; ++i) {
-        double* bi = b + i * m;
-        for (int k = 0; k < i; ++k) {
-            double f = l[i * n + k];
-            const double* bk = b + k * m;
-            for (int j = 0; j < m; ++j) bi[j] -= f * bk[j];
-        }
-        double d = 1.0 / l[i * n + i];
-        for (int j = 0; j < m; ++j) bi[j] *= d;
+        double v = x[i];
+        for (int k = 0; k < i; ++k) v -= l[i + k * n] * x[k];
+        x[i] = v / l[i + i * n];
     }
+}
+static void lower_t_solve(const double* l, double* x, int n) {
     for (int i = n - 1; i >= 0; --i) {
-        double* bi = b + i * m;
-        for (int k = i + 1; k < n; ++k) {
-            double f = l[k * n + i];
-            const double* bk = b + k * m;
-            for (int j = 0; j < m; ++j) bi[j] -= f * bk[j];
-        }
-        double d = 1.0 / l[i * n + i];
-        for (int j = 0; j < m; ++j) bi[j] *= d;
+        double v = x[i];
+        for (int k = i + 1; k < n; ++k) v -= l[k + i * n] * x[k];
+        x[i] = v / l[i + i * n];
     }
 }
 
-/* C (n x m) = A (n x k) B (k x m) */
-static void mul_ab(const double* a, const double* b, double* c, int n, int k, int m) {
+/* C (n x m) = A (n x k) B (k x m), row-major, over the nonzero pattern of the sparse A
+   (row i: columns idx[ptr[i]] .. idx[ptr[i+1]-1], the union over a block of stages) */
+static void mul_ab(const double* a, const double* b, double* c, int n, int k, int m,
+                   const int* ptr, const int* idx) {
     memset(c, 0, sizeof(double) * n * m);
-    for (int i = 0; i < n; ++i)
-        for (int p = 0; p < k; ++p) {
+    for (int i = 0; i < n; ++i) {
+        double* ci = c + i * m;
+        for (int q = ptr[i]; q < ptr[i + 1]; ++q) {
+            int p = idx[q];
             double f = a[i * k + p];
-            if (f == 0.0) continue;
             const double* bp = b + p * m;
-            double* ci = c + i * m;
             for (int j = 0; j < m; ++j) ci[j] += f * bp[j];
         }
-}
-
-/* C (n x m) = A (n x k) B' with B (m x k) */
-static void mul_abt(const double* a, const double* b, double* c, int n, int k, int m) {
-    for (int i = 0; i < n; ++i)
-        for (int j = 0; j < m; ++j) {
-            double s = 0.0;
-            const double* ai = a + i * k;
-            const double* bj = b + j * k;
-            for (int p = 0; p < k; ++p) s += ai[p] * bj[p];
-            c[i * m + j] = s;
-        }
+    }
 }
 
 static void symmetrise(double* p, int n) {
@@ -104,23 +115,30 @@ static void symmetrise(double* p, int n) {
         }
 }
 
+/* the upper triangle from the lower (column-major), after a syrk */
+static void fill_upper(double* p, int n) {
+    for (int j = 0; j < n; ++j)
+        for (int i = j + 1; i < n; ++i) p[j + i * n] = p[i + j * n];
+}
+
 /* Forward pass over K stages. m (nx), p (nx x nx) in: the prior of the first node; out: the
-   prediction of the node after the last stage. work: >= 4 nx^2 + nw nx + 3 ne nx + 2 ne^2
-   + 2 nx + 2 ne.
+   prediction of the node after the last stage. With S = H P H' + R = L L' and W = P H' L^-T:
+   m+ = m + W L^-1 innov, P+ = P - W W', nis = |L^-1 innov|^2 (the update of mhe.kalman).
+   work: >= 4 nx^2 + nw nx + 3 ne nx + 2 ne^2 + 4 nx + 3 ne.
    Returns 0, or 1 + the stage whose innovation covariance was not positive definite. */
-int kalman_forward(int K, int nx, int nw, int ne,
-                   const double* e, const double* jx, const double* ew, const double* xn,
-                   const double* fx, const double* fw, const double* xlin, const double* wslin,
+int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
+                   int o_e, int o_jx, int o_ew, int o_xn, int o_fx, int o_fw,
+                   const double* xlin, const double* wslin,
                    double* m, double* p, int cov_at, double* m_at, double* p_at,
                    double* x_filt, double* var_filt, double* nis, int* n_meas,
                    double* st_mpost, double* st_ppost, double* st_fp, double* st_mnext,
-                   double* st_pnext, double* work) {
-    double* h = work;                     /* ne x nx  active rows */
-    double* hp = h + ne * nx;             /* ne x nx  H P */
-    double* s = hp + ne * nx;             /* ne x ne */
-    double* l = s + ne * ne;              /* ne x ne */
-    double* x = l + ne * ne;              /* ne x (nx + 1) */
-    double* innov = x + ne * (nx + 1);    /* ne */
+                   double* st_pnext, const int* f_ptr, const int* f_idx, const int* g_ptr,
+                   const int* g_idx, double* work) {
+    double* h = work;                     /* nx x r (column-major): H' */
+    double* w = h + ne * nx;              /* nx x r: P H', then W */
+    double* s = w + ne * nx;              /* r x r: S, then L */
+    double* rdiag = s + ne * ne;          /* ne */
+    double* innov = rdiag + ne;           /* ne */
     double* d = innov + ne;               /* nx */
     double* mpost = d + nx;               /* nx */
     double* ppost = mpost + nx;           /* nx x nx */
@@ -128,9 +146,10 @@ int kalman_forward(int K, int nx, int nw, int ne,
     double* ppost_t = fp + nx * nx;       /* nx x nx */
     double* gt = ppost_t + nx * nx;       /* nw x nx */
     for (int k = 0; k < K; ++k) {
-        const double* ek = e + (size_t)k * ne;
-        const double* jk = jx + (size_t)k * ne * nx;
-        const double* wk = ew + (size_t)k * ne;
+        const double* row = lin + (size_t)k * stride;       /* the stage's packed outputs */
+        const double* ek = row + o_e;
+        const double* jk = row + o_jx;
+        const double* wk = row + o_ew;
         const double* xl = xlin + (size_t)k * nx;
         int r = 0;
         for (int i = 0; i < ne; ++i) {
@@ -139,7 +158,7 @@ int kalman_forward(int K, int nx, int nw, int ne,
             if (!act) continue;
             memcpy(h + r * nx, jk + i * nx, sizeof(double) * nx);
             innov[r] = ek[i];
-            s[r * ne] = 1.0 / wk[i];     /* R, kept in the first column for now */
+            rdiag[r] = 1.0 / wk[i];
             ++r;
         }
         for (int a = 0; a < nx; ++a) d[a] = m[a] - xl[a];
@@ -147,63 +166,54 @@ int kalman_forward(int K, int nx, int nw, int ne,
         memcpy(ppost, p, sizeof(double) * nx * nx);
         nis[k] = 0.0;
         n_meas[k] = r;
-        if (r > 256) return 1 + k;
         if (r > 0) {
-            double rdiag[256];
             for (int i = 0; i < r; ++i) {
-                rdiag[i] = s[i * ne];
                 double v = innov[i];
-                for (int a = 0; a < nx; ++a) v += h[i * nx + a] * d[a];
+                const double* hi = h + i * nx;
+                for (int a = 0; a < nx; ++a) v += hi[a] * d[a];
                 innov[i] = -v;                                   /* -(e0 + H (m - x0)) */
             }
-            mul_abt(h, p, hp, r, nx, nx);                        /* H P */
-            mul_abt(hp, h, s, r, nx, r);                         /* S = H P H' */
-            for (int i = 0; i < r; ++i) s[i * r + i] += rdiag[i];
-            if (chol(s, l, r)) return 1 + k;
-            for (int i = 0; i < r; ++i) {
-                memcpy(x + i * (nx + 1), hp + i * nx, sizeof(double) * nx);
-                x[i * (nx + 1) + nx] = innov[i];
-            }
-            chol_solve(l, x, r, nx + 1);                         /* S^-1 [H P, innov] */
+            gemm('N', 'N', nx, r, nx, 1.0, p, nx, h, nx, 0.0, w, nx);   /* P H' */
+            gemm('T', 'N', r, r, nx, 1.0, h, nx, w, nx, 0.0, s, r);     /* H P H' */
+            for (int i = 0; i < r; ++i) s[i + i * r] += rdiag[i];
+            if (potrf(s, r)) return 1 + k;                       /* S = L L' */
+            trsm_right('T', s, r, w, nx);                        /* W = P H' L^-T */
+            lower_solve(s, innov, r);                            /* u = L^-1 innov */
             double q = 0.0;
             for (int i = 0; i < r; ++i) {
-                double g = x[i * (nx + 1) + nx];
-                q += innov[i] * g;
-                const double* hpi = hp + i * nx;
-                for (int a = 0; a < nx; ++a) mpost[a] += hpi[a] * g;
+                double g = innov[i];
+                q += g * g;
+                const double* wi = w + i * nx;
+                for (int a = 0; a < nx; ++a) mpost[a] += wi[a] * g;     /* m + W u */
             }
             nis[k] = q;
-            for (int i = 0; i < r; ++i) {                        /* P - (HP)' S^-1 HP */
-                const double* hpi = hp + i * nx;
-                const double* xi = x + i * (nx + 1);
-                for (int a = 0; a < nx; ++a) {
-                    double f = hpi[a];
-                    double* pa = ppost + a * nx;
-                    for (int b = 0; b < nx; ++b) pa[b] -= f * xi[b];
-                }
+            {                                                    /* P - W W' */
+                char lo = 'L', no = 'N';
+                double minus = -1.0, one = 1.0;
+                dsyrk_p(&lo, &no, &nx, &r, &minus, w, &nx, &one, ppost, &nx);
+                fill_upper(ppost, nx);
             }
-            symmetrise(ppost, nx);
         }
-        const double* fk = fx + (size_t)k * nx * nx;
-        const double* gk = fw + (size_t)k * nx * nw;
+        const double* fk = row + o_fx;
+        const double* gk = row + o_fw;
         const double* wl = wslin + (size_t)k * nw;
         for (int a = 0; a < nx; ++a) d[a] = mpost[a] - xl[a];
         for (int a = 0; a < nx; ++a) {                           /* f0 + F dx - G ws0 */
-            double v = xn[(size_t)k * nx + a];
-            for (int b = 0; b < nx; ++b) v += fk[a * nx + b] * d[b];
-            for (int b = 0; b < nw; ++b) v -= gk[a * nw + b] * wl[b];
+            double v = row[o_xn + a];
+            for (int q = f_ptr[a]; q < f_ptr[a + 1]; ++q) v += fk[a * nx + f_idx[q]] * d[f_idx[q]];
+            for (int q = g_ptr[a]; q < g_ptr[a + 1]; ++q) v -= gk[a * nw + g_idx[q]] * wl[g_idx[q]];
             m[a] = v;
         }
-        mul_ab(fk, ppost, fp, nx, nx, nx);                       /* F P+ (F is sparse) */
+        mul_ab(fk, ppost, fp, nx, nx, nx, f_ptr, f_idx);         /* F P+ (F is sparse) */
         for (int a = 0; a < nx; ++a)                             /* (F P+)' = P+ F' */
             for (int b = 0; b < nx; ++b) ppost_t[b * nx + a] = fp[a * nx + b];
-        mul_ab(fk, ppost_t, p, nx, nx, nx);                      /* F P+ F' */
+        mul_ab(fk, ppost_t, p, nx, nx, nx, f_ptr, f_idx);        /* F P+ F' */
         for (int a = 0; a < nx; ++a)
             for (int c = 0; c < nw; ++c) gt[c * nx + a] = gk[a * nw + c];
         for (int a = 0; a < nx; ++a)                             /* + G G' (G is sparse) */
-            for (int c = 0; c < nw; ++c) {
+            for (int q = g_ptr[a]; q < g_ptr[a + 1]; ++q) {
+                int c = g_idx[q];
                 double f = gk[a * nw + c];
-                if (f == 0.0) continue;
                 const double* gc = gt + c * nx;
                 double* pa = p + a * nx;
                 for (int b = 0; b < nx; ++b) pa[b] += f * gc[b];
@@ -229,17 +239,18 @@ int kalman_forward(int K, int nx, int nw, int ne,
 /* Backward (RTS) pass over K stages, from xs, ps (the smoothed last node) in; out: the first
    node's. The gain's rows are Sigma Phi' = [P+ F'; G'] (the held noise is independent of x_k
    a priori and no measurement depends on it), so the means need only P_{k+1}^-1 dx and the
-   covariance C_x = (F P+)' P_{k+1}^-1 (skipped when with_cov is 0: the means only, what a
-   Gauss-Newton iteration before the last needs). work: >= 4 nx^2 + 2 nx + nw.
+   covariance C_x = P+ F' P_{k+1}^-1, P^s = P+ + C_x (P^s_{k+1} - P_{k+1}) C_x' (skipped when
+   with_cov is 0: the means only, what a Gauss-Newton iteration before the last needs).
+   work: >= 4 nx^2 + 2 nx + nw.
    Returns 0, or 1 + the stage whose predicted covariance was not positive definite. */
 int kalman_backward(int K, int nx, int nw, const double* fw,
                     const double* st_mpost, const double* st_ppost, const double* st_fp,
                     const double* st_mnext, const double* st_pnext,
                     double* xs, double* ps, double* x_s, double* var_s, double* ws_s,
                     int with_cov, double* work) {
-    double* l = work;                 /* nx x nx */
-    double* x = l + nx * nx;          /* nx x nx:  P+^-1 F P = C_x' */
-    double* dmat = x + nx * nx;       /* nx x nx */
+    double* l = work;                 /* nx x nx: the factor of P_{k+1} */
+    double* c = l + nx * nx;          /* nx x nx: C_x (column-major) */
+    double* dmat = c + nx * nx;       /* nx x nx */
     double* t = dmat + nx * nx;       /* nx x nx */
     double* dx = t + nx * nx;         /* nx */
     double* zs = dx + nx;             /* nx + nw */
@@ -247,45 +258,31 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
         const double* pn = st_pnext + (size_t)k * nx * nx;
         const double* fp = st_fp + (size_t)k * nx * nx;
         const double* gk = fw + (size_t)k * nx * nw;
-        if (chol(pn, l, nx)) return 1 + k;
+        memcpy(l, pn, sizeof(double) * nx * nx);
+        if (potrf(l, nx)) return 1 + k;
         for (int a = 0; a < nx; ++a) dx[a] = xs[a] - st_mnext[(size_t)k * nx + a];
-        chol_solve(l, dx, nx, 1);                                /* P+^-1 (x^s - m) */
+        lower_solve(l, dx, nx);                                  /* P+^-1 (x^s - m) */
+        lower_t_solve(l, dx, nx);
         for (int j = 0; j < nx; ++j) zs[j] = st_mpost[(size_t)k * nx + j];
-        for (int c = 0; c < nw; ++c) zs[nx + c] = 0.0;
+        for (int q = 0; q < nw; ++q) zs[nx + q] = 0.0;
         for (int a = 0; a < nx; ++a) {
             double f = dx[a];
             const double* fpa = fp + a * nx;
             const double* ga = gk + a * nw;
             for (int j = 0; j < nx; ++j) zs[j] += fpa[j] * f;
-            for (int c = 0; c < nw; ++c) zs[nx + c] += ga[c] * f;
+            for (int q = 0; q < nw; ++q) zs[nx + q] += ga[q] * f;
         }
         memcpy(xs, zs, sizeof(double) * nx);
         memcpy(x_s + (size_t)k * nx, zs, sizeof(double) * nx);
         memcpy(ws_s + (size_t)k * nw, zs + nx, sizeof(double) * nw);
         if (!with_cov) continue;                                 /* the means only */
-        memcpy(x, fp, sizeof(double) * nx * nx);
-        chol_solve(l, x, nx, nx);                                /* P+^-1 F P = C_x' */
+        memcpy(c, fp, sizeof(double) * nx * nx);                 /* row-major F P+ = P+ F' */
+        trsm_right('T', l, nx, c, nx);                           /* C_x = P+ F' P_{k+1}^-1 */
+        trsm_right('N', l, nx, c, nx);
         for (int a = 0; a < nx * nx; ++a) dmat[a] = ps[a] - pn[a];
-        memset(t, 0, sizeof(double) * nx * nx);                  /* T = C_x D */
-        for (int a = 0; a < nx; ++a) {
-            const double* xa = x + a * nx;
-            const double* da = dmat + a * nx;
-            for (int j = 0; j < nx; ++j) {
-                double f = xa[j];
-                double* tj = t + j * nx;
-                for (int b = 0; b < nx; ++b) tj[b] += f * da[b];
-            }
-        }
+        gemm('N', 'N', nx, nx, nx, 1.0, c, nx, dmat, nx, 0.0, t, nx);   /* T = C_x D */
         memcpy(ps, st_ppost + (size_t)k * nx * nx, sizeof(double) * nx * nx);
-        for (int j = 0; j < nx; ++j) {                           /* + T C_x' */
-            const double* tj = t + j * nx;
-            double* pj = ps + j * nx;
-            for (int b = 0; b < nx; ++b) {
-                double f = tj[b];
-                const double* xb = x + b * nx;
-                for (int c = 0; c < nx; ++c) pj[c] += f * xb[c];
-            }
-        }
+        gemm('N', 'T', nx, nx, nx, 1.0, t, nx, c, nx, 1.0, ps, nx);     /* P+ + T C_x' */
         symmetrise(ps, nx);
         for (int a = 0; a < nx; ++a) var_s[(size_t)k * nx + a] = ps[a * nx + a];
     }
@@ -296,6 +293,22 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
 FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
 _LIB = None
 _TRIED = False
+
+
+def _blas_pointers() -> list[int]:
+    """Addresses of ``dgemm, dsyrk, dtrsm, dpotrf`` in the BLAS and LAPACK scipy is linked
+    with (its Cython capsules), so the pass calls the same optimised kernels as scipy."""
+    from scipy.linalg import cython_blas, cython_lapack
+    name = ctypes.pythonapi.PyCapsule_GetName
+    name.restype, name.argtypes = ctypes.c_char_p, [ctypes.py_object]
+    get = ctypes.pythonapi.PyCapsule_GetPointer
+    get.restype, get.argtypes = ctypes.c_void_p, [ctypes.py_object, ctypes.c_char_p]
+    caps = [cython_blas.__pyx_capi__["dgemm"], cython_blas.__pyx_capi__["dsyrk"],
+            cython_blas.__pyx_capi__["dtrsm"], cython_lapack.__pyx_capi__["dpotrf"]]
+    ptrs = [get(c, name(c)) for c in caps]
+    if not all(ptrs):
+        raise ValueError("a BLAS capsule gave no address")
+    return ptrs
 
 
 def library():
@@ -322,8 +335,10 @@ def library():
         lib = ctypes.CDLL(str(path))
         lib.kalman_forward.restype = ctypes.c_int
         lib.kalman_backward.restype = ctypes.c_int
+        lib.kalman_set_blas.restype = None
+        lib.kalman_set_blas(*(ctypes.c_void_p(a) for a in _blas_pointers()))
         _LIB = lib
-    except (RuntimeError, OSError) as err:
+    except (RuntimeError, OSError, KeyError, ValueError) as err:
         log.warning("the C Kalman pass is unavailable (%s); using numpy", err)
         _LIB = None
     return _LIB
@@ -337,6 +352,15 @@ def _ptr(a):
     return None if a is None else a.ctypes.data_as(ctypes.c_void_p)
 
 
+def _pattern(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Row pointers and column indices (int32, CSR) of the nonzeros of any of the stacked
+    matrices ``a`` (K, n, m): the pattern the sparse products run over (a structural zero of
+    the Jacobian is zero at every stage; the product over the union equals the skipping one)."""
+    nz = np.any(a != 0, axis=0)
+    ptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int32)
+    return ptr, np.nonzero(nz)[1].astype(np.int32)
+
+
 def forward(lin, x_lin, ws_lin, m, p, cov_at, out, stores, k_off):
     """Forward pass over one block of stages (``lin`` a :class:`mhe.kalman.Linearisation`),
     continuing from ``m``, ``p`` (updated in place); results written into ``out`` and
@@ -344,19 +368,28 @@ def forward(lin, x_lin, ws_lin, m, p, cov_at, out, stores, k_off):
     lib = library()
     k, ne, nx = lin.e.shape[0], lin.e.shape[1], lin.xn.shape[1]
     nw = lin.fw.shape[2]
+    parts = (lin.e, lin.jx, lin.jw, lin.ew, lin.xn, lin.fx, lin.fw)
+    packed = lin.packed
+    if packed is None or not packed.flags.c_contiguous:
+        packed = np.hstack([a.reshape(k, -1) for a in parts])
+    sizes = [int(np.prod(a.shape[1:])) for a in parts]
+    o = np.concatenate([[0], np.cumsum(sizes)])
     c = np.ascontiguousarray
-    arrays = [c(lin.e), c(lin.jx), c(lin.ew), c(lin.xn), c(lin.fx), c(lin.fw), c(x_lin[:k]),
-              c(ws_lin[:k])]
+    x_lin, ws_lin = c(x_lin[:k]), c(ws_lin[:k])
     m_at, p_at = out["m_at"], out["p_at"]
     work = np.empty(4 * nx * nx + nw * nx + 3 * ne * nx + 2 * ne * ne + 4 * nx + 3 * ne + 8)
     sl = slice(k_off, k_off + k)
     views = [out["x_filt"][sl], out["var_filt"][sl], out["nis"][sl], out["n_meas"][sl]]
     st = [None] * 5 if stores is None else [s[sl] for s in stores]
+    (f_ptr, f_idx), (g_ptr, g_idx) = (lin.patterns if lin.patterns is not None
+                                      else (_pattern(lin.fx), _pattern(lin.fw)))
+    ci = ctypes.c_int
     return lib.kalman_forward(
-        ctypes.c_int(k), ctypes.c_int(nx), ctypes.c_int(nw), ctypes.c_int(ne),
-        *(_ptr(a) for a in arrays), _ptr(m), _ptr(p),
-        ctypes.c_int(-1 if cov_at is None else cov_at - k_off), _ptr(m_at), _ptr(p_at),
-        *(_ptr(v) for v in views), *(_ptr(s) for s in st), _ptr(work))
+        ci(k), ci(nx), ci(nw), ci(ne), _ptr(packed), ci(packed.shape[1]),
+        *(ci(int(o[i])) for i in (0, 1, 3, 4, 5, 6)), _ptr(x_lin), _ptr(ws_lin),
+        _ptr(m), _ptr(p), ci(-1 if cov_at is None else cov_at - k_off), _ptr(m_at), _ptr(p_at),
+        *(_ptr(v) for v in views), *(_ptr(s) for s in st), _ptr(f_ptr), _ptr(f_idx),
+        _ptr(g_ptr), _ptr(g_idx), _ptr(work))
 
 
 def backward(fw, stores, xs, ps, out, with_cov: bool = True):
