@@ -92,13 +92,17 @@ def second_order_response(u, u_base, dt: float, frequency_hz: float, damping: fl
 @dataclass(frozen=True)
 class BodyMotion:
     """The body relative to the road on a time grid: ``roll``, ``pitch`` (rad, the suspension's
-    deflection: body minus road angle), ``heave`` (m), ``slip`` (rad, yaw minus course), each
-    (K,)."""
+    deflection: body minus road angle), ``heave`` (m), ``slip`` (rad, yaw minus course), and
+    the road inputs as the body's suspension sees them, ``roll_input`` and ``pitch_input`` (rad:
+    the road's bank and grade angles plus the roughness under the wheels, ``u_r`` and ``u_p``
+    after the wheels' low-pass), each (K,)."""
 
     roll: np.ndarray
     pitch: np.ndarray
     heave: np.ndarray
     slip: np.ndarray
+    roll_input: np.ndarray
+    pitch_input: np.ndarray
 
 
 def body_motion(dt: float, a_lat, a_lon, wheels, road_roll=0.0, road_pitch=0.0,
@@ -129,4 +133,5 @@ def body_motion(dt: float, a_lat, a_lon, wheels, road_roll=0.0, road_pitch=0.0,
                                   van.pitch_frequency_hz, van.pitch_damping)
     heave = second_order_response(u_h, u_h, dt, van.heave_frequency_hz, van.heave_damping)
     return BodyMotion(roll=roll - road_roll, pitch=pitch - road_pitch, heave=heave,
-                      slip=van.slip_gradient_rad_per_ms2 * np.asarray(a_lat))
+                      slip=van.slip_gradient_rad_per_ms2 * np.asarray(a_lat),
+                      roll_input=u_r, pitch_input=u_p)
