@@ -1,6 +1,8 @@
 """``swarmnav reconstruct`` / ``evaluate``: bad input gives one clear line and exit 2."""
 import json
 
+import numpy as np
+
 import pytest
 
 from mhe.synthetic import SyntheticDrive, synthesise
@@ -73,3 +75,11 @@ def test_bad_node_rate_is_refused(drive_dir, capsys):
     code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
                      "--out", drive_dir / "t.csv", "--node-rate", "-5")
     assert code == 2 and "--node-rate" in err
+
+
+def test_summary_counts_gaps_of_the_file_and_the_given_outages_alike():
+    from swarmnav.commands.reconstruct import gps_gaps
+    t = np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(25.0, 30.0, 0.1)])
+    gaps = gps_gaps(t, 0.0, 32.0)
+    assert [(round(a, 1), round(b, 1)) for a, b in gaps] == [(9.9, 15.1), (29.9, 2.1)]
+    assert gps_gaps(np.arange(0.0, 10.05, 0.1), 0.0, 10.0) == []

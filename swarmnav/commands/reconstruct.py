@@ -60,6 +60,17 @@ def add_parser(subparsers):
     p.set_defaults(run=run)
 
 
+GAP_S = 1.0     # s without a fix that the summary counts as a GPS gap
+
+
+def gps_gaps(t_fix: np.ndarray, t0: float, t1: float) -> list[tuple[float, float]]:
+    """``(start, length)`` s of every stretch of at least :data:`GAP_S` without a used fix,
+    the drive's ends ``t0, t1`` included (given outages and gaps of the file alike)."""
+    edges = np.concatenate([[t0], np.sort(np.asarray(t_fix, float)), [t1]])
+    d = np.diff(edges)
+    return [(float(edges[i]), float(d[i])) for i in np.flatnonzero(d >= GAP_S)]
+
+
 def run(args) -> int:
     outages = [_outage(o) for o in args.outage]
     drive_path = Path(args.drive)
@@ -110,9 +121,12 @@ def run(args) -> int:
     best = rec.best
     bad = int(np.sum(best.status != "ok"))
     info = rec.filtered.info
+    gaps = gps_gaps(drive.gps.t[rec.gps_keep], t0, t1)
+    longest = f", longest {max(g[1] for g in gaps):.1f} s" if gaps else ""
     lines = [f"reconstructed {best.t[-1] - best.t[0]:.1f} s of {drive_path} with {args.method} "
              f"({len(rec.problem.sensor_ids)} sensors, {int(rec.gps_keep.sum())} GPS fixes, "
-             f"{len(outages)} outage(s)) -> {args.out}"]
+             f"{len(outages)} outage(s) given, {len(gaps)} GPS gap(s) of at least "
+             f"{GAP_S:g} s{longest}) -> {args.out}"]
     if "windows" in info:
         lines.append(f"  MHE: {info['windows']} windows, {info['failed']} failed and recovered, "
                      f"{info['iterations_mean']:.1f} iterations per window, "
