@@ -1,27 +1,27 @@
-"""Reconstruction benchmark: the seed's Table I protocol, reduced to what runs here in minutes.
+"""Reconstruction accuracy benchmark: the seed's Table I protocol beside the posterior
+Cramer-Rao bound.
 
-Realisations of a simulated plain-road drive (12 x adxl355 at 100 Hz, RTK GPS at 10 Hz, seeds
-1..runs) with one GPS outage; for each estimator the max planimetric, altimetric, roll, pitch
-and yaw errors during the outage (the Table I figures), mean and standard deviation over the
-realisations, the RMS of the normalised errors (error / reported sigma) over the drive and in
-the outage, solver statistics and the speed as a ratio to real time (the drive's duration over
-the wall time of that estimator, in this process). Estimators:
+Realisations (seeds ``seed .. seed+runs-1``) of a simulated drive (``--scenario``, ``--sensors``
+x ``--accel`` at 100 Hz, RTK GPS at 10 Hz) with one GPS outage; for each estimator the max
+planimetric, altimetric, roll, pitch and yaw errors during the outage (the Table I figures),
+mean and standard deviation over the realisations, beside the issue's targets and beside the
+bound of the same realisations (:mod:`mhe.bound`: the full-horizon NLP's information about the
+true trajectory; the expected max error of an efficient estimator from posterior samples). Also:
+the ratio estimator / bound of the mean max errors (goal <= 1.5 for the smoother), and the RMS
+of the normalised errors (error / reported sigma, goal 0.7-1.5) in the outage and overall.
+Estimators:
 
 * ``ekf`` / ``rts``: the EKF on the same model and its RTS smoother (the baseline);
 * ``mhe``: the sliding-window MHE (window and shift of ``ProblemConfig``, ``--mhe-solver``);
-* ``smoother``: the full-horizon NLP (Gauss-Newton, :mod:`mhe.smoother`) initialised from the
-  MHE pass.
+* ``smoother``: the full-horizon NLP (Gauss-Newton, :mod:`mhe.smoother`) from the MHE pass.
 
-``--speed`` adds the timing section: the IPOPT window on a short drive (iterations, real-time
-factor), and the smoother's time against the drive length (it must grow linearly).
+    python benchmarks/reconstruction.py --runs 10 --duration 600 --outage 150:300 --workers 2
+    python benchmarks/reconstruction.py --scenario mountain --runs 4 --workers 2
 
-    python benchmarks/reconstruction.py --runs 5 --duration 300 --outage 120:120 --workers 2
-    python benchmarks/reconstruction.py --speed-only
-
-Writes benchmarks/results/reconstruction.json. The issue's targets (5-min outage, 50
+Writes benchmarks/results/<--out>.json and .md (default ``reconstruction_<scenario>``). Speed
+is measured by ``benchmarks/reconstruction_speed.py``. The issue's targets (5-min outage, 50
 realisations, smoothed): mean max planimetric <= 0.32 m, altimetric <= 0.033 m, pitch <=
-0.0067 deg, roll <= 0.0034 deg; normalised errors RMS 0.7-1.5; MHE >= 20x real time; smoother
-<= 10 s for a 10-minute drive.
+0.0067 deg, roll <= 0.0034 deg.
 """
 from __future__ import annotations
 
@@ -29,18 +29,16 @@ import argparse
 import json
 import logging
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from mhe.ekf import ekf_rts
+from mhe.bound import drive_bound
+from mhe.ekf import ekf_rts, stage_model
 from mhe.filter import FilterConfig, SlidingWindow
 from mhe.initialise import initialise
 from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import outage_mask, window_solver
-from mhe.ekf import stage_model
-from mhe.kalman import forward_backward
 from mhe.result import to_trajectory
 from mhe.smoother import smooth_full
 from models.sim import SimConfig, simulate
@@ -49,16 +47,7 @@ from swarmnav import metrics
 TARGETS = {"planimetric_m": 0.32, "altimetric_m": 0.033, "pitch_deg": 0.0067,
            "roll_deg": 0.0034}
 RESULTS = Path(__file__).parent / "results"
-
-
-def _setup(seed, duration, outage, sensors, config):
-    drive = simulate(SimConfig(scenario="plain", duration_s=duration, n_sensors=sensors,
-                               accel="adxl355", gps="rtk", seed=seed))
-    problem = vehicle_problem(drive, drive.swarm_truth, config)
-    keep = outage_mask(drive.gps.t, [outage])
-    bundle = problem.bundle(drive, keep)
-    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
-    return drive, problem, bundle, x0, p0
+METHODS = ("smoother", "mhe", "rts", "ekf")
 
 
 def _row(seed, est, drive, outage, wall, duration, extra=None):
@@ -71,18 +60,34 @@ def _row(seed, est, drive, outage, wall, duration, extra=None):
             "status_not_ok": int(np.sum(est.status != "ok")), **(extra or {})}
 
 
-def run_one(seed, duration, outage, sensors, mhe_solver):
-    """Every estimator on one realisation: a list of rows."""
+def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, samples,
+            partial=None):
+    """Every estimator and the bound on one realisation: a list of rows (also appended, one
+    JSON line per row, to the file ``partial`` when given, so that a long run can be read
+    before it ends)."""
     logging.basicConfig(level=logging.WARNING)
     config = ProblemConfig()
-    drive, problem, bundle, x0, p0 = _setup(seed, duration, outage, sensors, config)
+    sim = SimConfig(scenario=scenario, duration_s=duration, n_sensors=sensors, accel=accel,
+                    gps="rtk", seed=seed)
+    drive = simulate(sim)
+    problem = vehicle_problem(drive, drive.swarm_truth, config)
+    keep = outage_mask(drive.gps.t, [outage])
+    bundle = problem.bundle(drive, keep)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
     rows = []
+    tic = time.perf_counter()
+    _, binfo = drive_bound(problem, drive, [outage], sim=sim, n_samples=samples, seed=seed)
+    fig = binfo["outages"][0]
+    rows.append({"seed": seed, "method": "bound", "wall_s": time.perf_counter() - tic,
+                 **{q: fig[q]["expected_max"] for q in metrics.QUANTITIES},
+                 "max_sigma": {q: fig[q]["max_sigma"] for q in metrics.QUANTITIES},
+                 "std_max": {q: fig[q]["std_max"] for q in metrics.QUANTITIES}})
     tic = time.perf_counter()
     ekf, rts = ekf_rts(problem, bundle, x0, p0)
     wall = time.perf_counter() - tic
     for est in (ekf, rts):
-        rows.append(_row(seed, est, drive, outage, wall, duration, {"nis_per_row":
-                                                                     est.info["nis_per_row"]}))
+        rows.append(_row(seed, est, drive, outage, wall, duration,
+                         {"nis_per_row": est.info["nis_per_row"]}))
     win = window_solver(problem)
     tic = time.perf_counter()
     mhe = SlidingWindow(win, FilterConfig(shift=config.shift, solver=mhe_solver),
@@ -100,129 +105,126 @@ def run_one(seed, duration, outage, sensors, mhe_solver):
     rows.append(_row(seed, sm, drive, outage, wall, duration,
                      {k: sm.info[k] for k in ("iterations", "steps", "state_bound_nodes",
                                               "nonholonomic_bound_nodes")}))
+    if partial is not None:
+        with open(partial, "a") as fh:
+            fh.write("".join(json.dumps(r, default=float) + "\n" for r in rows))
     for r in rows:
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in r.items()
-                          if k not in ("nees_rms", "nees_rms_outage", "steps")}), flush=True)
+                          if k not in ("nees_rms", "nees_rms_outage", "steps", "max_sigma",
+                                       "std_max")}), flush=True)
     return rows
 
 
+def _stat(v) -> dict:
+    v = np.asarray(v, float)
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
+
+
 def summary(rows) -> dict:
-    """Mean and standard deviation over realisations per method (Table I)."""
+    """Per method: mean and standard deviation over realisations of the max errors (Table I),
+    their ratio to the bound (of the means, and per realisation), the normalised-error RMS."""
     out = {}
-    for method in sorted({r["method"] for r in rows}):
+    bound = {r["seed"]: r for r in rows if r["method"] == "bound"}
+    for method in ("bound",) + METHODS:
         sel = [r for r in rows if r["method"] == method]
+        if not sel:
+            continue
         entry = {"runs": len(sel)}
-        for q in metrics.QUANTITIES + ("realtime_factor", "wall_s"):
-            v = np.array([r[q] for r in sel], float)
-            entry[q] = {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1
-                        else 0.0}
-        for key in ("nees_rms", "nees_rms_outage"):
-            comps = sel[0][key].keys()
-            entry[key] = {c: float(np.sqrt(np.mean([r[key][c] ** 2 for r in sel])))
-                          for c in comps}
+        for q in metrics.QUANTITIES + ("wall_s",):
+            entry[q] = _stat([r[q] for r in sel])
+        if method != "bound" and bound:
+            entry["ratio_to_bound"] = {
+                q: entry[q]["mean"] / out["bound"][q]["mean"] for q in metrics.QUANTITIES}
+            entry["ratio_per_run"] = {q: _stat([r[q] / bound[r["seed"]][q] for r in sel
+                                                if r["seed"] in bound])
+                                      for q in metrics.QUANTITIES}
+        if method == "bound":
+            entry["max_sigma"] = {q: _stat([r["max_sigma"][q] for r in sel])
+                                  for q in metrics.QUANTITIES}
+        else:
+            for key in ("nees_rms", "nees_rms_outage"):
+                comps = sel[0][key].keys()
+                entry[key] = {c: float(np.sqrt(np.mean([r[key][c] ** 2 for r in sel])))
+                              for c in comps}
         out[method] = entry
     return out
 
 
-def table(summ: dict) -> str:
-    head = f"{'method':<10}" + "".join(f"{q:>22}" for q in metrics.QUANTITIES) + \
-        f"{'x real time':>14}"
-    lines = [head]
+def markdown(summ: dict, protocol: dict) -> str:
+    """Table I beside the targets and the bound, the ratios and the normalised errors."""
+    qs = metrics.QUANTITIES
+    lines = [f"# Table I: {protocol['scenario']} road, {protocol['runs']} runs, "
+             f"{protocol['sensors']} x {protocol['accel']}, RTK GPS, "
+             f"{protocol['duration']:g}-s drive, outage {protocol['outage']}", "",
+             "Mean +- standard deviation over realisations of the maximum error during the "
+             "outage. `bound`: the posterior Cramer-Rao bound of the same realisations (expected "
+             "max error of an efficient estimator). Ratio: estimator mean / bound mean.", "",
+             "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
     for method, e in summ.items():
-        lines.append(f"{method:<10}" + "".join(
-            f"{e[q]['mean']:>12.4g} +- {e[q]['std']:<7.3g}" for q in metrics.QUANTITIES)
-            + f"{e['realtime_factor']['mean']:>14.3g}")
-    lines.append(f"{'target':<10}" + "".join(
-        f"{TARGETS.get(q, float('nan')):>22.4g}" for q in metrics.QUANTITIES))
-    lines.append("normalised errors RMS (overall | outage):")
+        lines.append(f"| {method} | " + " | ".join(f"{e[q]['mean']:.4g} +- {e[q]['std']:.2g}"
+                                                  for q in qs) + " |")
+    lines.append("| target | " + " | ".join(f"{TARGETS[q]:.4g}" if q in TARGETS else "-"
+                                            for q in qs) + " |")
+    if "bound" in summ:
+        lines.append("| bound max sigma | " + " | ".join(
+            f"{summ['bound']['max_sigma'][q]['mean']:.4g}" for q in qs) + " |")
+    lines += ["", "Ratio to the bound (goal <= 1.5):", "",
+              "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
     for method, e in summ.items():
-        lines.append(f"  {method:<9}" + " ".join(f"{k} {v:.2f}" for k, v in e["nees_rms"].items())
-                     + " | " + " ".join(f"{k} {v:.2f}"
-                                        for k, v in e["nees_rms_outage"].items()))
-    return "\n".join(lines)
-
-
-def speed(sensors: int) -> dict:
-    """The windows' real-time factors while moving (IPOPT and Gauss-Newton) and the smoother's
-    growth with the drive length (from the EKF+RTS pass; one process, one BLAS thread)."""
-    logging.basicConfig(level=logging.WARNING)
-    config = ProblemConfig()
-    out = {"smoother_scaling": []}
-    # the sliding window while moving: the last 15 s of a 30-s drive (an outage of 5 s in
-    # them), from the EKF's estimate and covariance at 15 s
-    drive, problem, bundle, x0, p0 = _setup(7, 30.0, (20.0, 5.0), sensors, config)
-    k0 = 1500
-    model = stage_model(problem)
-    m, p = forward_backward(model, bundle, x0, p0, n=k0, smooth=False, cov_at=k0).at
-    sub = replace(bundle, t_nodes=bundle.t_nodes[k0:], data=bundle.data[:, k0:],
-                  counts=bundle.counts[:, k0:])
-    span = float(sub.t_nodes[-1] - sub.t_nodes[0])
-    tic = time.perf_counter()
-    win = window_solver(problem)
-    build = time.perf_counter() - tic
-    for solver in ("ipopt", "gauss-newton"):
-        tic = time.perf_counter()
-        est = SlidingWindow(win, FilterConfig(shift=config.shift, solver=solver),
-                            model).run(sub, m, p)
-        wall = time.perf_counter() - tic
-        key = "ipopt_window" if solver == "ipopt" else "gn_window"
-        out[key] = {"realtime_factor": span / wall, "windows": len(est.windows),
-                    "failed": est.info["failed"],
-                    "iterations_mean": est.info["iterations_mean"],
-                    "iterations_max": est.info["iterations_max"],
-                    "window_stages": config.window_stages, "shift": config.shift}
-        print(solver, json.dumps(out[key]), flush=True)
-    out["ipopt_window"]["build_s"] = build
-    for duration in (60.0, 150.0, 300.0, 600.0):
-        drive, problem, bundle, x0, p0 = _setup(8, duration, (duration / 2, 20.0), sensors,
-                                                config)
-        tic = time.perf_counter()
-        _, rts = ekf_rts(problem, bundle, x0, p0)
-        t_rts = time.perf_counter() - tic
-        tic = time.perf_counter()
-        sm = smooth_full(problem, bundle, x0, p0, rts)
-        t_sm = time.perf_counter() - tic
-        row = {"duration_s": duration, "ekf_rts_s": t_rts, "smoother_s": t_sm,
-               "smoother_iterations": sm.info["iterations"],
-               "per_iteration_s": t_sm / max(1, sm.info["iterations"]),
-               "s_per_drive_minute": t_sm / (duration / 60.0)}
-        out["smoother_scaling"].append(row)
-        print("smoother", json.dumps(row), flush=True)
-    return out
+        if "ratio_to_bound" in e:
+            lines.append(f"| {method} | " + " | ".join(f"{e['ratio_to_bound'][q]:.2f}"
+                                                      for q in qs) + " |")
+    lines += ["", "Normalised errors RMS, outage | overall (goal 0.7-1.5):", ""]
+    for method, e in summ.items():
+        if "nees_rms" in e:
+            lines.append(f"- {method}: " + " ".join(f"{k} {v:.2f}" for k, v in
+                                                    e["nees_rms_outage"].items())
+                         + " | " + " ".join(f"{k} {v:.2f}" for k, v in e["nees_rms"].items()))
+    return "\n".join(lines) + "\n"
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--duration", type=float, default=300.0)
-    ap.add_argument("--outage", default="120:120")
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=1, help="first realisation's seed")
+    ap.add_argument("--duration", type=float, default=600.0)
+    ap.add_argument("--outage", default="150:300", help="START:LEN s")
+    ap.add_argument("--scenario", default="plain")
     ap.add_argument("--sensors", type=int, default=12)
+    ap.add_argument("--accel", default="adxl355", help="sensor class (simulator preset)")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--mhe-solver", default="gauss-newton")
-    ap.add_argument("--speed", action="store_true")
-    ap.add_argument("--speed-only", action="store_true")
-    ap.add_argument("--out", default="reconstruction.json")
+    ap.add_argument("--samples", type=int, default=200, help="posterior samples of the bound")
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--summarise", action="store_true",
+                    help="only summarise the rows a (running or stopped) run has written")
     args = ap.parse_args()
     start, length = (float(v) for v in args.outage.split(":"))
-    result = {"protocol": vars(args), "targets": TARGETS}
-    if not args.speed_only:
-        seeds = range(1, args.runs + 1)
-        if args.workers > 1:
-            from joblib import Parallel, delayed
-            per = Parallel(n_jobs=args.workers)(
-                delayed(run_one)(s, args.duration, (start, length), args.sensors,
-                                 args.mhe_solver) for s in seeds)
-        else:
-            per = [run_one(s, args.duration, (start, length), args.sensors, args.mhe_solver)
-                   for s in seeds]
-        rows = [r for p in per for r in p]
-        result["rows"] = rows
-        result["summary"] = summary(rows)
-        print(table(result["summary"]))
-    if args.speed or args.speed_only:
-        result["speed"] = speed(args.sensors)
+    out = args.out or f"reconstruction_{args.scenario}"
+    seeds = range(args.seed, args.seed + args.runs)
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / args.out).write_text(json.dumps(result, indent=2, default=float))
+    partial = RESULTS / f"{out}.jsonl"
+    if args.summarise:
+        rows = [json.loads(x) for x in partial.read_text().splitlines() if x.strip()]
+        args.runs = len({r["seed"] for r in rows})
+        print(markdown(summary(rows), vars(args)))
+        return
+    partial.unlink(missing_ok=True)
+    job = (lambda s: (s, args.scenario, args.duration, (start, length), args.sensors,
+                      args.accel, args.mhe_solver, args.samples, str(partial)))
+    if args.workers > 1:
+        from joblib import Parallel, delayed
+        per = Parallel(n_jobs=args.workers)(delayed(run_one)(*job(s)) for s in seeds)
+    else:
+        per = [run_one(*job(s)) for s in seeds]
+    rows = [r for p in per for r in p]
+    result = {"protocol": vars(args), "targets": TARGETS, "rows": rows,
+              "summary": summary(rows)}
+    table = markdown(result["summary"], vars(args))
+    print(table)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / f"{out}.json").write_text(json.dumps(result, indent=2, default=float))
+    (RESULTS / f"{out}.md").write_text(table)
 
 
 if __name__ == "__main__":
