@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from calibration import checks, outliers
 from calibration.config import CalibrationConfig
@@ -46,6 +47,7 @@ from models.swarm import readings_np
 
 log = logging.getLogger(__name__)
 COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
+SHIFT_LIMIT_S = 0.05           # offset steps up to this are phase shifts of the band statistics
 REWEIGHTS = 2                  # per-sensor solves re-weighted with the sensor's own eq. (B1)
 # the weighting of a sensor not yet solved: a lever arm of 1 m across a unit axis (eq. (B1))
 NOMINAL = SensorParameters(np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
@@ -70,6 +72,13 @@ class WindowStatistics:
             self.plain = None
             self.bands = band_statistics(motion, readings, masks, windows.segment,
                                          windows.n_bias, with_rate, noise, rate_hz)
+
+    def shifted(self, delta_s: float) -> "WindowStatistics":
+        """The same window with the motion delayed by ``delta_s`` (band statistics only:
+        :meth:`calibration.statistics.BandStatistics.shifted`)."""
+        out = object.__new__(WindowStatistics)
+        out.noise, out.plain, out.bands = self.noise, None, self.bands.shifted(delta_s)
+        return out
 
     def sensor(self, i: int, params: SensorParameters | None, sigma: float,
                correct: bool = True):
@@ -313,6 +322,13 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
     calibration.checks.CalibrationInputError
         No reference, no overlap, too short or too gentle a drive.
     """
+    # every matrix here is small: one BLAS thread is several times faster than many
+    with threadpool_limits(1):
+        return _calibrate_known_motion(drive, config, guess, progress)
+
+
+def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swarm | None,
+                            progress) -> CalibrationResult:
     t_start = time.perf_counter()
     report = progress or (lambda fraction, message: None)
     checks.check_drive(drive)
@@ -420,12 +436,20 @@ def calibrate_known_motion(drive: Drive, config: CalibrationConfig = Calibration
 
     # step 6: common time offset, re-linearised (with the constraints: one constrained NLP)
     def restat(at_dt):
+        """The window's statistics at offset ``at_dt``: small steps from the last full
+        evaluation are phase shifts of its spectra, larger ones re-interpolate the motion."""
         if restat.last[0] != at_dt:
-            restat.last = (at_dt, WindowStatistics(ref.at(t_id, at_dt), x_id, masks, win,
-                                                   rate_terms, noise, rate))
+            base_dt, base = restat.base
+            if noise is not None and abs(at_dt - base_dt) <= SHIFT_LIMIT_S:
+                new = base.shifted(at_dt - base_dt)
+            else:
+                new = WindowStatistics(ref.at(t_id, at_dt), x_id, masks, win, rate_terms,
+                                       noise, rate)
+                restat.base = (at_dt, new)
+            restat.last = (at_dt, new)
         return restat.last[1]
     restat.sigma = sig_w
-    restat.last = (dt, ws)
+    restat.last = restat.base = (dt, ws)
     iterations = 0
     status, success = "Solve_Succeeded", True
     layer = poses = None

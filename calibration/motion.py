@@ -45,6 +45,7 @@ from models import frames
 from models.records import NavTrack
 
 UNIFORM_TOLERANCE = 1e-3     # relative spread of reference steps still treated as uniform
+EARTH_STEP = 10              # reference samples between evaluations of the Earth's body rate
 CENTRAL8 = np.array([4 / 5, -1 / 5, 4 / 105, -1 / 280])     # eq. (D1)
 DEG = np.pi / 180
 UG = 9.80665e-6              # micro-g, m/s^2
@@ -249,10 +250,14 @@ class ReferenceMotion:
         self._omega = CubicSpline(t, reference.omega_b, axis=0)
         self._smooth = CubicSpline(tu, np.column_stack([f_rate, alpha, alpha_rate,
                                                         smooth_alpha]), axis=0)
-        self._euler = CubicSpline(t, euler, axis=0)
         lat0 = np.radians(origin_deg[0])
-        self._earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
-                         if config.earth_rotation else np.zeros(3))
+        earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
+                   if config.earth_rotation else np.zeros(3))
+        # the Earth's rate in body axes, mat_bn Omega_n, on every EARTH_STEP-th reference sample
+        # (the attitude is slow next to the 7e-5 rad/s it rotates)
+        sub = np.unique(np.r_[np.arange(0, len(t), EARTH_STEP), len(t) - 1])
+        mat_nb = frames.mat_nb_np(euler[sub, 0], euler[sub, 1], euler[sub, 2])
+        self._earth_b = CubicSpline(t[sub], np.einsum("nji,j->ni", mat_nb, earth_n), axis=0)
 
     def noise(self) -> MotionNoise | None:
         """The per-sample error model of the motion terms (None without a reference noise
@@ -281,9 +286,7 @@ class ReferenceMotion:
         smooth = self._smooth(tr)
         f_rate, alpha_rate = smooth[:, 0:3], smooth[:, 6:9]
         alpha = smooth[:, 9:12] if smoothed else smooth[:, 3:6]
-        euler = self._euler(tr)
-        mat_nb = frames.mat_nb_np(euler[:, 0], euler[:, 1], euler[:, 2])
-        earth_b = np.einsum("nji,j->ni", mat_nb, self._earth_n)       # mat_bn Omega_n
+        earth_b = self._earth_b(tr)                                     # mat_bn Omega_n
         omega_ib = omega + earth_b
         alpha_ib = alpha - np.cross(omega, earth_b)
         m = motion_matrix_np(omega_ib, alpha_ib)

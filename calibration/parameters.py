@@ -51,11 +51,12 @@ def tangent_basis(axis) -> np.ndarray:
     if not np.isfinite(norm) or norm < 1e-12:
         raise ValueError(f"axis must be a non-zero finite 3-vector, got {a}")
     a = a / norm
-    ref = np.zeros(3)
-    ref[int(np.argmin(np.abs(a)))] = 1.0
-    e1 = np.cross(a, ref)
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(a, e1)
+    k = int(np.argmin(np.abs(a)))
+    # e1 = a x unit_k (written out: numpy's cross is slow on single 3-vectors)
+    x, y, z = a
+    e1 = (np.array([0.0, z, -y]), np.array([-z, 0.0, x]), np.array([y, -x, 0.0]))[k]
+    e1 = e1 / np.sqrt(e1 @ e1)
+    e2 = np.array([y * e1[2] - z * e1[1], z * e1[0] - x * e1[2], x * e1[1] - y * e1[0]])
     return np.column_stack([e1, e2])
 
 

@@ -27,9 +27,11 @@ spurious information.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy import fft as sfft
+from threadpoolctl import threadpool_limits
 
 from calibration.motion import MotionSamples
 
@@ -256,6 +258,8 @@ class BandStatistics:
     freq_hz : (B,) band centre;  n_samples : (S,) samples used per sensor
     n_bias, with_rate : the feature layout
     sensor_gram : dict {sensor index: (B, F, F)} for sensors with excluded samples
+    spectra : (DFT of the features (Nf, F), of the readings (Nf, S), bin frequencies (Nf,),
+        Parseval weights (Nf,), band edges (B + 1,)) kept for :meth:`shifted`
     """
 
     gram: np.ndarray
@@ -268,6 +272,18 @@ class BandStatistics:
     n_bias: int
     with_rate: bool
     sensor_gram: dict
+    spectra: tuple = field(default=None, repr=False)
+
+    def shifted(self, delta_s: float) -> "BandStatistics":
+        """The statistics with the motion features delayed by ``delta_s`` (features at
+        ``t + delta_s``, the readings kept): a phase ``exp(2 pi i f delta)`` on the features'
+        DFT (band-limited interpolation, circular over the window, so for steps of a few
+        samples at most; the Gram is unchanged, the moments are recomputed)."""
+        spec_phi, spec_x, freq, wbin, edges = self.spectra
+        phase = np.exp(2j * np.pi * freq * float(delta_s))[:, None]
+        with threadpool_limits(1):
+            moment = _band_products(spec_phi * phase, spec_x, wbin, edges)
+        return replace(self, moment=moment)
 
     def error_gram(self, noise) -> np.ndarray:
         """``E_b`` (B, F, F): expected band power of the regressor errors under ``noise``
@@ -393,25 +409,31 @@ def band_statistics(motion: MotionSamples, readings, masks, segment, n_bias: int
     x = np.where(masks, x, 0.0)
     n = len(phi)
     h = 1.0 / rate_hz if rate_hz else float(np.median(np.diff(motion.t)))
-    spec_phi = np.fft.rfft(phi, axis=0)
-    spec_x = np.fft.rfft(x, axis=0)
-    freq = np.fft.rfftfreq(n, h)
-    wbin = np.full(len(freq), 2.0 / n)                 # Parseval weights of the one-sided DFT
-    wbin[0] = 1.0 / n
-    if n % 2 == 0:
-        wbin[-1] = 1.0 / n
+    # no zero padding: the circulant picture (a constant is the zero-frequency bin alone) is
+    # what eq. (B1) assumes; sum_k x_k y_k = (1/n) sum over the n bins of X* Y
+    size = n
+    spec_phi = sfft.rfft(phi.T, size, axis=1).T      # (transposed: contiguous transforms)
+    spec_x = sfft.rfft(x.T, size, axis=1).T
+    freq = sfft.rfftfreq(size, h)
+    wbin = np.full(len(freq), 2.0 / size)              # Parseval weights of the one-sided DFT
+    wbin[0] = 1.0 / size
+    if size % 2 == 0:
+        wbin[-1] = 1.0 / size
     edges = _band_edges(len(freq), n_bands)
-    gram = _band_products(spec_phi, None, wbin, edges)
-    moment = _band_products(spec_phi, spec_x, wbin, edges)
+    with threadpool_limits(1):      # small products: one BLAS thread is several times faster
+        gram = _band_products(spec_phi, None, wbin, edges)
+        moment = _band_products(spec_phi, spec_x, wbin, edges)
     power = np.abs(spec_x) ** 2 * wbin[:, None]
     sumsq = np.add.reduceat(power, edges[:-1], axis=0)
     count = np.add.reduceat(wbin, edges[:-1]) * n
     sensor_gram = {}
     for i in np.flatnonzero(~masks.all(axis=0)):
-        sp = np.fft.rfft(phi * masks[:, i:i + 1], axis=0)
-        sensor_gram[int(i)] = _band_products(sp, None, wbin, edges)
+        sp = sfft.rfft((phi * masks[:, i:i + 1]).T, size, axis=1).T
+        with threadpool_limits(1):
+            sensor_gram[int(i)] = _band_products(sp, None, wbin, edges)
     gain = np.add.reduceat(wbin * (noise.alpha_gain2(freq) if noise is not None
                                           else (2 * np.pi * freq) ** 2), edges[:-1]) * n / count
     centre = np.add.reduceat(wbin * freq, edges[:-1]) * n / count
     return BandStatistics(gram, moment, sumsq, count, gain, centre,
-                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram)
+                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram,
+                          (spec_phi, spec_x, freq, wbin, edges))
