@@ -14,6 +14,13 @@ The variances of the nodes handed out are the marginals of the window's Gauss-Ne
 information at its solution, from the same pass (the arrival prior included), and the arrival
 update is that pass's forward part over the dropped stages.
 
+A Gauss-Newton window that reaches ``gn_max_iter`` with its last two steps below
+``gn_acceptable`` posterior sigmas is solved to an acceptable level, a success: at a standstill
+the yaw is seen only through the GPS lever arm, and the iteration wanders along that curved flat
+valley by a fraction of a sigma without settling (these windows used to fail, and their
+prediction with an inflated prior was worse than the iterate: on seed 1 of a 60-s plain drive
+the MHE's overall max yaw error 13.7 -> 5.3 deg).
+
 A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasibility above
 ``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
 through the window). If that fails too, the window's nodes come from the EKF through the window
@@ -43,6 +50,7 @@ FEASIBILITY_TOL = 1e-5      # scaled units (shooting defects / x_scale)
 
 SOLVERS = ("ipopt", "gauss-newton")
 GN_SUCCESS = "Solve_Succeeded"
+GN_ACCEPTABLE = "Solved_To_Acceptable_Level"
 
 
 @dataclass(frozen=True)
@@ -63,6 +71,11 @@ class FilterConfig:
     gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
     gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
         of its own posterior sigma (:func:`normalised_step`)
+    gn_acceptable : float or None, posterior sigmas: a window whose last two steps at
+        ``gn_max_iter`` are below this is solved to an acceptable level (status
+        ``"Solved_To_Acceptable_Level"``, a success) rather than failed: at a standstill the yaw
+        is seen only through the GPS lever arm and the iteration wanders by a fraction of a
+        sigma along that flat direction (None: fail such windows)
     """
 
     shift: int = 50
@@ -71,6 +84,7 @@ class FilterConfig:
     solver: str = "gauss-newton"
     gn_max_iter: int = 10
     gn_tol: float = 0.02
+    gn_acceptable: float | None = 0.25
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
@@ -214,10 +228,12 @@ class SlidingWindow:
                 x, ws = start
             ok, steps, res, x, ws = gauss_newton(self.model, bundle, m, p, x, ws, scale,
                                                  cfg.gn_tol, cfg.gn_max_iter, k0=k0, n=n,
-                                                 cov_at=self._shift)
+                                                 cov_at=self._shift,
+                                                 acceptable=cfg.gn_acceptable)
             iters += len(steps)
             if ok:
-                return True, GN_SUCCESS, iters, attempt, x, ws, res
+                return (True, GN_SUCCESS if steps[-1] < cfg.gn_tol else GN_ACCEPTABLE, iters,
+                        attempt, x, ws, res)
             status = (f"not converged (step {steps[-1]:.2g})" if steps and np.isfinite(steps[-1])
                       else "non-finite step")
         return False, status, iters, len(starts) - 1, None, None, None

@@ -472,7 +472,7 @@ def lower_step(res, x: np.ndarray, scale: np.ndarray) -> float:
 
 def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: float,
                  max_iter: int, k0: int = 0, n: int | None = None, cov_at: int | None = None,
-                 progress=None):
+                 progress=None, acceptable: float | None = None):
     """Gauss-Newton on the least squares of stages ``k0 .. k0+n-1`` (prior ``m``, ``p`` on the
     first node) from ``x`` (n+1, nx), ``ws`` (n, nw): each iteration one forward and one RTS
     pass about the iterate, the step damped by :func:`damped`, converged when the step is below
@@ -483,6 +483,12 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     damp against); should the second step need the first one's exact size (to decide whether
     it grew), that pass is repeated with them. The iterates, the decisions and the result are
     those of the plain iteration; only ``steps[0]`` may be the lower bound.
+
+    ``acceptable`` (posterior sigmas, or None): when ``max_iter`` is reached with the last two
+    steps below it, the last pass is accepted (reported as converged, ``steps[-1] >= tol``
+    tells it apart). A flat direction (the yaw at a standstill, seen only through the GPS lever
+    arm: a curved valley) makes the iteration wander by a fraction of a sigma without settling;
+    such a window is solved to that fraction, not failed.
 
     Returns
     -------
@@ -517,6 +523,9 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
             x1, ws1 = first_point
             r1 = forward_backward(model, bundle, m, p, x1, ws1, k0=k0, n=n, cov_at=cov_at)
             steps[0] = normalised_step(r1, x1, scale)
+        if (it + 1 == max_iter and acceptable is not None and len(steps) > 1
+                and max(steps[-2:]) < acceptable):
+            return True, steps, res, res.x_smooth, res.ws_smooth
         alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
         x = x + alpha * (res.x_smooth - x)
         ws = ws + alpha * (res.ws_smooth - ws)

@@ -349,7 +349,7 @@ def available() -> bool:
 
 
 def _ptr(a):
-    return None if a is None else a.ctypes.data_as(ctypes.c_void_p)
+    return None if a is None else ctypes.c_void_p(a.ctypes.data)
 
 
 def _pattern(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
