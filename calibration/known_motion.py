@@ -47,7 +47,7 @@ from models.swarm import readings_np
 
 log = logging.getLogger(__name__)
 COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
-SHIFT_LIMIT_S = 0.05           # offset steps up to this are phase shifts of the band statistics
+SHIFT_LIMIT_S = 2e-3           # offset steps up to this: eq. (B4) on the band statistics
 REWEIGHTS = 2                  # per-sensor solves re-weighted with the sensor's own eq. (B1)
 # the weighting of a sensor not yet solved: a lever arm of 1 m across a unit axis (eq. (B1))
 NOMINAL = SensorParameters(np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
@@ -437,10 +437,11 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     # step 6: common time offset, re-linearised (with the constraints: one constrained NLP)
     def restat(at_dt):
         """The window's statistics at offset ``at_dt``: small steps from the last full
-        evaluation are phase shifts of its spectra, larger ones re-interpolate the motion."""
+        evaluation by eq. (B4), larger ones re-interpolate the motion."""
         if restat.last[0] != at_dt:
             base_dt, base = restat.base
-            if noise is not None and abs(at_dt - base_dt) <= SHIFT_LIMIT_S:
+            if (noise is not None and rate_terms
+                    and abs(at_dt - base_dt) <= SHIFT_LIMIT_S):
                 new = base.shifted(at_dt - base_dt)
             else:
                 new = WindowStatistics(ref.at(t_id, at_dt), x_id, masks, win, rate_terms,

@@ -27,7 +27,7 @@ spurious information.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import fft as sfft
@@ -258,8 +258,6 @@ class BandStatistics:
     freq_hz : (B,) band centre;  n_samples : (S,) samples used per sensor
     n_bias, with_rate : the feature layout
     sensor_gram : dict {sensor index: (B, F, F)} for sensors with excluded samples
-    spectra : (DFT of the features (Nf, F), of the readings (Nf, S), bin frequencies (Nf,),
-        Parseval weights (Nf,), band edges (B + 1,)) kept for :meth:`shifted`
     """
 
     gram: np.ndarray
@@ -272,18 +270,33 @@ class BandStatistics:
     n_bias: int
     with_rate: bool
     sensor_gram: dict
-    spectra: tuple = field(default=None, repr=False)
 
     def shifted(self, delta_s: float) -> "BandStatistics":
-        """The statistics with the motion features delayed by ``delta_s`` (features at
-        ``t + delta_s``, the readings kept): a phase ``exp(2 pi i f delta)`` on the features'
-        DFT (band-limited interpolation, circular over the window, so for steps of a few
-        samples at most; the Gram is unchanged, the moments are recomputed)."""
-        spec_phi, spec_x, freq, wbin, edges = self.spectra
-        phase = np.exp(2j * np.pi * freq * float(delta_s))[:, None]
-        with threadpool_limits(1):
-            moment = _band_products(spec_phi * phase, spec_x, wbin, edges)
-        return replace(self, moment=moment)
+        """The statistics with the motion features delayed by a small ``delta_s`` (features at
+        ``t + delta_s``, the readings kept), to first order through the derivative features::
+
+            phi(t + d) ~ phi + d phi',  G(d) ~ G + d (G_r + G_r^T),  h(d) ~ h + d h_r     (B4)
+
+        (``G_r`` the derivative-by-base block). For steps well below a sample the neglected
+        ``d^2 phi''`` is far below the noise; the caller re-interpolates for larger ones.
+        Needs the derivative features (``with_rate``)."""
+        if not self.with_rate:
+            raise ValueError("shifting band statistics needs the derivative features")
+        d = float(delta_s)
+        base = np.arange(N_BASE)
+        rate = N_BASE + self.n_bias + np.arange(N_RATE)
+
+        def shift_gram(g):
+            g = g.copy()
+            cross = g[:, rate, :].copy()                 # phi'^T phi (all columns)
+            g[:, base, :] += d * cross
+            g[:, :, base] += d * np.transpose(cross, (0, 2, 1))
+            return g
+
+        moment = self.moment.copy()
+        moment[:, base, :] += d * self.moment[:, rate, :]
+        return replace(self, gram=shift_gram(self.gram), moment=moment,
+                       sensor_gram={k: shift_gram(v) for k, v in self.sensor_gram.items()})
 
     def error_gram(self, noise) -> np.ndarray:
         """``E_b`` (B, F, F): expected band power of the regressor errors under ``noise``
@@ -435,5 +448,4 @@ def band_statistics(motion: MotionSamples, readings, masks, segment, n_bias: int
                                           else (2 * np.pi * freq) ** 2), edges[:-1]) * n / count
     centre = np.add.reduceat(wbin * freq, edges[:-1]) * n / count
     return BandStatistics(gram, moment, sumsq, count, gain, centre,
-                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram,
-                          (spec_phi, spec_x, freq, wbin, edges))
+                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram)
