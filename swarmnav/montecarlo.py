@@ -44,6 +44,10 @@ class MonteCarloConfig:
         calibration from a simulated calibration drive of the same sensors (the whole pipeline)
     calibration_duration_s : float, s, that calibration drive's length
     seed : int, the first realisation's seed
+    bound : bool, also compute each realisation's posterior Cramer-Rao bound through the outage
+        (:mod:`mhe.bound`; one Kalman pass about the truth, no solve) and report it beside the
+        estimates as the ``bound`` row (the expected max error of an efficient estimator)
+    bound_samples : int, posterior samples per realisation for the bound's expected maxima
     """
 
     scenario: str = "plain"
@@ -58,6 +62,8 @@ class MonteCarloConfig:
     swarm: str = "truth"
     calibration_duration_s: float = 300.0
     seed: int = 1
+    bound: bool = False
+    bound_samples: int = 200
 
     def __post_init__(self):
         if self.runs < 1:
@@ -80,18 +86,36 @@ class MonteCarloConfig:
         return float(start), float(self.outage_s)
 
     def variants(self) -> list[str]:
-        """The scored outputs, in a stable order and without repeats."""
+        """The scored outputs, in a stable order and without repeats (``bound`` last)."""
         out = []
         for m in self.methods:
             out += [v for v, _ in VARIANTS[m] if v not in out]
-        return out
+        return out + (["bound"] if self.bound else [])
+
+
+def _sim_config(config: MonteCarloConfig, seed: int):
+    from models.sim import SimConfig
+    return SimConfig(scenario=config.scenario, duration_s=config.duration_s,
+                     n_sensors=config.sensors, accel=config.accel, gps=config.gps, seed=seed)
+
+
+def _bound(config: MonteCarloConfig, drive: Drive, swarm: Swarm, seed: int) -> dict:
+    """The bound's Table I figures of one realisation: ``{"status", "outage": {quantity:
+    {"max": expected max, "max_sigma", "std_max"}}}``."""
+    from mhe.bound import drive_bound
+    from mhe.problem import vehicle_problem
+    problem = vehicle_problem(drive, swarm)
+    _, info = drive_bound(problem, drive, [config.outage], sim=_sim_config(config, seed),
+                          n_samples=config.bound_samples, seed=seed)
+    fig = info["outages"][0]
+    return {"status": "ok", "source": info["source"],
+            "outage": {q: {"max": fig[q]["expected_max"], "max_sigma": fig[q]["max_sigma"],
+                           "std_max": fig[q]["std_max"]} for q in metrics.QUANTITIES}}
 
 
 def _drive(config: MonteCarloConfig, seed: int) -> tuple[Drive, Swarm]:
-    from models.sim import SimConfig, simulate
-    sim = SimConfig(scenario=config.scenario, duration_s=config.duration_s,
-                    n_sensors=config.sensors, accel=config.accel, gps=config.gps, seed=seed)
-    drive = simulate(sim)
+    from models.sim import simulate
+    drive = simulate(_sim_config(config, seed))
     if config.swarm == "truth":
         return drive, drive.swarm_truth
     import calibration
@@ -152,6 +176,12 @@ def run_realisation(config: MonteCarloConfig, index: int, keep_series: bool = Fa
                 err = metrics.errors(traj, drive.truth)
                 series[variant] = {"t": err["t"], "planimetric_m": err["planimetric_m"]}
             done.add(variant)
+    if config.bound:
+        try:
+            out["variants"]["bound"] = _bound(config, drive, swarm, seed)
+        except Exception as err:                  # recorded, never scored
+            out["variants"]["bound"] = {"status": "failed",
+                                        "message": f"{type(err).__name__}: {err}"}
     if keep_series:
         out["series"] = series
     return out
@@ -201,6 +231,13 @@ def summary(results: list[dict], variants: list[str]) -> dict:
         row["nees_rms"] = {k: float(np.sqrt(np.mean([n[k] ** 2 for n in nees if k in n])))
                            for k in keys}
         table[v] = row
+    if "bound" in table and table["bound"]["runs_ok"]:
+        for v, row in table.items():                 # estimator mean / bound mean
+            if v != "bound":
+                row["ratio_to_bound"] = {
+                    q: (row[q]["mean"] / table["bound"][q]["mean"]
+                        if row[q]["mean"] is not None and table["bound"][q]["mean"] else None)
+                    for q in metrics.QUANTITIES}
     return table
 
 
@@ -225,6 +262,16 @@ def markdown(result: dict) -> str:
         enu = "/".join(f"{nees[k]:.2g}" for k in ("e", "n", "u") if k in nees) or "n/a"
         lines.append(f"| {variant} | {row['runs_ok']}/{row['runs_ok'] + row['runs_failed']} | "
                      + " | ".join(cells) + f" | {enu} |")
+    ratios = [(v, row["ratio_to_bound"]) for v, row in result["table"].items()
+              if "ratio_to_bound" in row]
+    if ratios:
+        lines += ["", "``bound``: the posterior Cramer-Rao bound of the same realisations (expected "
+                  "max error of an efficient estimator). Ratio estimator / bound:", "",
+                  "| output | " + " | ".join(metrics.QUANTITIES) + " |",
+                  "|---|" + "---|" * len(metrics.QUANTITIES)]
+        for v, r in ratios:
+            lines.append(f"| {v} | " + " | ".join("n/a" if r[q] is None else f"{r[q]:.2f}"
+                                                 for q in metrics.QUANTITIES) + " |")
     failed = [r for r in result["runs"] if r["status"] != "ok"]
     failed += [dict(run=r["run"], message=f"{v}: {s['message']}") for r in result["runs"]
                for v, s in r.get("variants", {}).items() if s.get("status") != "ok"]

@@ -21,7 +21,7 @@ CLOSED_FORM_REL = 1e-9            # relative agreement of the variances with the
 N_SAMPLES = 4000
 SAMPLE_VAR_REL = 6 * np.sqrt(2.0 / N_SAMPLES)   # 6 sigma of a sample variance's spread
 MONOTONE_REL = 1e-9               # more data never raises a variance (up to rounding)
-SMOOTHER_RATIO = (0.5, 2.0)       # smoother sigma / bound sigma (linearised at estimate / truth)
+SMOOTHER_RATIO = (0.9, 1.1)       # smoother sigma / bound sigma (measured 0.99-1.04)
 OUTAGE_GROWTH = 1.2               # 3 s without GPS: the planimetric sigma grows by > 20 %
 
 
@@ -138,7 +138,7 @@ def test_the_truth_source_and_the_noise_point_hardly_matter(vehicle):
 def test_smoother_sigmas_sit_on_the_bound(vehicle):
     """The smoother reports the same information about its own solution: its position and
     attitude sigmas are within a factor of the bound's (Huber down-weighting can only raise
-    them)."""
+    them; measured within 1 % in position, 4 % in attitude)."""
     from mhe.ekf import ekf_rts
     from mhe.initialise import initialise
     from mhe.reconstruct import outage_mask

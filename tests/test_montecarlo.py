@@ -47,3 +47,21 @@ def test_bad_arguments_exit_2(tmp_path, capsys, argv, message):
     assert main(["montecarlo", "--duration", "30", *argv, "--out", str(tmp_path / "x")]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x" / "montecarlo.json").exists()
+
+
+def test_the_bound_is_reported_beside_the_estimates():
+    config = montecarlo.MonteCarloConfig(**{**SMALL, "runs": 1, "bound": True,
+                                            "bound_samples": 50})
+    run = montecarlo.run_realisation(config, 0)
+    bound = run["variants"]["bound"]
+    assert bound["status"] == "ok", bound.get("message")
+    for q in ("planimetric_m", "altimetric_m", "roll_deg", "pitch_deg", "yaw_deg"):
+        assert bound["outage"][q]["max"] > 0 and bound["outage"][q]["max_sigma"] > 0
+    table = montecarlo.summary([run], config.variants())
+    assert config.variants()[-1] == "bound" and table["bound"]["runs_ok"] == 1
+    ratio = table["ekf_rts"]["ratio_to_bound"]["planimetric_m"]
+    assert ratio == pytest.approx(run["variants"]["ekf_rts"]["outage"]["planimetric_m"]["max"]
+                                  / bound["outage"]["planimetric_m"]["max"], rel=1e-12)
+    text = montecarlo.markdown({"config": montecarlo.asdict(config), "outage": list(config.outage),
+                                "runs": [run], "table": table})
+    assert "| bound | 1/1 |" in text and "Ratio estimator / bound" in text

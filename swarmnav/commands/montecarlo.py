@@ -38,6 +38,10 @@ def add_parser(subparsers):
                    help="reconstruct with the true sensors, or calibrate them first on a "
                         "simulated calibration drive (default truth)")
     p.add_argument("--seed", type=int, default=1, help="seed of the first realisation")
+    p.add_argument("--bound", action="store_true",
+                   help="also report each realisation's posterior Cramer-Rao bound through the "
+                        "outage (one Kalman pass about the truth; the 'bound' row and the "
+                        "ratios estimator / bound)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes (default 1)")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="writes montecarlo.json, table1.md and outage_error.png here")
@@ -56,7 +60,7 @@ def run(args) -> int:
             scenario=args.scenario, runs=args.runs, duration_s=args.duration,
             outage_s=args.outage, outage_start_s=args.outage_start, sensors=args.sensors,
             accel=args.accel, gps=args.gps, methods=tuple(m.strip() for m in args.methods.split(",")),
-            swarm=args.swarm, seed=args.seed)
+            swarm=args.swarm, seed=args.seed, bound=args.bound)
     except ValueError as err:
         raise UsageError(str(err)) from None
     out = Path(args.out)
@@ -76,5 +80,5 @@ def run(args) -> int:
                    out / "outage_error.png")
     print(table)
     log.info("wrote %s", out)
-    ok = any(row["runs_ok"] for row in result["table"].values())
+    ok = any(row["runs_ok"] for v, row in result["table"].items() if v != "bound")
     return 0 if ok else 1
