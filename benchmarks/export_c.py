@@ -1,11 +1,19 @@
 """C export speed: the generated window step against the same step in Python (CasADi), and the
 C sliding window's real-time factor on the linear-Gaussian case; and on a vehicle window (the
 structured NLP on ``map``, 3 sensors, a simulated plain-road drive): generated code size, build
-time, and C step time against the Python step (same NLP, same solver and options). Prints the
-machine; JSON to benchmarks/results/export_c.json."""
+time, and C step time against the Python step (same NLP, same solver and options); and the
+program ``mhe_run`` on a 10-s piece of that drive (in motion) against the Python sliding window
+with the same solver: its real-time factor and the ratio of the two run times. Prints the
+machine; JSON to benchmarks/results/export_c.json.
+
+    python benchmarks/export_c.py [--opt -O2] [--skip-linear] [--solvers ipopt,sqp]"""
+import argparse
 import json
 import os
 import platform
+import re
+import shutil
+import subprocess
 import tempfile
 import time
 
@@ -31,6 +39,21 @@ def _record(k=600, seed=1):
 
 
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--opt", default="-O2", help="compiler optimisation of the vehicle builds")
+    ap.add_argument("--skip-linear", action="store_true")
+    ap.add_argument("--solvers", default="ipopt,sqp")
+    args = ap.parse_args()
+    out = dict(results={})
+    if not args.skip_linear:
+        out = linear()
+    out["vehicle"] = vehicle(args.opt, args.solvers.split(","))
+    os.makedirs("benchmarks/results", exist_ok=True)
+    with open("benchmarks/results/export_c.json", "w") as f:
+        json.dump(out, f, indent=2)
+
+
+def linear():
     case, t, y = _record()
     win = build_window(linear_spec(case, N_STAGES, n_report=N_STAGES + 1))
     bundle = linear_bundle(case, t, t[:-1], y, SIGMA_M, Q)
@@ -72,32 +95,82 @@ def main():
         print(f"{solver}: python step {t_py * 1e3:.3f} ms, C step {t_c * 1e3:.3f} ms, "
               f"ratio {t_py / t_c:.1f}x (goal >= 3x); C sliding window {rtf:.0f}x real time "
               f"(goal >= 100x); build {t_build:.1f} s")
-    out["vehicle"] = vehicle()
-    os.makedirs("benchmarks/results", exist_ok=True)
-    with open("benchmarks/results/export_c.json", "w") as f:
-        json.dump(out, f, indent=2)
+    return out
 
 
 VEH_N, VEH_SHIFT, VEH_REPEAT, VEH_WINDOWS = 20, 10, 2, (0, 700, 1400)
+RUN_FROM_S, RUN_S = 8.0, 10.0      # the program's drive: a piece of the 20-s drive, in motion
 
 
-def vehicle():
+def _cut(src, dst, t_from, length):
+    os.makedirs(dst)
+    shutil.copy(os.path.join(src, "drive.json"), os.path.join(dst, "drive.json"))
+    for name in ("accel.csv", "gps.csv"):
+        with open(os.path.join(src, name)) as f:
+            lines = f.read().splitlines()
+        head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
+        rows = [ln for ln in lines[len(head):]
+                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + length + 1e-9]
+        with open(os.path.join(dst, name), "w") as f:
+            f.write("\n".join(head + rows) + "\n")
+
+
+def program_run(ex, built, drive_dir, swarm, solver):
+    """The C program against the Python sliding window (IPOPT) on one drive: real-time factor
+    and the run-time ratio (the program's own solve time, without reading and writing)."""
+    from mhe.ekf import stage_model
+    from mhe.filter import FilterConfig, SlidingWindow
+    from mhe.initialise import initialise
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from swarmnav.io import read_drive
+    tic = time.perf_counter()
+    proc = subprocess.run([str(built.program), drive_dir, os.path.join(drive_dir, "c.csv")],
+                          capture_output=True, text=True, check=True)
+    wall = time.perf_counter() - tic
+    m = re.search(r"(\d+) windows .* ([\d.]+) s solving, ([\d.]+)x real time", proc.stdout)
+    windows, c_solve, rtf = int(m.group(1)), float(m.group(2)), float(m.group(3))
+    drive = read_drive(drive_dir)
+    problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False, window_stages=VEH_N,
+                                                          shift=VEH_SHIFT))
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    py = dict(program_wall_s=wall, program_solve_s=c_solve, windows=windows,
+              real_time_factor=rtf, goal_real_time_factor=100.0)
+    if solver == "ipopt":
+        est = SlidingWindow(ex.window, FilterConfig(shift=VEH_SHIFT, solver="ipopt"),
+                            stage_model(problem)).run(bundle, x0, p0)
+        py.update(python_solve_s=est.info["solve_s"],
+                  python_iterations_mean=est.info["iterations_mean"],
+                  run_ratio=est.info["solve_s"] / c_solve)
+    print(f"  program ({solver}): {windows} windows of {VEH_N} stages, shift {VEH_SHIFT}, "
+          f"{RUN_S:.0f} s drive: solving {c_solve:.2f} s, {rtf:.2f}x real time (goal >= 100x)"
+          + (f"; Python sliding window {py['python_solve_s']:.2f} s "
+             f"({py['python_iterations_mean']:.1f} iterations per window), C {py['run_ratio']:.2f}x "
+             f"faster" if solver == "ipopt" else ""))
+    return py
+
+
+def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
     from mhe.arrival import sqrt_information
     from mhe.export.vehicle import export_vehicle
     from mhe.initialise import initialise
     from mhe.problem import ProblemConfig, vehicle_problem
     from models.sim import SimConfig, simulate
+    from swarmnav.io import write_drive
     drive = simulate(SimConfig(scenario="plain", duration_s=20, n_sensors=3, seed=1))
     problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
     bundle = problem.bundle(drive)
     keep = np.ones(len(drive.gps), bool)
+    root = tempfile.mkdtemp(prefix="export_c_drive_")
+    write_drive(drive, os.path.join(root, "full"))
+    _cut(os.path.join(root, "full"), os.path.join(root, "run"), RUN_FROM_S, RUN_S)
     res = {}
-    for solver in ("sqp", "ipopt"):
+    for solver in solvers:
         folder = tempfile.mkdtemp(prefix=f"export_c_vehicle_{solver}_")
-        ex = export_vehicle(problem, bundle, folder, VEH_N, VEH_SHIFT, solver)
+        ex = export_vehicle(problem, bundle, folder, VEH_N, VEH_SHIFT, solver, drive=drive)
         size = os.path.getsize(os.path.join(folder, "mhe_casadi.c"))
         tic = time.perf_counter()
-        build(ex.generated, opt="-O2")
+        built = build(ex.generated, opt=opt)
         t_build = time.perf_counter() - tic
         cs = CStep(folder)
         win = ex.window
@@ -119,13 +192,15 @@ def vehicle():
             err = max(err, float(np.abs(o["x_nodes"] - np.array(ref["x_nodes"])).max()))
         n = VEH_REPEAT * len(VEH_WINDOWS)
         r = dict(window_stages=VEH_N, nz=win.spec.nz, ng=win.spec.ng, casadi_c_bytes=size,
-                 build_s=t_build, build_opt="-O2", python_step_s=t_py / n, c_step_s=t_c / n,
+                 build_s=t_build, build_opt=opt, python_step_s=t_py / n, c_step_s=t_c / n,
                  ratio=t_py / t_c, goal_ratio=3.0, max_abs_diff=err, **ex.seconds)
-        res[solver] = r
         print(f"vehicle {solver}: N={VEH_N} nz={win.spec.nz}: mhe_casadi.c {size / 1e6:.2f} MB, "
-              f"generate {ex.seconds['generate_s']:.1f} s, build {t_build:.1f} s (-O2); "
+              f"generate {ex.seconds['generate_s']:.1f} s, build {t_build:.1f} s ({opt}); "
               f"python step {t_py / n * 1e3:.1f} ms, C step {t_c / n * 1e3:.1f} ms, ratio "
               f"{t_py / t_c:.2f}x (goal >= 3x); max |C - Python| {err:.1e}")
+        r["program"] = program_run(ex, built, os.path.join(root, "run"), drive.swarm_truth,
+                                   solver)
+        res[solver] = r
     return res
 
 

@@ -1,21 +1,34 @@
 """The C export of the vehicle window (the structured NLP on ``map``, not expanded): the
 generated window solve reproduces the same NLP solved by CasADi in Python, for both solvers, on
-several windows of a short simulated drive; the generated code stays small.
+several windows of a short simulated drive; the generated code stays small. The driver program
+``mhe_run`` reproduces the Python sliding-window MHE on a drive read from its CSVs, refuses bad
+input with one message and a non-zero exit, and runs clean under valgrind.
 
 Both variants are compiled once per session at -O0 into pytest's cache folder (rebuilt only when
-the problem's hash changes). Skipped without gcc/make."""
+the problem's hash changes; two xdist workers take turns on a lock): IPOPT with make, sqp with
+cmake where cmake is installed (so both build files are exercised by one compile each).
+Skipped without gcc/make."""
+import json
+import os
 import shutil
+import subprocess
 
 import numpy as np
 import pytest
 
 from mhe.arrival import sqrt_information
+from mhe.ekf import stage_model
 from mhe.export.build import build
 from mhe.export.load import CStep
-from mhe.export.vehicle import export_vehicle
+from mhe.export.vehicle import export_vehicle, export_window
+from mhe.filter import FilterConfig, SlidingWindow
 from mhe.initialise import initialise
 from mhe.problem import ProblemConfig, vehicle_problem
+from mhe.result import to_trajectory
+from mhe.stages import stage_index
 from models.sim import SimConfig, simulate
+from swarmnav.io import read_drive, write_drive, write_trajectory
+from swarmnav.io.trajectory import read_trajectory
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
                                 reason="needs gcc and make")
@@ -27,6 +40,21 @@ PRIMAL_TOL, DUAL_TOL = 1e-8, 1e-5   # KKT of the returned point (scaled units)
 N_STAGES, SHIFT = 10, 5
 WINDOWS = (0, 600, 1400)  # first stage of each checked window (100 Hz nodes)
 SQP_WINDOWS = (0, 1400)   # sqpmethod + qrqp takes ~20 iterations of ~0.1 s from a cold start
+# The program against the Python driver (IPOPT, same NLP, same start, same options): IPOPT
+# stops within its tol (1e-6 in scaled units: 10 m positions, 0.1 rad yaw, 0.05 rad/s yaw
+# rate), and round-off of the two evaluations (compiled C vs CasADi's virtual machine) moves
+# where it stops by up to that much; trajectory.csv writes metres with 5 decimals (5e-6 m).
+ATOL_RUN_M = 5e-5          # m: 10 m x 1e-6 = 1e-5, plus two roundings of 5e-6
+ATOL_RUN_DEG = 1e-4        # deg: 0.1 rad x 1e-6 = 6e-6 deg, with a margin for the prior chain
+ATOL_RUN_RATE = 5e-5       # rad/s, m/s: rates and speed at the same relative level
+RTOL_RUN_SIGMA = 1e-4      # the Kalman pass at two solutions that agree to the above
+# sqpmethod + qrqp against IPOPT: independent solvers of one NLP (sqp converges to 1e-10, IPOPT
+# to 1e-6 scaled; the prior chain carries the difference on)
+SQP_FACTOR = 10.0
+SHORT_FROM_S, SHORT_S = 10.0, 1.0   # the program's drive: a 1-s piece of the drive, in motion
+TINY_S = 0.1     # its first 0.1 s: 11 stages, two windows (the second shifted by one stage);
+                 # the sqp variant (slow: qrqp adds one active bound per QP iteration) and
+                 # valgrind run on this one
 
 
 @pytest.fixture(scope="module")
@@ -36,13 +64,36 @@ def drive_problem():
     return drive, problem, problem.bundle(drive)
 
 
+def _export(request, drive_problem, solver):
+    """The export of one solver, built once per session (sqp with cmake where there is one)."""
+    drive, problem, bundle = drive_problem
+    out = request.config.cache.mkdir(f"export_vehicle_{solver}")
+    ex = export_vehicle(problem, bundle, out, N_STAGES, SHIFT, solver, drive=drive)
+    tool = "cmake" if solver == "sqp" and shutil.which("cmake") else "make"
+    built = build(ex.generated, opt="-O0", tool=tool)
+    return ex, CStep(out, library=built.library), built, tool
+
+
 @pytest.fixture(scope="module", params=["sqp", "ipopt"])
 def exported(request, drive_problem):
-    drive, problem, bundle = drive_problem
-    out = request.config.cache.mkdir(f"export_vehicle_{request.param}")
-    ex = export_vehicle(problem, bundle, out, N_STAGES, SHIFT, request.param)
-    build(ex.generated, opt="-O0")
-    return ex, CStep(out)
+    ex, cstep, _, _ = _export(request, drive_problem, request.param)
+    return ex, cstep
+
+
+@pytest.fixture(scope="module", params=["sqp", "ipopt"])
+def program(request, drive_problem):
+    ex, _, built, tool = _export(request, drive_problem, request.param)
+    return request.param, built.program, tool
+
+
+@pytest.fixture(scope="module")
+def ipopt_program(request, drive_problem):
+    return _export(request, drive_problem, "ipopt")[2].program
+
+
+@pytest.fixture(scope="module")
+def sqp_program(request, drive_problem):
+    return _export(request, drive_problem, "sqp")[2].program
 
 
 def _window_args(ex, drive, k0):
@@ -107,4 +158,182 @@ def test_the_comparison_can_fail(exported, solved, drive_problem):
 
 def test_unchanged_vehicle_problem_is_not_rebuilt(exported):
     ex, _ = exported
-    assert not build(ex.generated, opt="-O0").rebuilt
+    tool = "cmake" if ex.functions.solver_name == "sqp" and shutil.which("cmake") else "make"
+    assert not build(ex.generated, opt="-O0", tool=tool).rebuilt
+
+
+# --- the program ----------------------------------------------------------------------------
+def _cut(src, dst, t_from, length):
+    """A drive folder with the rows of ``accel.csv`` and ``gps.csv`` in [t_from, t_from+length]
+    (the header and drive.json as they are)."""
+    dst.mkdir()
+    shutil.copy(src / "drive.json", dst / "drive.json")
+    for name in ("accel.csv", "gps.csv"):
+        lines = (src / name).read_text().splitlines()
+        head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
+        rows = [ln for ln in lines[len(head):]
+                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + length + 1e-9]
+        (dst / name).write_text("\n".join(head + rows) + "\n")
+
+
+@pytest.fixture(scope="module")
+def drives(drive_problem, tmp_path_factory):
+    """The full drive on disk, the program's 1-s piece and the valgrind piece."""
+    root = tmp_path_factory.mktemp("program")
+    write_drive(drive_problem[0], root / "full")
+    _cut(root / "full", root / "short", SHORT_FROM_S, SHORT_S)
+    _cut(root / "full", root / "tiny", SHORT_FROM_S, TINY_S)
+    return root
+
+
+def _python_mhe(drives, drive_problem, name):
+    """``swarmnav reconstruct --method mhe --mhe-solver ipopt`` of a drive, as the library call
+    it makes (the same window length and shift as the export; the uncompiled structured window,
+    the NLP the export was generated from), written as trajectory.csv and read back."""
+    drive = read_drive(drives / name)
+    problem = vehicle_problem(drive, drive_problem[0].swarm_truth,
+                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT))
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    est = SlidingWindow(export_window(problem, N_STAGES), FilterConfig(shift=SHIFT,
+                                                                       solver="ipopt"),
+                        stage_model(problem)).run(bundle, x0, p0)
+    est.state_names = problem.model.state_names
+    used = np.zeros(bundle.t_nodes.size, bool)
+    k = stage_index(bundle.t_nodes, drive.gps.t)
+    used[k[k >= 0]] = True
+    out = drives / f"python_{name}.csv"
+    write_trajectory(to_trajectory(est, used), out, drive.origin_deg)
+    return read_trajectory(out), est
+
+
+@pytest.fixture(scope="module")
+def python_mhe(drives, drive_problem):
+    return {name: _python_mhe(drives, drive_problem, name) for name in ("short", "tiny")}
+
+
+def _origin_args(folder):
+    o = json.loads((folder / "drive.json").read_text())["origin"]
+    return ["--origin", f"{o['lat_deg']!r},{o['lon_deg']!r},{o['alt_m']!r}"]
+
+
+def _run_program(prog, folder, out, wrapper=()):
+    return subprocess.run([*wrapper, str(prog), str(folder), str(out), *_origin_args(folder)],
+                          capture_output=True, text=True, timeout=600)
+
+
+def test_program_reproduces_the_python_mhe(program, drives, python_mhe, tmp_path):
+    solver, prog, _ = program
+    name = "short" if solver == "ipopt" else "tiny"
+    ref, est = python_mhe[name]
+    out = tmp_path / "trajectory.csv"
+    proc = _run_program(prog, drives / name, out)
+    assert proc.returncode == 0, proc.stderr
+    assert "windows" in proc.stdout and "real time" in proc.stdout
+    got = read_trajectory(out)
+    f = 1.0 if solver == "ipopt" else SQP_FACTOR
+    np.testing.assert_array_equal(got.t, ref.t)
+    np.testing.assert_array_equal(got.gps_used, ref.gps_used)
+    np.testing.assert_allclose(got.p_n, ref.p_n, atol=f * ATOL_RUN_M, rtol=0)
+    np.testing.assert_allclose(np.degrees(got.euler), np.degrees(ref.euler),
+                               atol=f * ATOL_RUN_DEG, rtol=0)
+    np.testing.assert_allclose(got.speed, ref.speed, atol=f * ATOL_RUN_RATE, rtol=0)
+    np.testing.assert_allclose(got.omega_b, ref.omega_b, atol=f * ATOL_RUN_RATE, rtol=0)
+    np.testing.assert_allclose(got.sigma_p, ref.sigma_p, rtol=f * RTOL_RUN_SIGMA)
+    np.testing.assert_allclose(got.sigma_euler, ref.sigma_euler, rtol=f * RTOL_RUN_SIGMA)
+    assert list(got.status == "ok") == list(ref.status == "ok")
+    assert est.info["windows"] == int(proc.stdout.split(" windows")[0].split()[-1])
+    # a real estimate: the van moved along the road (about 12 m/s)
+    assert np.ptp(got.p_n[:, 0]) + np.ptp(got.p_n[:, 1]) > 0.5 * np.ptp(got.t)
+
+
+def test_the_program_comparison_can_fail(ipopt_program, drives, python_mhe, tmp_path):
+    """Another origin moves the positions (and the gravity model) far beyond the tolerance."""
+    ref, _ = python_mhe["tiny"]
+    o = json.loads((drives / "tiny" / "drive.json").read_text())["origin"]
+    out = tmp_path / "moved.csv"
+    proc = subprocess.run([str(ipopt_program), str(drives / "tiny"), str(out), "--origin",
+                           f"{o['lat_deg'] + 1e-4},{o['lon_deg']},{o['alt_m']}"],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    got = read_trajectory(out)
+    assert np.abs(got.p_n - ref.p_n).max() > 100 * ATOL_RUN_M
+
+
+def _bad(drives, tmp_path, case):
+    """A copy of the tiny drive with one defect; the expected file, line and column."""
+    d = tmp_path / "bad"
+    shutil.copytree(drives / "tiny", d)
+    acc, gps = d / "accel.csv", d / "gps.csv"
+    if case == "missing accel.csv":
+        acc.unlink()
+        return d, "accel.csv", None, None
+    if case == "missing gps.csv":
+        gps.unlink()
+        return d, "gps.csv", None, None
+    lines = acc.read_text().splitlines()
+    head = sum(ln.startswith("#") or ln.startswith("t_s") for ln in lines)
+    k = head + 3                                    # the fourth data row
+    fields = lines[k].split(",")
+    if case == "wrong column count":
+        lines[k] = ",".join(fields[:-1])
+        col = None
+    elif case == "nan":
+        fields[2] = "nan"
+        lines[k] = ",".join(fields)
+        col = lines[head - 1].split(",")[2]
+    elif case == "unparsable":
+        fields[1] = "1.2.3"
+        lines[k] = ",".join(fields)
+        col = lines[head - 1].split(",")[1]
+    else:
+        raise ValueError(case)
+    acc.write_text("\n".join(lines) + "\n")
+    return d, "accel.csv", k + 1, col
+
+
+BAD_CASES = ("missing accel.csv", "missing gps.csv", "wrong column count", "nan", "unparsable")
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+def test_program_refuses_bad_input(sqp_program, drives, tmp_path, case):
+    prog = sqp_program
+    folder, name, line, col = _bad(drives, tmp_path, case)
+    out = tmp_path / "trajectory.csv"
+    proc = _run_program(prog, folder, out)
+    assert proc.returncode == 2, proc.stderr
+    msg = proc.stderr.strip()
+    assert "\n" not in msg and msg.startswith("mhe_run: error: ") and name in msg, msg
+    if line is not None:
+        assert f"{name}:{line}:" in msg, msg
+    if col is not None:
+        assert f"column '{col}'" in msg, msg
+    assert not out.exists() and not (tmp_path / "trajectory.csv.tmp").exists()
+
+
+VALGRIND = shutil.which("valgrind")
+
+
+@pytest.mark.skipif(VALGRIND is None, reason="valgrind is not installed")
+@pytest.mark.parametrize("case", ("good",) + BAD_CASES)
+def test_program_under_valgrind(ipopt_program, sqp_program, drives, tmp_path, case):
+    """No memory error and no leak: a good drive (two windows, IPOPT: the faster variant, with
+    libipopt and MUMPS in the process) and each bad input (sqp)."""
+    prog = ipopt_program if case == "good" else sqp_program
+    folder = drives / "tiny" if case == "good" else _bad(drives, tmp_path, case)[0]
+    out = tmp_path / "trajectory.csv"
+    proc = _run_program(prog, folder, out,
+                        wrapper=(VALGRIND, "--error-exitcode=99", "--leak-check=full", "-q"))
+    assert proc.returncode == (0 if case == "good" else 2), proc.stderr
+    assert "ERROR SUMMARY" not in proc.stderr or " 0 errors" in proc.stderr, proc.stderr
+    assert out.exists() == (case == "good")
+
+
+def test_build_files_are_exercised(program):
+    """The sqp variant was built by cmake (where installed), the IPOPT one by make."""
+    solver, prog, tool = program
+    assert prog.is_file() and os.access(prog, os.X_OK)
+    if solver == "sqp" and shutil.which("cmake"):
+        assert tool == "cmake" and prog.parent.name == "build"
+    else:
+        assert tool == "make"

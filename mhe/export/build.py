@@ -9,6 +9,8 @@ folder.
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import logging
 import os
 import shutil
@@ -21,6 +23,9 @@ import casadi
 log = logging.getLogger(__name__)
 
 STAMP = ".built.sha256"
+LOCK = ".build.lock"
+TOOLS = ("make", "cmake")
+CMAKE_DIR = "build"          # cmake's build folder inside the export
 WARNINGS = "-std=c99 -Wall -Wextra -Werror"
 
 
@@ -91,29 +96,58 @@ class Built:
     rebuilt: bool
 
 
-def build(generated, jobs: int = 2, opt: str = "-O2", force: bool = False) -> Built:
-    """Build ``generated`` (:class:`mhe.export.generate.Generated`) with make and gcc.
+@contextlib.contextmanager
+def _locked(folder: Path):
+    """An exclusive lock on the folder (two processes building one export take turns; the
+    second then finds it up to date)."""
+    with open(folder / LOCK, "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
 
-    Skipped when the folder's stamp holds the same problem hash and the outputs exist (unless
-    ``force``). Raises RuntimeError with the compiler's output when the build fails.
-    """
-    out, prefix = Path(generated.out_dir), generated.prefix
-    lib = out / f"lib{prefix}.so"
-    prog = out / f"{prefix}_run" if generated.driver else None
-    stamp = out / STAMP
-    key = f"{generated.digest} {opt}"
-    if (not force and stamp.exists() and stamp.read_text().strip() == key and lib.exists()
-            and (prog is None or prog.exists())):
-        log.info("%s is up to date (hash %s)", out, generated.digest[:16])
-        return Built(lib, prog, False)
-    if shutil.which("make") is None or shutil.which("gcc") is None:
-        raise RuntimeError("building the export needs make and gcc on the PATH")
-    stamp.unlink(missing_ok=True)
-    env = dict(os.environ, CASADI_DIR=casadi_dir())
-    subprocess.run(["make", "-C", str(out), "clean"], capture_output=True, text=True, env=env)
-    proc = subprocess.run(["make", "-C", str(out), f"-j{jobs}", f"OPT={opt}", "all"],
-                          capture_output=True, text=True, env=env)
+
+def _run(cmd, env, what: str, folder: Path) -> None:
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if proc.returncode != 0:
-        raise RuntimeError(f"make failed in {out}:\n{proc.stdout}\n{proc.stderr}")
-    stamp.write_text(key + "\n")
-    return Built(lib, prog, True)
+        raise RuntimeError(f"{what} failed in {folder}:\n{proc.stdout}\n{proc.stderr}")
+
+
+def build(generated, jobs: int = 2, opt: str = "-O2", force: bool = False,
+          tool: str = "make") -> Built:
+    """Build ``generated`` (:class:`mhe.export.generate.Generated`) with make (or cmake) and gcc.
+
+    Skipped when the folder's stamp holds the same problem hash, options and tool and the
+    outputs exist (unless ``force``). ``tool="cmake"`` configures and builds in
+    ``<folder>/build`` (the library and the program are then there). Raises RuntimeError with
+    the compiler's output when the build fails.
+    """
+    if tool not in TOOLS:
+        raise ValueError(f"tool must be one of {TOOLS}, got {tool!r}")
+    out, prefix = Path(generated.out_dir), generated.prefix
+    where = out / CMAKE_DIR if tool == "cmake" else out
+    lib = where / f"lib{prefix}.so"
+    prog = where / f"{prefix}_run" if generated.driver else None
+    stamp = where / STAMP
+    key = f"{generated.digest} {opt} {tool}"
+    with _locked(out):
+        if (not force and stamp.exists() and stamp.read_text().strip() == key and lib.exists()
+                and (prog is None or prog.exists())):
+            log.info("%s is up to date (hash %s)", where, generated.digest[:16])
+            return Built(lib, prog, False)
+        if shutil.which(tool) is None or shutil.which("gcc") is None:
+            raise RuntimeError(f"building the export needs {tool} and gcc on the PATH")
+        env = dict(os.environ, CASADI_DIR=casadi_dir())
+        if tool == "make":
+            stamp.unlink(missing_ok=True)
+            subprocess.run(["make", "-C", str(out), "clean"], capture_output=True, text=True,
+                           env=env)
+            _run(["make", "-C", str(out), f"-j{jobs}", f"OPT={opt}", "all"], env, "make", out)
+        else:
+            shutil.rmtree(where, ignore_errors=True)
+            _run(["cmake", "-S", str(out), "-B", str(where), f"-DCMAKE_C_FLAGS={opt}",
+                  f"-DCASADI_DIR={casadi_dir()}"], env, "cmake (configure)", out)
+            _run(["cmake", "--build", str(where), "-j", str(jobs)], env, "cmake --build", out)
+        stamp.write_text(key + "\n")
+        return Built(lib, prog, True)

@@ -13,7 +13,9 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
+import shutil
 import string
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -122,7 +124,7 @@ def casadi_sources(fs: StepFunctions, prefix: str, work: Path,
     work.mkdir(parents=True, exist_ok=True)
     cwd = os.getcwd()
     try:
-        os.chdir(work)
+        os.chdir(work)      # CodeGenerator writes into the working folder
         cg = ca.CodeGenerator(f"{prefix}_casadi.c", {"with_header": True})
         for f in (*fs.functions(), *extra):
             cg.add(f)
@@ -165,8 +167,12 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
         raise ValueError(f"the functions were built with another prefix ({fs.step.name()})")
     driver = dict(driver) if driver is not None else None
     extra = driver.pop("config", "") if driver else ""
-    c_src, h_src = casadi_sources(fs, prefix, out / ".casadi",
-                                  driver.pop("functions", ()) if driver else ())
+    work = Path(tempfile.mkdtemp(prefix=".casadi.", dir=out))   # one per process
+    try:
+        c_src, h_src = casadi_sources(fs, prefix, work,
+                                      driver.pop("functions", ()) if driver else ())
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
     files = {f"{prefix}_casadi.c": c_src, f"{prefix}_casadi.h": h_src,
              f"{prefix}_config.h": config_header(win, fs, defaults, prefix, extra)}
     body = {}

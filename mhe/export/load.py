@@ -62,13 +62,14 @@ class CFilter:
 
 
 class CStep:
-    """A built export's library (``lib<prefix>.so``)."""
+    """A built export's library (``lib<prefix>.so`` in ``folder``, or ``library``)."""
 
-    def __init__(self, folder, prefix: str = "mhe"):
+    def __init__(self, folder, prefix: str = "mhe", library=None):
         folder = Path(folder)
         self.prefix = prefix
         self.cfg = read_config(folder / f"{prefix}_config.h")
-        self.lib = ctypes.CDLL(str((folder / f"lib{prefix}.so").resolve()))
+        library = folder / f"lib{prefix}.so" if library is None else Path(library)
+        self.lib = ctypes.CDLL(str(library.resolve()))
         c = self.cfg
         nx, nca, nta, nw = c["NX"], c["NCPAR_A"], c["NTHETA_A"], c["NW"]
         n1 = c["N"] + 1
