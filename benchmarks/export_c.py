@@ -127,24 +127,30 @@ def program_run(ex, built, drive_dir, swarm, solver):
     proc = subprocess.run([str(built.program), drive_dir, os.path.join(drive_dir, "c.csv")],
                           capture_output=True, text=True, check=True)
     wall = time.perf_counter() - tic
-    m = re.search(r"(\d+) windows .* ([\d.]+) s solving, ([\d.]+)x real time", proc.stdout)
-    windows, c_solve, rtf = int(m.group(1)), float(m.group(2)), float(m.group(3))
+    m = re.search(r"(\d+) windows .* ([\d.]+) s solving \(([\d.]+) s CPU\), ([\d.]+)x real "
+                  r"time \(([\d.]+)x on the CPU time\)", proc.stdout)
+    windows, c_wall, c_solve = int(m.group(1)), float(m.group(2)), float(m.group(3))
+    rtf_wall, rtf = float(m.group(4)), float(m.group(5))
     drive = read_drive(drive_dir)
     problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False, window_stages=VEH_N,
                                                           shift=VEH_SHIFT))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
-    py = dict(program_wall_s=wall, program_solve_s=c_solve, windows=windows,
-              real_time_factor=rtf, goal_real_time_factor=100.0)
+    py = dict(program_wall_s=wall, program_solve_wall_s=c_wall, program_solve_cpu_s=c_solve,
+              windows=windows, real_time_factor_cpu=rtf, real_time_factor_wall=rtf_wall,
+              goal_real_time_factor=100.0)
     if solver == "ipopt":
-        est = SlidingWindow(ex.window, FilterConfig(shift=VEH_SHIFT, solver="ipopt"),
-                            stage_model(problem)).run(bundle, x0, p0)
-        py.update(python_solve_s=est.info["solve_s"],
-                  python_iterations_mean=est.info["iterations_mean"],
-                  run_ratio=est.info["solve_s"] / c_solve)
+        sw = SlidingWindow(ex.window, FilterConfig(shift=VEH_SHIFT, solver="ipopt"),
+                           stage_model(problem))
+        cpu = time.process_time()
+        est = sw.run(bundle, x0, p0)
+        py_cpu = time.process_time() - cpu
+        py.update(python_solve_s=py_cpu, python_iterations_mean=est.info["iterations_mean"],
+                  run_ratio=py_cpu / c_solve)
     print(f"  program ({solver}): {windows} windows of {VEH_N} stages, shift {VEH_SHIFT}, "
-          f"{RUN_S:.0f} s drive: solving {c_solve:.2f} s, {rtf:.2f}x real time (goal >= 100x)"
-          + (f"; Python sliding window {py['python_solve_s']:.2f} s "
+          f"{RUN_S:.0f} s drive: solving {c_solve:.2f} s CPU ({c_wall:.2f} s wall), {rtf:.2f}x "
+          f"real time on the CPU time ({rtf_wall:.2f}x wall; goal >= 100x)"
+          + (f"; Python sliding window {py['python_solve_s']:.2f} s CPU "
              f"({py['python_iterations_mean']:.1f} iterations per window), C {py['run_ratio']:.2f}x "
              f"faster" if solver == "ipopt" else ""))
     return py
@@ -182,13 +188,13 @@ def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
             args.update(x_prior=x0, prior_sqrt_info=sqrt_information(p0),
                         z0=win.pack(np.tile(x0, (VEH_N + 1, 1)), np.zeros((VEH_N, win.spec.nw))),
                         lam_x0=np.zeros(win.spec.nz), lam_g0=np.zeros(win.spec.ng))
-            for _ in range(VEH_REPEAT):
-                tic = time.perf_counter()
+            for _ in range(VEH_REPEAT):      # CPU time of this process (C runs in it)
+                tic = time.process_time()
                 ref = ex.functions.step(**args)
-                t_py += time.perf_counter() - tic
-                tic = time.perf_counter()
+                t_py += time.process_time() - tic
+                tic = time.process_time()
                 o, _ = cs.window_solve(**args)
-                t_c += time.perf_counter() - tic
+                t_c += time.process_time() - tic
             err = max(err, float(np.abs(o["x_nodes"] - np.array(ref["x_nodes"])).max()))
         n = VEH_REPEAT * len(VEH_WINDOWS)
         r = dict(window_stages=VEH_N, nz=win.spec.nz, ng=win.spec.ng, casadi_c_bytes=size,

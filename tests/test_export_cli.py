@@ -6,8 +6,8 @@ from mhe.synthetic import SyntheticDrive, synthesise
 from swarmnav.cli import main
 from swarmnav.io import write_drive, write_swarm
 
-EXPECTED = ("mhe.h", "mhe.c", "mhe_casadi.c", "mhe_casadi.h", "mhe_config.h", "Makefile",
-            "CMakeLists.txt", "README.md", "problem.sha256")
+EXPECTED = ("mhe.h", "mhe.c", "mhe_casadi.c", "mhe_casadi.h", "mhe_config.h", "mhe_run.c",
+            "Makefile", "CMakeLists.txt", "README.md", "problem.sha256")
 
 
 @pytest.fixture(scope="module")
@@ -33,10 +33,13 @@ def test_export_writes_the_folder(rig, capsys):
     for name in EXPECTED:
         assert (out / name).is_file(), name
     readme = (out / "README.md").read_text()
-    assert "mhe_create" in readme and "make" in readme
+    assert "mhe_create" in readme and "make" in readme and "mhe_run" in readme
+    assert "mhe_run:" in (out / "Makefile").read_text()
+    assert "add_executable(mhe_run" in (out / "CMakeLists.txt").read_text()
     config = (out / "mhe_config.h").read_text()
     assert "#define MHE_N 4" in config and "#define MHE_SHIFT 2" in config
     assert '#define MHE_SOLVER "sqp"' in config
+    assert "#define MHE_RUN_SENSOR_IDS" in config
     assert "-> " + str(out) in stdout
 
 

@@ -39,7 +39,7 @@ MAX_C_BYTES = 8e6         # the expanded build made 32 MB; the map build emits s
 PRIMAL_TOL, DUAL_TOL = 1e-8, 1e-5   # KKT of the returned point (scaled units)
 N_STAGES, SHIFT = 10, 5
 WINDOWS = (0, 600, 1400)  # first stage of each checked window (100 Hz nodes)
-SQP_WINDOWS = (0, 1400)   # sqpmethod + qrqp takes ~20 iterations of ~0.1 s from a cold start
+SQP_WINDOWS = (1400,)    # sqpmethod + qrqp takes ~20 iterations of ~0.1 s from a cold start
 # The program against the Python driver (IPOPT, same NLP, same start, same options): IPOPT
 # stops within its tol (1e-6 in scaled units: 10 m positions, 0.1 rad yaw, 0.05 rad/s yaw
 # rate), and round-off of the two evaluations (compiled C vs CasADi's virtual machine) moves

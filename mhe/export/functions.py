@@ -43,6 +43,10 @@ from mhe.window import WindowSolver, ipopt_options
 SOLVERS = ("ipopt", "sqp")
 SOLVER_IN = ("x0", "p", "lbx", "ubx", "lbg", "ubg", "lam_x0", "lam_g0")
 SQP_TOL = 1e-10         # sqpmethod's primal and dual tolerances (scaled units)
+# MUMPS without its matrix scalings (the window's KKT matrix is scaled already): the same
+# iterates to round-off (1e-13 on the vehicle window), 6 % less time per step in Python and
+# more in C, where MUMPS' maximum-transversal scaling took about 8 % of the program's time
+MUMPS_OPTIONS = {"ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0}
 
 
 @dataclass(frozen=True)
@@ -114,10 +118,12 @@ def _full_hessian(win: WindowSolver, nlp: dict) -> ca.Function:
 
 
 def solver_options(win: WindowSolver, solver: str) -> dict:
-    """The nlpsol options of an export (the window's own for IPOPT)."""
+    """The nlpsol options of an export (the window's own for IPOPT, with
+    :data:`MUMPS_OPTIONS`)."""
     sp = win.spec
     if solver == "ipopt":
         opts = ipopt_options(sp)
+        opts.update(MUMPS_OPTIONS)
         opts["expand"] = sp.expand
         if sp.gauss_newton:
             opts["hess_lag"] = win.solver.get_function("nlp_hess_l")

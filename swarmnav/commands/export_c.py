@@ -1,6 +1,8 @@
 """``swarmnav export-c --swarm swarm.json --drive DRIVE --out DIR``: the MHE step of the vehicle
-window as C sources (the generated window solve, the arrival update, a thin create/step/destroy
-API), with a Makefile, a CMakeLists.txt and a README, optionally built with ``--build``.
+window as C sources (the generated window solve, the Kalman pass for the arrival prior and the
+variances, a thin create/step/destroy API), the program ``mhe_run`` (a drive's CSVs ->
+``trajectory.csv``), a Makefile, a CMakeLists.txt and a README, optionally built with
+``--build``.
 
 The drive sizes the window: how many samples of each channel one stage holds comes from its
 sampling, and its origin, antenna lever arm and GPS sigmas give the parameters baked into
@@ -27,9 +29,10 @@ def add_parser(subparsers):
         description="Write the C sources of the sliding-window MHE step for a calibrated swarm: "
                     "the window NLP solved by sqpmethod+qrqp (self-contained C99, libm only) "
                     "or IPOPT (links the CasADi wheel's libipopt), a header with the "
-                    "create/step/destroy API, a Makefile, a CMakeLists.txt and a README. "
+                    "create/step/destroy API, the program mhe_run (DRIVE_DIR trajectory.csv "
+                    "[--origin LAT,LON,ALT]), a Makefile, a CMakeLists.txt and a README. "
                     "--drive sizes the window (samples per stage) and gives the baked-in "
-                    "defaults (origin, antenna, noise); build with `make -C DIR`.")
+                    "rig constants (sensors, noise, antenna, origin); build with `make -C DIR`.")
     p.add_argument("--swarm", required=True, help="swarm.json (calibration); rejected sensors "
                                                   "are left out")
     p.add_argument("--drive", required=True, metavar="DRIVE",
@@ -73,7 +76,7 @@ def run(args) -> int:
         bundle = problem.bundle(drive)
     except ValueError as err:
         raise InputError(drive_path, str(err)) from None
-    ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver)
+    ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver, drive=drive)
     size = (out / "mhe_casadi.c").stat().st_size
     lines = [f"exported the {args.window}-stage window (shift {args.shift}, "
              f"{len(problem.sensor_ids)} sensors, solver {args.solver}) -> {out}",
@@ -84,8 +87,9 @@ def run(args) -> int:
             built = build(ex.generated)
         except RuntimeError as err:
             raise UsageError(f"build failed: {err}") from None
-        lines.append(f"  built {built.library}" + ("" if built.rebuilt else " (up to date)"))
+        lines.append(f"  built {built.library} and {built.program}"
+                     + ("" if built.rebuilt else " (up to date)"))
     else:
-        lines.append(f"  build: make -C {out}")
+        lines.append(f"  build: make -C {out}; run: {out / 'mhe_run'} DRIVE trajectory.csv")
     print("\n".join(lines))
     return 0

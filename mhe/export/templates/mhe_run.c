@@ -769,7 +769,7 @@ int main(int argc, char** argv) {
     ${prefix}_params prm;
     ${prefix}_solver* s = NULL;
     ${prefix}_result* res = NULL;
-    double *x = NULL, *var = NULL, *dts = NULL, t_solve = 0.0;
+    double *x = NULL, *var = NULL, *dts = NULL, t_solve = 0.0, cpu_solve = 0.0;
     int *status = NULL, rc = 2, i, n_fail = 0, n_win = 0, n_retry = 0;
     long k0, prev = 0, k_total;
     memcpy(origin, origin_default, sizeof origin);
@@ -814,6 +814,7 @@ int main(int argc, char** argv) {
         int st = MHE_FILLING, j, first, cnt = SH;
         long k_new = k0 + N - SH;              /* first new stage */
         double tic;
+        clock_t cpu;
         if (k0 == 0)                           /* fill the first window */
             for (j = 0; j + SH < N; j += SH)
                 if (${prefix}_step_n(s, d.data + (size_t)j * ND, dts + j, SH, res)
@@ -823,7 +824,9 @@ int main(int argc, char** argv) {
             k_new = k0 + N - cnt;
         }
         tic = now_s();
+        cpu = clock();
         st = ${prefix}_step_n(s, d.data + (size_t)k_new * ND, dts + k_new, cnt, res);
+        cpu_solve += (double)(clock() - cpu) / CLOCKS_PER_SEC;
         t_solve += now_s() - tic;
         if (st < 0) {
             error_at(dir, 0, NULL, "the window at t=%.2f s could not be evaluated (status %d)",
@@ -845,9 +848,10 @@ int main(int argc, char** argv) {
     }
     if (write_trajectory(out, &d, x, var, status, origin)) goto done;
     printf(PROG ": %ld nodes (%.2f s) with the %s solver, %d windows (%d retried, %d predicted)"
-           ", %.2f s solving, %.1fx real time -> %s\n", d.k_nodes, d.tn[k_total] - d.tn[0],
-           MHE_SOLVER, n_win, n_retry, n_fail, t_solve,
-           (d.tn[k_total] - d.tn[0]) / (t_solve > 1e-12 ? t_solve : 1e-12), out);
+           ", %.3f s solving (%.3f s CPU), %.2fx real time (%.2fx on the CPU time) -> %s\n",
+           d.k_nodes, d.tn[k_total] - d.tn[0], MHE_SOLVER, n_win, n_retry, n_fail, t_solve,
+           cpu_solve, (d.tn[k_total] - d.tn[0]) / (t_solve > 1e-12 ? t_solve : 1e-12),
+           (d.tn[k_total] - d.tn[0]) / (cpu_solve > 1e-12 ? cpu_solve : 1e-12), out);
     if (d.dropped)
         printf(PROG ": note: %ld samples beyond the export's slots per stage were left out\n",
                d.dropped);
