@@ -62,8 +62,9 @@ class WindowStatistics:
     """
 
     def __init__(self, motion: MotionSamples, readings, masks, windows: "Windows",
-                 with_rate: bool, noise, rate_hz: float):
+                 with_rate: bool, noise, rate_hz: float, correct: bool = True):
         self.noise = noise
+        self.correct = correct
         if noise is None:
             self.plain = swarm_statistics(motion, readings, masks, windows.segment,
                                           windows.n_bias, with_rate)
@@ -78,6 +79,7 @@ class WindowStatistics:
         :meth:`calibration.statistics.BandStatistics.shifted`)."""
         out = object.__new__(WindowStatistics)
         out.noise, out.plain, out.bands = self.noise, None, self.bands.shifted(delta_s)
+        out.correct = self.correct
         return out
 
     def sensor(self, i: int, params: SensorParameters | None, sigma: float,
@@ -86,7 +88,7 @@ class WindowStatistics:
         if self.bands is None:
             return self.plain[i]
         return self.bands.sensor(i, params if params is not None else NOMINAL, sigma,
-                                 self.noise, correct)
+                                 self.noise, correct and self.correct)
 
     def residual_rms(self, i: int, params: SensorParameters, sigma: float) -> float:
         """The sensor's own noise (m/s^2) from its residual at ``params``: eq. (B3) with a
@@ -154,6 +156,17 @@ def _rw_variance(config: CalibrationConfig, windows: Windows, n: int):
     seg = float(windows.bias_times[1] - windows.bias_times[0])
     # variance of the difference of the means of a random walk over adjacent segments: 2 q T / 3
     return np.full(n, 2.0 / 3.0 * config.bias_random_walk ** 2 * seg)
+
+
+def _linear_cost(ws: "WindowStatistics", active, sigmas) -> float:
+    """Sum over ``active`` sensors of the linear least-squares cost ``j*`` (eq. (S2)) of the
+    base features, each over its noise ``sigmas[i]`` squared (weights of :data:`NOMINAL`)."""
+    total = 0.0
+    for i in active:
+        st = ws.sensor(i, None, sigmas[i])
+        st = st.without_rate() if st.with_rate else st
+        total += st.reduced()[2] / sigmas[i] ** 2
+    return total
 
 
 def _failure(status: str, message: str, ids, t0: float, **kw) -> CalibrationResult:
@@ -344,6 +357,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     rate = float(drive.accel_rate_hz)
     sigma_class = class_noise(drive, config)
     noise = ref.noise()
+    correct = config.motion.attenuation_correction
     timing = {}
     report(0.05, "screening readings")
 
@@ -360,7 +374,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     timing["motion_s"] = time.perf_counter() - tic
     checks.check_excitation(motion.f_o, config.min_excitation_ms2)
     tic = time.perf_counter()
-    ws = WindowStatistics(motion, x_id, masks, win, rate_terms, noise, rate)
+    ws = WindowStatistics(motion, x_id, masks, win, rate_terms, noise, rate, correct)
     timing["statistics_s"] = time.perf_counter() - tic
     sig_w: dict[int, float] = {}           # the noise each sensor's weights assume (eq. (B1))
     for i in range(n_s):
@@ -390,10 +404,14 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         dts.append(dti)
     if rate_terms:
         # the first-order step is only trusted so far; the common solve iterates on
+        # (kept only if it lowers the swarm's linear least-squares cost, eq. (S2)'s j*: the
+        # lever-arm-free estimate can be tens of ms off on a lively drive)
         step = min(COARSE_OFFSET_STEP_S, config.max_time_offset_s)
-        dt += float(np.clip(np.median(dts), -step, step))
-        motion = ref.at(t_id, dt)
-        ws = WindowStatistics(motion, x_id, masks, win, rate_terms, noise, rate)
+        trial = dt + float(np.clip(np.median(dts), -step, step))
+        ws_trial = WindowStatistics(ref.at(t_id, trial), x_id, masks, win, rate_terms, noise,
+                                    rate, correct)
+        if _linear_cost(ws_trial, active, sig_w) < _linear_cost(ws, active, sig_w):
+            dt, ws = trial, ws_trial
     report(0.3, "per-sensor solves")
 
     # step 5: per-sensor NLPs at fixed offset, residual and pose tests
@@ -445,7 +463,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
                 new = base.shifted(at_dt - base_dt)
             else:
                 new = WindowStatistics(ref.at(t_id, at_dt), x_id, masks, win, rate_terms,
-                                       noise, rate)
+                                       noise, rate, correct)
                 restat.base = (at_dt, new)
             restat.last = (at_dt, new)
         return restat.last[1]

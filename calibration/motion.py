@@ -148,12 +148,16 @@ class MotionConfig:
     reference_noise : ReferenceNoise or None
         The reference's error model; None treats the motion as exact (no error weighting, the
         bounds are the motion-known ones).
+    attenuation_correction : bool
+        Remove the bias the regressor noise causes (eq. (B2)'s ``E_b``); off only to measure
+        what it buys.
     """
 
     smoothing_s: tuple = (0.09, 0.09, 0.21)
     earth_rotation: bool = True
     derivative: str = "central8"
     reference_noise: ReferenceNoise | None = field(default_factory=ReferenceNoise)
+    attenuation_correction: bool = True
 
     def __post_init__(self):
         if self.derivative not in ("central8", "savgol"):

@@ -381,6 +381,21 @@ class BandStatistics:
         return self.sensor(i, params, sigma, noise, True).gram
 
 
+def fast_length(n: int) -> int:
+    """The largest ``m <= n`` whose prime factors are at most 13 (a fast DFT length; at
+    most a fraction of a percent below ``n`` for the lengths met here)."""
+    m = int(n)
+    while m > 1:
+        k = m
+        for p in (2, 3, 5, 7, 11, 13):
+            while k % p == 0:
+                k //= p
+        if k == 1:
+            return m
+        m -= 1
+    return max(int(n), 1)
+
+
 def _band_edges(n_bins: int, n_bands: int) -> np.ndarray:
     """Bin edges: the zero-frequency bin alone, then log-spaced bands over the rest."""
     if n_bins <= 2:
@@ -411,14 +426,18 @@ def band_statistics(motion: MotionSamples, readings, masks, segment, n_bias: int
     """The band statistics of eq. (B2) for every sensor: ``readings`` and ``masks`` (N, S).
 
     Excluded samples (mask false) are zeroed in both the readings and the sensor's features
-    (the Gram of such a sensor is computed on its own). ``noise``: the motion's error model
+    (the Gram of such a sensor is computed on its own). The window is cut to
+    :func:`fast_length` samples (the last few, at most some 0.1 %, are left out). ``noise``: the motion's error model
     (:class:`calibration.motion.MotionNoise`, for the derivative filter's gain ``|D(f)|^2``;
     None: the exact derivative's). ``rate_hz``: the sample rate (default: from the time
     stamps).
     """
-    phi = feature_matrix(motion, segment, n_bias, with_rate)
-    x = np.asarray(readings, float)
-    masks = np.asarray(masks, bool) & np.isfinite(x)
+    n_all = len(motion)
+    n_fast = fast_length(n_all)
+    keep = slice(0, n_fast)                # the last few samples dropped: a fast DFT length
+    phi = feature_matrix(motion, segment, n_bias, with_rate)[keep]
+    x = np.asarray(readings, float)[keep]
+    masks = np.asarray(masks, bool)[keep] & np.isfinite(x)
     x = np.where(masks, x, 0.0)
     n = len(phi)
     h = 1.0 / rate_hz if rate_hz else float(np.median(np.diff(motion.t)))
