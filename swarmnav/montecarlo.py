@@ -114,7 +114,7 @@ def _bound(config: MonteCarloConfig, drive: Drive, swarm: Swarm, seed: int) -> d
 
 
 def _drive(config: MonteCarloConfig, seed: int) -> tuple[Drive, Swarm]:
-    from models.sim import simulate
+    from models.sim import SimConfig, simulate
     drive = simulate(_sim_config(config, seed))
     if config.swarm == "truth":
         return drive, drive.swarm_truth
