@@ -39,7 +39,7 @@ from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, IdentifiabilityFlag, SensorEstimate
 from calibration.statistics import (band_statistics, chunk_statistics, feature_matrix,
                                     swarm_statistics)
-from calibration.uncertainty import (MANOEUVRES, constrained_covariance,
+from calibration.uncertainty import (MANOEUVRES, coefficient_jacobian, constrained_covariance,
                                      correlation_inflation, covariance, identifiability_flags,
                                      information_matrix, sigma_dict)
 from models.records import Drive, Swarm
@@ -421,7 +421,8 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     ipopt_iters = 0
     failed_status = None
     for i in active:
-        for rep in range(REWEIGHTS if noise is not None else 1):
+        # with the offset estimated the common solve re-weights anyway: one pass here
+        for rep in range(REWEIGHTS if noise is not None and not rate_terms else 1):
             stats[i] = ws.sensor(i, params[i], sig_w[i])
             base = stats[i].without_rate() if rate_terms else stats[i]
             sol = single.solve([base], [params[i]], [sig_w[i]],
@@ -568,10 +569,11 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     # noise in the weights and the correction); the motion-known bound beside it
     std_stats = [ws.sensor(i, params[i], sig_hat[k]) for k, i in enumerate(active)]
     crb_stats = [ws.sensor(i, params[i], sig_crb[k]) for k, i in enumerate(active)]
-    info_std = information_matrix(std_stats, act_params, sig_hat, rate_terms, rw_act)
-    info_crb = information_matrix(crb_stats, act_params, sig_crb, rate_terms, rw_act)
+    jacs = [coefficient_jacobian(pa, st.with_rate) for pa, st in zip(act_params, std_stats)]
+    info_std = information_matrix(std_stats, act_params, sig_hat, rate_terms, rw_act, jacs)
+    info_crb = information_matrix(crb_stats, act_params, sig_crb, rate_terms, rw_act, jacs)
     info_known = (information_matrix([ws.known_motion(i) for i in active], act_params, sig_crb,
-                                     rate_terms, rw_act) if noise is not None else info_crb)
+                                     rate_terms, rw_act, jacs) if noise is not None else info_crb)
     if layer is None:
         cov_std, cov_crb, cov_known = (covariance(info_std), covariance(info_crb),
                                        covariance(info_known))

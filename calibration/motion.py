@@ -195,16 +195,25 @@ class MotionSamples:
 def skew_np(v) -> np.ndarray:
     """Cross-product matrices (N, 3, 3) of vectors (N, 3)."""
     v = np.asarray(v, float)
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def _outer(a, b) -> np.ndarray:
+    """``a b^T`` (N, 3, 3) of vectors (N, 3)."""
+    return a[:, :, None] * b[:, None, :]
 
 
 def motion_matrix_np(omega_ib, alpha_ib) -> np.ndarray:
-    """``M = [alpha x] + [omega x]^2`` (N, 3, 3) (models.swarm, eq. (7))."""
-    w = skew_np(omega_ib)
-    return skew_np(alpha_ib) + w @ w
+    """``M = [alpha x] + [omega x]^2 = [alpha x] + omega omega^T - |omega|^2 I`` (N, 3, 3)
+    (models.swarm, eq. (7))."""
+    w = np.asarray(omega_ib, float)
+    m = skew_np(alpha_ib) + _outer(w, w)
+    m -= np.einsum("ni,ni->n", w, w)[:, None, None] * np.eye(3)
+    return m
 
 
 def _uniform(t: np.ndarray, values: np.ndarray):
@@ -250,9 +259,8 @@ class ReferenceMotion:
                                                       delta=h) for j in range(3)])
         alpha = central8(vals[:, 3:6], h) if config.derivative == "central8" else smooth_alpha
         alpha_rate = savgol_filter(vals[:, 3:6], wide, 3, deriv=2, delta=h, axis=0)
-        self._f = CubicSpline(t, reference.f_b, axis=0)
-        self._omega = CubicSpline(t, reference.omega_b, axis=0)
-        self._smooth = CubicSpline(tu, np.column_stack([f_rate, alpha, alpha_rate,
+        # one spline over the (uniform) grid: f_O, omega, f_O', alpha, alpha', smoothed alpha
+        self._spline = CubicSpline(tu, np.column_stack([vals[:, 0:6], f_rate, alpha, alpha_rate,
                                                         smooth_alpha]), axis=0)
         lat0 = np.radians(origin_deg[0])
         earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
@@ -285,16 +293,15 @@ class ReferenceMotion:
         ``config.derivative`` says (for residuals looked at without the error weighting)."""
         t = np.asarray(t, float)
         tr = t + float(time_offset_s)
-        f_o = self._f(tr)
-        omega = self._omega(tr)
-        smooth = self._smooth(tr)
-        f_rate, alpha_rate = smooth[:, 0:3], smooth[:, 6:9]
-        alpha = smooth[:, 9:12] if smoothed else smooth[:, 3:6]
+        v = self._spline(tr)
+        f_o, omega, f_rate, alpha_rate = v[:, 0:3], v[:, 3:6], v[:, 6:9], v[:, 12:15]
+        alpha = v[:, 15:18] if smoothed else v[:, 9:12]
         earth_b = self._earth_b(tr)                                     # mat_bn Omega_n
         omega_ib = omega + earth_b
         alpha_ib = alpha - np.cross(omega, earth_b)
         m = motion_matrix_np(omega_ib, alpha_ib)
-        w, a = skew_np(omega_ib), skew_np(alpha_ib)
         # d/dt ([alpha x] + [omega x]^2) = [alpha' x] + [alpha x][omega x] + [omega x][alpha x]
-        m_rate = skew_np(alpha_rate) + a @ w + w @ a
+        #                                = [alpha' x] + omega alpha^T + alpha omega^T - 2 (alpha.omega) I
+        m_rate = skew_np(alpha_rate) + _outer(omega_ib, alpha_ib) + _outer(alpha_ib, omega_ib)
+        m_rate -= 2 * np.einsum("ni,ni->n", alpha_ib, omega_ib)[:, None, None] * np.eye(3)
         return MotionSamples(t, f_o, m, f_rate, m_rate)

@@ -80,13 +80,16 @@ def random_walk_hessian(n_bias: int, weight: float) -> np.ndarray:
 
 
 def information_matrix(stats: list[SensorStatistics], params: list[SensorParameters],
-                       sigmas, with_offset: bool, rw_weights=None) -> np.ndarray:
-    """Eq. (U1) over S sensors: (S n_theta [+ 1]) square, offset last when ``with_offset``."""
+                       sigmas, with_offset: bool, rw_weights=None,
+                       jacobians: list | None = None) -> np.ndarray:
+    """Eq. (U1) over S sensors: (S n_theta [+ 1]) square, offset last when ``with_offset``.
+    ``jacobians``: the S :func:`coefficient_jacobian` matrices when already computed."""
     n = params[0].layout().size
     size = len(params) * n + (1 if with_offset else 0)
     info = np.zeros((size, size))
     for i, (st, pa, sig) in enumerate(zip(stats, params, sigmas)):
-        jac = coefficient_jacobian(pa, st.with_rate)
+        jac = (jacobians[i] if jacobians is not None
+               else coefficient_jacobian(pa, st.with_rate))
         if not with_offset:
             jac = jac[:, :n]
         block = jac.T @ st.gram @ jac / sig ** 2
