@@ -19,10 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from calibration import CalibrationConfig, calibrate_known_motion
-from calibration.initial import coarse_parameters
 from calibration.motion import MotionConfig, ReferenceMotion
 from calibration.nlp import build_nlp
-from calibration.parameters import axis_error_in_chart
+from calibration.parameters import SensorParameters, axis_error_in_chart
 from calibration.per_sample import solve_per_sample
 from calibration.statistics import swarm_statistics
 from models.sim import SimConfig, simulate
@@ -174,9 +173,12 @@ def speed(duration: float, slice_s: float):
     mo = ref.at(drive.accel_t[sl], res.time_offset_s)
     x = drive.accel[sl]
     sig = [float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz))] * 12
+    # both start from the full drive's estimate (a coarse start on a short slice is too far
+    # for either to converge in IPOPT's iteration limit)
+    start = [SensorParameters(s.position, s.axis, s.scale, s.bias[-1:]) for s in res.sensors]
+    build_nlp(12, 1, False)
     t0 = time.perf_counter()
     st = swarm_statistics(mo, x, np.isfinite(x), np.zeros(len(mo), int), 1, False)
-    start = [coarse_parameters(s)[0] for s in st]
     a = build_nlp(12, 1, False).solve(st, start, sig)
     stats_s = time.perf_counter() - t0
     b, per_sample = _timed(solve_per_sample, mo, x, start, sig)
@@ -185,14 +187,16 @@ def speed(duration: float, slice_s: float):
     print(f"speed: known motion, 12 sensors x {duration:.0f} s at 100 Hz, all stages: "
           f"{warm:.2f} s warm (target <= {TARGET_SPEED_S} s), {cold:.2f} s first call (builds "
           f"the IPOPT solvers); former formulation {former_s:.2f} s; stages {stages}")
-    print(f"  on a {slice_s:.0f} s slice: statistics + NLP {stats_s:.3f} s, per-sample IPOPT "
-          f"{per_sample:.2f} s (ratio {per_sample / stats_s:.0f}x; {b.status}); "
+    print(f"  on a {slice_s:.0f} s slice (savgol motion, offset fixed, same start): statistics + "
+          f"NLP {stats_s:.3f} s ({a.status}, {a.iterations} it), per-sample IPOPT {per_sample:.2f}"
+          f" s ({b.status}, {b.iterations} it), ratio {per_sample / stats_s:.0f}x; "
           f"max position difference {dp:.2e} m")
     return {"known_motion_warm_s": warm, "known_motion_first_call_s": cold,
             "former_formulation_warm_s": former_s, "stages": stages,
             "slice_s": slice_s, "statistics_slice_s": stats_s, "per_sample_slice_s": per_sample,
             "per_sample_over_statistics": per_sample / stats_s,
-            "per_sample_status": b.status, "max_position_difference_m": dp,
+            "per_sample_status": b.status, "per_sample_iterations": b.iterations,
+            "statistics_status": a.status, "statistics_iterations": a.iterations, "max_position_difference_m": dp,
             "target_s": TARGET_SPEED_S}
 
 

@@ -65,11 +65,16 @@ from calibration.result import CalibrationResult, SensorEstimate
 from calibration.uncertainty import covariance, identifiability_flags, sigma_dict
 from models import frames
 from models.records import Drive, Swarm
-from models.sim.reference import REFERENCE_PRESETS
 
 log = logging.getLogger(__name__)
 
-_TACTICAL = REFERENCE_PRESETS["tactical"]
+# The reference's white-noise densities when neither the JointConfig nor the drive's metadata
+# gives them: a tactical-grade GPS/INS (0.1 deg/sqrt(h) angular random walk, 50 ug/sqrt(Hz)).
+DEFAULT_GYRO_DENSITY_RADS_RTHZ = float(np.radians(0.1) / 60.0)
+DEFAULT_ACCEL_DENSITY_MS2_RTHZ = 50e-6 * 9.80665
+# the drive attributes read when present (the drive.json "reference" block)
+DRIVE_GYRO_DENSITY = "reference_gyro_density_rads_rthz"
+DRIVE_ACCEL_DENSITY = "reference_accel_density_ms2_rthz"
 START_SMOOTHING = 100.0      # the start's spline fit to the reference: smoothed, since a spline
                              # through its noisy rate has a derivative far noisier than the
                              # swarm allows (far fewer Gauss-Newton steps; the optimum is the same)
@@ -84,9 +89,12 @@ class JointConfig:
     ----------
     knot_spacing_s : float or None, s, spline knot spacing (None: the reference's sample
         spacing)
-    gyro_density_rads_rthz : float, rad/s/sqrt(Hz), the reference's angular-rate white noise
-        (default: a tactical-grade unit, 0.1 deg/sqrt(h))
-    accel_density_ms2_rthz : float, m/s^2/sqrt(Hz), its specific-force white noise (50 ug/rtHz)
+    gyro_density_rads_rthz : float or None, rad/s/sqrt(Hz), the reference's angular-rate white
+        noise; None: the drive's ``reference_gyro_density_rads_rthz`` when it has one, else
+        ``DEFAULT_GYRO_DENSITY_RADS_RTHZ`` (a tactical-grade unit, 0.1 deg/sqrt(h))
+    accel_density_ms2_rthz : float or None, m/s^2/sqrt(Hz), its specific-force white noise;
+        None: the drive's ``reference_accel_density_ms2_rthz``, else
+        ``DEFAULT_ACCEL_DENSITY_MS2_RTHZ`` (50 ug/sqrt(Hz))
     solver : {"structured", "ipopt"}, the reduced Gauss-Newton of
         :mod:`calibration.joint_solver` (the default) or IPOPT on the same NLP (a check)
     max_iter : int, Gauss-Newton iterations
@@ -97,8 +105,8 @@ class JointConfig:
     """
 
     knot_spacing_s: float | None = None
-    gyro_density_rads_rthz: float = _TACTICAL.gyro_density_rads_rthz
-    accel_density_ms2_rthz: float = _TACTICAL.accel_density_ms2_rthz
+    gyro_density_rads_rthz: float | None = None
+    accel_density_ms2_rthz: float | None = None
     solver: str = "structured"
     max_iter: int = 60
     polish: bool = False
@@ -112,8 +120,29 @@ class JointConfig:
         if self.solver not in ("structured", "ipopt"):
             raise ValueError(f"solver must be 'structured' or 'ipopt', got {self.solver!r}")
         for name in ("gyro_density_rads_rthz", "accel_density_ms2_rthz"):
-            if not getattr(self, name) > 0:
+            if getattr(self, name) is not None and not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+def reference_noise(drive: Drive, joint: "JointConfig") -> tuple[float, float, str]:
+    """The reference's white-noise densities ``(gyro rad/s/sqrt(Hz), accel m/s^2/sqrt(Hz),
+    source)``: the config's when set, else the drive's metadata, else the documented defaults
+    (``source`` is "config", "drive" or "default"; mixed sources are joined by "+")."""
+    out, sources = [], []
+    for name, attr, default in (("gyro_density_rads_rthz", DRIVE_GYRO_DENSITY,
+                                 DEFAULT_GYRO_DENSITY_RADS_RTHZ),
+                                ("accel_density_ms2_rthz", DRIVE_ACCEL_DENSITY,
+                                 DEFAULT_ACCEL_DENSITY_MS2_RTHZ)):
+        value, source = getattr(joint, name), "config"
+        if value is None:
+            value, source = getattr(drive, attr, None), "drive"
+            if value is not None and not (np.isfinite(value) and value > 0):
+                raise ValueError(f"the drive's {attr} must be positive, got {value!r}")
+        if value is None:
+            value, source = default, "default"
+        out.append(float(value))
+        sources.append(source)
+    return out[0], out[1], "+".join(dict.fromkeys(sources))
 
 
 @dataclass
@@ -228,6 +257,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     lat0 = np.radians(drive.origin_deg[0])
     earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
                if config.motion.earth_rotation else np.zeros(3))
+    gyro_density, accel_density, noise_source = reference_noise(drive, joint)
     rw_weight = None
     if windows.n_bias > 1:
         seg = float(windows.bias_times[1] - windows.bias_times[0])
@@ -237,8 +267,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
                   np.asarray(drive.reference.f_b, float),
                   np.column_stack([np.unwrap(drive.reference.euler[:, 0]),
                                    drive.reference.euler[:, 1:]]), earth_n,
-                  joint.gyro_density_rads_rthz * np.sqrt(ref_rate),
-                  joint.accel_density_ms2_rthz * np.sqrt(ref_rate),
+                  gyro_density * np.sqrt(ref_rate), accel_density * np.sqrt(ref_rate),
                   joint.knot_spacing_s or 1.0 / ref_rate, rw_weight)
 
     params = [SensorParameters(known.sensors[i].position, known.sensors[i].axis,
@@ -321,6 +350,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     timing.update({"n_motion_variables": problem.n_motion, "n_variables": problem.n_x,
                    "n_residuals": int(jac.shape[0]), "knot_spacing_s": win.h,
                    "sigma_gyro_rads": win.sigma_g, "sigma_f_ms2": win.sigma_f,
+                   "reference_noise_source": noise_source,
                    "known_motion": known.stats})
     result = CalibrationResult(
         True, sol.status, f"calibrated {len(active)} of {len(ids)} sensors jointly with the "

@@ -39,6 +39,8 @@ DECREMENT_TOL = 1e-4     # stop when the GN decrement -g.dx (objective units: ha
                          # falls below this (a step of ~0.01 sigma in the worst direction)
 MAX_DAMPING = 1e8
 BACKTRACK = (1.0, 0.5, 0.25, 0.1)   # step lengths tried before damping more
+ARMIJO = 1e-4            # sufficient decrease, fraction of the decrement
+MAX_EXTRAPOLATION = 64.0  # longest step tried along one Gauss-Newton direction
 
 
 def motion_permutation(n_coef: int) -> np.ndarray:
@@ -115,8 +117,20 @@ class GaussNewtonResult:
 
 def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, anchor,
                      fixed=(), max_iter: int = 30, decrement_tol: float = DECREMENT_TOL,
-                     progress=None) -> GaussNewtonResult:
+                     progress=None, residual=None) -> GaussNewtonResult:
     """Minimise ``0.5 |r(x)|^2 + 0.5 sum prox_w (x - anchor)^2`` by the reduced steps (GN1).
+
+    Globalisation: along each (damped) Gauss-Newton direction a line search that backtracks
+    (Armijo) when the full step fails and extrapolates (doubling, then a parabola through the
+    last three points) while longer steps keep decreasing the objective. The common-swarm
+    directions are curved (the objective's true curvature there is a fraction of the
+    Gauss-Newton one), so plain Gauss-Newton creeps along them at a linear rate close to 1;
+    the extrapolation takes the whole way in a few evaluations.
+
+    Convergence (``decrement_tol`` in objective units, half a chi-square): the decrement
+    ``-g.dx = dx^T H dx`` is the squared step in the information metric (sigma units). With the
+    observed linear rate ``rho`` of the decrements (the distance left is about the step over
+    ``1 - rho``) the test is ``decrement / (1 - rho)^2 < decrement_tol``.
 
     Parameters
     ----------
@@ -126,12 +140,13 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
     fixed : indices (among the parameters after the motion) held at ``x0``
     max_iter : int;  decrement_tol : float, objective units
     progress : callable(iteration, objective) or None
+    residual : callable x -> r (n_r,) or None, the residuals alone (cheaper line search)
 
     Returns
     -------
     GaussNewtonResult
-        ``success`` when the decrement fell below ``decrement_tol``; ``status``
-        "converged", "max_iter" or "damping" (no decreasing step found).
+        ``success`` when the test above passed; ``status`` "converged", "max_iter" or
+        "damping" (no decreasing step found).
     """
     tic = time.perf_counter()
     perm = motion_permutation(n_coef)
@@ -140,21 +155,27 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
     anchor = np.asarray(anchor, float)
     n = len(x)
     keep = np.setdiff1d(np.arange(n - n_motion), np.asarray(fixed, int))
+    cols = np.concatenate([np.arange(n_motion), n_motion + keep])
+    resid = residual or (lambda xx: residual_jacobian(xx)[0])
 
     def objective(r, xx):
         return 0.5 * float(r @ r) + 0.5 * float(np.sum(prox_w * (xx - anchor) ** 2))
 
+    def phi(step, dx):
+        xx = x + step * dx
+        return objective(resid(xx), xx)
+
     r, jac = residual_jacobian(x)
     obj = objective(r, x)
     lam, history, status, dec = 0.0, [], "max_iter", np.inf
-    it = 0
+    prev_dec, rho = None, 0.0
+    it, step = 0, 0.0
     for it in range(1, max_iter + 1):
         g = jac.T @ r + prox_w * (x - anchor)
         g_m, g_t = g[perm], g[n_motion:][keep]
-        cols = np.concatenate([np.arange(n_motion), n_motion + keep])
         h_mm, h_mt, h_tt = split_hessian(jac[:, cols], prox_w[cols], n_motion, perm)
         d_m, d_t = h_mm.diagonal(), np.diag(h_tt).copy()
-        accepted = False
+        accepted, converged = False, False
         while not accepted:
             band = BandedBlock(h_mm + sp.diags(lam * d_m)) if lam else BandedBlock(h_mm)
             y = band.solve(np.column_stack([h_mt, g_m]))
@@ -166,33 +187,67 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
             dx[perm] = dm
             dx[n_motion + keep] = dt
             dec = float(-g @ dx)
-            if dec < decrement_tol:
+            if lam == 0.0 and prev_dec is not None and prev_dec > 0:
+                rho = min(max(dec / prev_dec, 0.0), 0.99) ** 0.5 if dec < prev_dec else 0.0
+            if dec / (1.0 - rho) ** 2 < decrement_tol:
+                converged = True
                 break
-            # backtracking along the (damped) Gauss-Newton direction (Armijo), then more damping
-            for step in BACKTRACK:
-                x_new = x + step * dx
-                r_new, jac_new = residual_jacobian(x_new)
-                obj_new = objective(r_new, x_new)
-                if obj_new <= obj - 1e-4 * step * dec:
-                    accepted = True
-                    break
-            if not accepted:
-                lam = max(10.0 * lam, 1e-9)
-                if lam > MAX_DAMPING:
-                    status = "damping"
-                    break
-        history.append((obj, dec, lam))
-        log.debug("joint GN %d: objective %.8g, decrement %.3g, damping %.3g, step %.3g", it,
-                  obj, dec, lam, step if accepted else 0.0)
+            step, obj_new = _line_search(phi, dx, obj, dec)
+            if step > 0:
+                accepted = True
+                break
+            lam = max(10.0 * lam, 1e-9)
+            if lam > MAX_DAMPING:
+                status = "damping"
+                break
+        history.append((obj, dec, lam, step if accepted else 0.0))
+        log.debug("joint GN %d: objective %.8g, decrement %.3g, rate %.3g, damping %.3g, "
+                  "step %.3g", it, obj, dec, rho, lam, step if accepted else 0.0)
         if status == "damping":
             break
-        if accepted:
-            x, r, jac, obj = x_new, r_new, jac_new, obj_new
-            lam = lam / 10.0 if lam > 1e-8 else 0.0
-        if progress is not None:
-            progress(it, obj)
-        if dec < decrement_tol:
+        if converged:
             status = "converged"
             break
+        x = x + step * dx
+        r, jac = residual_jacobian(x)
+        obj = objective(r, x)
+        prev_dec = dec if lam == 0.0 else None
+        lam = lam / 10.0 if lam > 1e-8 else 0.0
+        if progress is not None:
+            progress(it, obj)
     return GaussNewtonResult(x, status == "converged", status, it, obj, dec, history,
                              time.perf_counter() - tic)
+
+
+def _line_search(phi, dx, obj, dec):
+    """``(step, objective)`` along ``dx`` from objective ``obj`` with Gauss-Newton decrement
+    ``dec``: backtracking (Armijo) from the full step, or, when the full step succeeds,
+    doubling while the objective keeps falling and a parabolic refinement; ``(0, obj)`` when
+    no tried step decreases enough."""
+    f1 = phi(1.0, dx)
+    if not f1 <= obj - ARMIJO * dec:
+        for step in BACKTRACK[1:]:
+            f = phi(step, dx)
+            if f <= obj - ARMIJO * step * dec:
+                return step, f
+        return 0.0, obj
+    pts = [(0.0, obj), (1.0, f1)]
+    step = 1.0
+    while step < MAX_EXTRAPOLATION:
+        f = phi(2.0 * step, dx)
+        if not f < pts[-1][1]:
+            pts.append((2.0 * step, f))
+            break
+        step *= 2.0
+        pts.append((step, f))
+    best = min(pts, key=lambda p: p[1])
+    if len(pts) >= 3 and pts[-1][1] > best[1] and best[0] > 0:
+        (a, fa), (b, fb), (c, fc) = pts[-3], pts[-2], pts[-1]
+        den = (b - a) * (fb - fc) - (b - c) * (fb - fa)
+        if den != 0:
+            t = b - 0.5 * ((b - a) ** 2 * (fb - fc) - (b - c) ** 2 * (fb - fa)) / den
+            if a < t < c:
+                ft = phi(t, dx)
+                if ft < best[1]:
+                    best = (t, ft)
+    return best

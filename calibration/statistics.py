@@ -212,8 +212,12 @@ def chunk_statistics(motion: MotionSamples, readings, mask, n_chunks: int
 # ``r_k = n_k - e_k . w_i``: its spectral density (per-sample units) is::
 #
 #     V_i(f) = sigma_i^2 + s_i^2 (beta_i^T Q_f beta_i + |p_i x beta_i|^2 sigma_g^2 |D(f)|^2)
+#              + sigma_g^2 tr(A_i^T A_i W2)                    (the rate noise in omega x omega x p)
 #              (+ N s_i^2 beta_i^T Q_fb beta_i at f = 0, the reference's constant bias)     (B1)
 #
+# with ``u_i = s_i beta_i``, ``A_i = u_i p_i^T + p_i u_i^T - 2 (u_i . p_i) I`` (the derivative
+# of ``u . (omega x (omega x p))`` in ``omega`` is ``(A_i omega)^T``) and ``W2`` the window's
+# mean ``omega omega^T``;
 # and the regressor noise biases the normal equations by its own power (the errors-in-
 # variables attenuation). The weighted, corrected statistics of sensor ``i``::
 #
@@ -229,6 +233,7 @@ def chunk_statistics(motion: MotionSamples, readings, mask, n_chunks: int
 
 N_BANDS = 72                 # log-spaced frequency bands (besides the zero-frequency bin)
 MIN_BAND_SAMPLES = 20        # bands with fewer samples' worth do not set eq. (B3)'s floor
+NOISE_FLOOR = 0.05           # eq. (B3)'s floor: this fraction of the least band density
 ALPHA_FEATURES = {0: ((5, -1.0), (7, 1.0)),     # [a x] row-major: entries carrying a_x,
                   1: ((2, 1.0), (6, -1.0)),     # a_y and a_z with their signs
                   2: ((1, -1.0), (3, 1.0))}
@@ -258,6 +263,7 @@ class BandStatistics:
     freq_hz : (B,) band centre;  n_samples : (S,) samples used per sensor
     n_bias, with_rate : the feature layout
     sensor_gram : dict {sensor index: (B, F, F)} for sensors with excluded samples
+    omega2 : (3, 3) (rad/s)^2, the window's mean ``omega omega^T`` (from the ``M`` features)
     """
 
     gram: np.ndarray
@@ -270,14 +276,15 @@ class BandStatistics:
     n_bias: int
     with_rate: bool
     sensor_gram: dict
+    omega2: np.ndarray = None
 
     def shifted(self, delta_s: float) -> "BandStatistics":
         """The statistics with the motion features delayed by a small ``delta_s`` (features at
         ``t + delta_s``, the readings kept), to first order through the derivative features::
 
-            phi(t + d) ~ phi + d phi',  G(d) ~ G + d (G_r + G_r^T),  h(d) ~ h + d h_r     (B4)
-
-        (``G_r`` the derivative-by-base block). For steps well below a sample the neglected
+            phi(t + d) ~ phi + d phi',  G(d) = G + d (G_r + G_r^T) + d^2 G_rr,  h(d) = h + d h_r
+                                                                                          (B4)
+        (``G_r`` the derivative-by-all block, ``G_rr`` the derivatives' own). For steps well below a sample the neglected
         ``d^2 phi''`` is far below the noise; the caller re-interpolates for larger ones.
         Needs the derivative features (``with_rate``)."""
         if not self.with_rate:
@@ -287,11 +294,14 @@ class BandStatistics:
         rate = N_BASE + self.n_bias + np.arange(N_RATE)
 
         def shift_gram(g):
-            g = g.copy()
-            cross = g[:, rate, :].copy()                 # phi'^T phi (all columns)
-            g[:, base, :] += d * cross
-            g[:, :, base] += d * np.transpose(cross, (0, 2, 1))
-            return g
+            # (phi + d phi')^T (phi + d phi') exactly: the residual power is a small difference
+            # of large sums, so the d^2 term matters even where the model error does not
+            out = g.copy()
+            cross = g[:, rate, :]                        # phi'^T phi (all columns)
+            out[:, base, :] += d * cross
+            out[:, :, base] += d * np.transpose(cross, (0, 2, 1))
+            out[:, base[:, None], base[None, :]] += d * d * g[:, rate[:, None], rate[None, :]]
+            return out
 
         moment = self.moment.copy()
         moment[:, base, :] += d * self.moment[:, rate, :]
@@ -318,6 +328,10 @@ class BandStatistics:
         u = params.scale * params.axis
         lever = np.cross(params.position, u)
         v += noise.f_var * float(u @ u) + noise.gyro_var * float(lever @ lever) * self.alpha_gain2
+        if self.omega2 is not None:
+            p = params.position
+            a = np.outer(u, p) + np.outer(p, u) - 2 * float(u @ p) * np.eye(3)
+            v += noise.gyro_var * float(np.trace(a.T @ a @ self.omega2))
         v[0] += float(self.count.sum()) * noise.f_bias_var * float(u @ u)   # (B1), f = 0
         return v
 
@@ -366,11 +380,12 @@ class BandStatistics:
         frac = self.n_samples[i] / max(float(self.count.sum()), 1.0)
         n_b = self.count * frac
         dense = n_b >= MIN_BAND_SAMPLES
-        # floor: every band's density is at least sigma^2 (eq. (B1)), so half the least one
-        # bounds an estimate that an overstated reference model would drive below zero
-        floor = 0.5 * float(np.min(power[dense] / n_b[dense])) if dense.any() else 0.0
+        # a floor for a reference model that overstates the reference's noise (it would drive
+        # the estimate below zero): a small fraction of the least residual density of a band
+        floor = (NOISE_FLOOR * float(np.min(power[dense] / n_b[dense])) if dense.any()
+                 else 0.0)
         var = max(float(power.sum() / max(self.n_samples[i], 1)), 1e-30)
-        for _ in range(3):      # the weights' own noise level, refined (converges in 2-3)
+        for _ in range(6):      # the weights' own noise level, refined (converges in 3-4)
             wt = 1.0 / (var + ref) ** 2
             var = max(float(wt @ (power - ref * n_b) / (wt @ n_b)), floor, 1e-30)
         return var
@@ -466,5 +481,9 @@ def band_statistics(motion: MotionSamples, readings, masks, segment, n_bias: int
     gain = np.add.reduceat(wbin * (noise.alpha_gain2(freq) if noise is not None
                                           else (2 * np.pi * freq) ** 2), edges[:-1]) * n / count
     centre = np.add.reduceat(wbin * freq, edges[:-1]) * n / count
+    # mean omega omega^T from the symmetric part of M = [alpha x] + omega omega^T - |omega|^2 I
+    sym = motion.m[:n_fast] + np.transpose(motion.m[:n_fast], (0, 2, 1))
+    sym = 0.5 * sym.mean(axis=0)
+    omega2 = sym - 0.5 * np.trace(sym) * np.eye(3)
     return BandStatistics(gram, moment, sumsq, count, gain, centre,
-                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram)
+                          masks.sum(axis=0).astype(int), n_bias, with_rate, sensor_gram, omega2)

@@ -85,3 +85,89 @@ def test_axis_chart_round_trip(axis):
     b = axis_from_chart(a, e, d)
     assert abs(np.linalg.norm(b) - 1) < CHART_ATOL
     np.testing.assert_allclose(axis_error_in_chart(a, b), d, atol=CHART_ATOL)
+
+
+# --- errors-in-variables band statistics (eqs. B1-B4, D1) ------------------------------------
+BAND_REL = 1e-9           # unit-weight band sums against eq. (S1), relative
+GAIN_REL = 0.01           # eq. (D1) against the exact derivative up to 20 Hz
+NOISE_VAR_REL = 0.05      # eq. (D1) on white noise against the mean of |D|^2 (4e4 samples)
+SHIFT_REL = 2e-3          # eq. (B4) moments against re-interpolated ones, 0.3 ms step
+SIGMA_HAT_REL = 0.2       # eq. (B3) noise estimate against the simulated noise (60 s)
+
+
+def test_band_statistics_with_unit_weights_are_the_plain_statistics():
+    from calibration.statistics import band_statistics, fast_length
+    d, mo, x = _motion_and_readings(seconds=20.0, n_sensors=3, seed=7)
+    x = x.copy()
+    x[100:140, 1] = np.nan                           # one sensor with excluded samples
+    seg = (np.arange(len(mo)) >= len(mo) // 2).astype(int)
+    bands = band_statistics(mo, x, np.isfinite(x), seg, 2, True)
+    n = fast_length(len(mo))
+    keep = np.arange(len(mo)) < n
+    plain = swarm_statistics(mo.slice(keep), x[:n], np.isfinite(x[:n]), seg[:n], 2, True)
+    for i in range(3):
+        st = bands.sensor(i)
+        scale = np.abs(plain[i].gram).max()
+        np.testing.assert_allclose(st.gram, plain[i].gram, atol=BAND_REL * scale)
+        np.testing.assert_allclose(st.moment, plain[i].moment,
+                                   atol=BAND_REL * np.abs(plain[i].moment).max())
+        assert abs(st.sumsq - plain[i].sumsq) < BAND_REL * plain[i].sumsq
+        assert st.count == plain[i].count
+
+
+def test_central8_gain_and_noise_match_the_error_model():
+    from calibration.motion import central8, derivative_gain2
+    h = 0.01
+    t = np.arange(4000) * h
+    for f in (1.0, 8.0, 20.0):
+        y = np.sin(2 * np.pi * f * t)
+        d = central8(y, h)[10:-10]
+        exact = 2 * np.pi * f * np.cos(2 * np.pi * f * t)[10:-10]
+        assert abs(np.std(d) / np.std(exact) - 1) < GAIN_REL
+        assert abs(np.sqrt(derivative_gain2(f, h)) / (2 * np.pi * f) - 1) < GAIN_REL
+    noise = np.random.default_rng(3).normal(size=40000)
+    var = np.var(central8(noise, h)[10:-10])
+    model = np.mean(derivative_gain2(np.fft.rfftfreq(40000, h), h))
+    assert abs(var / model - 1) < NOISE_VAR_REL
+
+
+def test_first_order_shift_matches_reinterpolation():
+    from calibration.statistics import band_statistics
+    d, mo0, x = _motion_and_readings(seconds=20.0, n_sensors=2, seed=8)
+    ref = ReferenceMotion(d.reference, d.origin_deg)
+    t = d.accel_t[50:-50]
+    step = 3e-4
+    seg = np.zeros(len(t), int)
+    a = band_statistics(ref.at(t, 0.0), x, np.isfinite(x), seg, 1, True).shifted(step)
+    b = band_statistics(ref.at(t, step), x, np.isfinite(x), seg, 1, True)
+    base = slice(0, 12)
+    diff = np.abs(a.moment[:, base].sum(0) - b.moment[:, base].sum(0))
+    assert np.all(diff <= SHIFT_REL * np.abs(b.moment[:, base].sum(0)).max())
+
+
+def test_noise_estimate_removes_the_reference_share():
+    """A sensor's own noise is recovered by eq. (B3) where the raw residual is dominated by
+    the reference's angular-acceleration noise times the lever arm; a sensor five times
+    noisier is seen as such."""
+    from calibration.motion import MotionConfig, ReferenceNoise
+    from calibration.statistics import band_statistics
+    rate, gyro, noise_ms2 = 100.0, 5e-4, 2e-3
+    cfg = SynthConfig(duration_s=60.0, n_sensors=3, noise_ms2=noise_ms2, gyro_noise_rads=gyro,
+                      seed=9)
+    d = synthetic_drive(cfg)
+    d.accel[:, 2] += 4.9 * noise_ms2 * np.random.default_rng(9).normal(size=len(d.accel))
+    rn = ReferenceNoise(gyro / np.sqrt(rate), 0.0, 0.0, 0.0)
+    ref = ReferenceMotion(d.reference, d.origin_deg, MotionConfig(reference_noise=rn))
+    mo = ref.at(d.accel_t[50:-50])
+    x = d.accel[50:-50]
+    bands = band_statistics(mo, x, np.isfinite(x), np.zeros(len(mo), int), 1, False,
+                            ref.noise())
+    for i, expected in zip(range(3), (noise_ms2, noise_ms2, 5 * noise_ms2)):
+        s = d.swarm_truth.sensors[i]
+        pa = SensorParameters(s.position_m, s.axis, s.scale, [s.bias_ms2])
+        raw = np.sqrt(bands.residual_power(i, pa.coefficients(with_rate=False)).sum()
+                      / bands.n_samples[i])
+        est = np.sqrt(bands.noise_estimate(i, pa, ref.noise()))
+        assert abs(est / expected - 1) < SIGMA_HAT_REL, (i, est, expected, raw)
+        if i < 2:
+            assert raw > 1.5 * expected          # the reference's share is really there
