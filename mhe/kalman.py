@@ -53,6 +53,13 @@ class Linearisation:
     packed: np.ndarray = None   # (K, n_packed) the rows these arrays view, when they do
     patterns: tuple = None      # CSR (row pointers, columns) of fx's and fw's nonzeros, or None
 
+    def tail(self, start: int) -> "Linearisation":
+        """The stages from ``start`` on (views)."""
+        parts = (self.e, self.jx, self.jw, self.ew, self.xn, self.fx, self.fw)
+        return Linearisation(*(a[start:] for a in parts),
+                             None if self.packed is None else self.packed[start:],
+                             self.patterns)
+
     @functools.cached_property
     def active(self) -> np.ndarray:
         """(K, ne) rows with information."""
@@ -330,7 +337,14 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
     at = (m.copy(), p.copy()) if cov_at == 0 else None
     for k in range(0, k_total, LIN_BLOCK):
         nb = min(LIN_BLOCK, k_total - k)
-        lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb, copy=False)
+        if nb < LIN_BLOCK < k_total:
+            # the short last block: the full-size mapped call over the last LIN_BLOCK stages
+            # and its tail rows (mapping a new size costs more than the extra stages)
+            s = k_total - LIN_BLOCK
+            lin = model.all(bundle, x_lin[s:k_total], ws_lin[s:k_total], k0 + s, LIN_BLOCK,
+                            copy=False).tail(k - s)
+        else:
+            lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb, copy=False)
         if lin.noise_rows.any():
             return None
         if kalman_c.forward(lin, x_lin[k:k + nb], ws_lin[k:k + nb], m, p, cov_at, out,
@@ -472,7 +486,7 @@ def lower_step(res, x: np.ndarray, scale: np.ndarray) -> float:
 
 def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: float,
                  max_iter: int, k0: int = 0, n: int | None = None, cov_at: int | None = None,
-                 progress=None, acceptable: float | None = None):
+                 progress=None, acceptable: float | None = None, skip_first_cov: bool = True):
     """Gauss-Newton on the least squares of stages ``k0 .. k0+n-1`` (prior ``m``, ``p`` on the
     first node) from ``x`` (n+1, nx), ``ws`` (n, nw): each iteration one forward and one RTS
     pass about the iterate, the step damped by :func:`damped`, converged when the step is below
@@ -488,7 +502,8 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     steps below it, the last pass is accepted (reported as converged, ``steps[-1] >= tol``
     tells it apart). A flat direction (the yaw at a standstill, seen only through the GPS lever
     arm: a curved valley) makes the iteration wander by a fraction of a sigma without settling;
-    such a window is solved to that fraction, not failed.
+    such a window is solved to that fraction, not failed. ``skip_first_cov=False`` computes
+    every pass's covariances (the same iteration, slower).
 
     Returns
     -------
@@ -498,7 +513,7 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     steps, alpha = [], 1.0
     first_point = None          # (x, ws) of a first iteration whose step is a lower bound
     for it in range(max_iter):
-        skip = it == 0 and it + 1 < max_iter
+        skip = skip_first_cov and it == 0 and it + 1 < max_iter
         res = forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n, cov_at=cov_at,
                                smooth_cov=not skip)
         if not (np.all(np.isfinite(res.x_smooth)) and np.all(np.isfinite(res.ws_smooth))):

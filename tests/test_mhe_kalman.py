@@ -88,3 +88,62 @@ def test_window_kkt_covariance_equals_the_kalman_marginal(setup):
     xs, ws = win.unpack(np.array(out["z"]).ravel())
     ref = kalman.forward_backward(model, bundle, m, p, xs, ws, k0=k0, n=n)
     np.testing.assert_allclose(np.diag(np.array(out["cov"])), ref.var_smooth[-1], rtol=COV_REL)
+
+
+SAME_ITERATION_SIGMA = 1e-8     # two routes to the same Gauss-Newton iterates, posterior sigmas
+
+
+def _window_start(setup, k0, n):
+    model, bundle, x0, p0, ekf = setup
+    start = kalman.forward_backward(model, bundle, x0, p0, n=k0, smooth=False, cov_at=k0)
+    m, p = start.at
+    x = kalman.forward_backward(model, bundle, m, p, k0=k0, n=n, smooth=False).x_filt
+    return m, p, x, np.zeros((n, model.nw))
+
+
+def test_skipping_the_first_covariances_keeps_the_iteration(setup):
+    """Gauss-Newton with the first pass's smoothed covariances skipped (the filtered-variance
+    bound decides that it has not converged) takes the same steps to the same solution."""
+    from mhe.problem import state_scale
+    model, bundle = setup[0], setup[1]
+    scale = state_scale(vehicle_problem_of(setup).model)
+    k0, n = 700, 100
+    m, p, x, ws = _window_start(setup, k0, n)
+    runs = [kalman.gauss_newton(model, bundle, m, p, x, ws, scale, 0.02, 10, k0=k0, n=n,
+                                cov_at=50, skip_first_cov=skip) for skip in (False, True)]
+    (ok_a, st_a, res_a, x_a, _), (ok_b, st_b, res_b, x_b, _) = runs
+    assert ok_a and ok_b and len(st_a) == len(st_b) >= 2
+    assert st_b[0] <= st_a[0]                       # a lower bound in the first place
+    np.testing.assert_allclose(st_b[1:], st_a[1:], rtol=1e-6)
+    sig = np.sqrt(res_a.var_smooth)
+    assert np.max(np.abs(x_b - x_a) / sig) < SAME_ITERATION_SIGMA
+    np.testing.assert_allclose(res_b.var_smooth, res_a.var_smooth, rtol=1e-8)
+
+
+def test_lower_step_bounds_the_normalised_step(setup):
+    model, bundle = setup[0], setup[1]
+    from mhe.problem import state_scale
+    scale = state_scale(vehicle_problem_of(setup).model)
+    k0, n = 700, 100
+    m, p, x, ws = _window_start(setup, k0, n)
+    res = kalman.forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n)
+    lower, step = kalman.lower_step(res, x, scale), kalman.normalised_step(res, x, scale)
+    assert 0 < lower <= step * (1 + kalman.BOUND_MARGIN)
+
+
+def test_c_pass_over_blocks_equals_numpy_pass(setup, monkeypatch):
+    """Several linearisation blocks, the last one short (read from a full-size call)."""
+    if not kalman_c.available():
+        pytest.skip("no C compiler")
+    model, bundle, x0, p0, ekf = setup
+    monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
+    k0, n = 300, 600
+    with threadpool_limits(1):
+        ref = kalman._forward_backward(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
+                                       ekf.ws_smooth[k0:], k0=k0, n=n)
+        fast = kalman._forward_backward_c(model, bundle, ekf.x_smooth[k0], p0,
+                                          ekf.x_smooth[k0:], ekf.ws_smooth[k0:], k0=k0, n=n)
+    assert fast is not None
+    assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
+        C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.var_smooth / ref.var_smooth - 1)) < C_VS_NUMPY_REL
