@@ -6,7 +6,7 @@ program ``mhe_run`` on a 10-s piece of that drive (in motion) against the Python
 with the same solver: its real-time factor and the ratio of the two run times. Prints the
 machine; JSON to benchmarks/results/export_c.json.
 
-    python benchmarks/export_c.py [--opt -O2] [--skip-linear] [--solvers ipopt,sqp]"""
+    python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp]"""
 import argparse
 import json
 import os
@@ -151,8 +151,8 @@ def program_run(ex, built, drive_dir, swarm, solver):
           f"{RUN_S:.0f} s drive: solving {c_solve:.2f} s CPU ({c_wall:.2f} s wall), {rtf:.2f}x "
           f"real time on the CPU time ({rtf_wall:.2f}x wall; goal >= 100x)"
           + (f"; Python sliding window {py['python_solve_s']:.2f} s CPU "
-             f"({py['python_iterations_mean']:.1f} iterations per window), C {py['run_ratio']:.2f}x "
-             f"faster" if solver == "ipopt" else ""))
+             f"({py['python_iterations_mean']:.1f} iterations per window), C "
+             f"{py['run_ratio']:.2f}x faster" if solver == "ipopt" else ""))
     return py
 
 

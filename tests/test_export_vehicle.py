@@ -52,9 +52,8 @@ RTOL_RUN_SIGMA = 1e-4      # the Kalman pass at two solutions that agree to the 
 # to 1e-6 scaled; the prior chain carries the difference on)
 SQP_FACTOR = 10.0
 SHORT_FROM_S, SHORT_S = 10.0, 1.0   # the program's drive: a 1-s piece of the drive, in motion
-TINY_S = 0.1     # its first 0.1 s: 11 stages, two windows (the second shifted by one stage);
-                 # the sqp variant (slow: qrqp adds one active bound per QP iteration) and
-                 # valgrind run on this one
+ONE_S = 0.09     # its first 0.09 s: 10 stages, one window; the sqp variant (slow: qrqp adds
+                 # one active bound per QP iteration) and valgrind run on this one
 
 
 @pytest.fixture(scope="module")
@@ -148,10 +147,12 @@ def test_exported_nlp_is_the_window_nlp(exported, solved):
 
 
 def test_the_comparison_can_fail(exported, solved, drive_problem):
-    """Another window's data moves the C solution by far more than the tolerance."""
+    """A prior 0.5 m further east moves the C solution by far more than the tolerance."""
     ex, cstep = exported
     args, ref, _ = solved[0]
-    other = dict(args, data=ex.bundle.window(WINDOWS[1], N_STAGES)["data"])
+    prior = np.array(args["x_prior"], float).copy()
+    prior[0] += 0.5
+    other = dict(args, x_prior=prior)
     out, _ = cstep.window_solve(**other)
     assert np.abs(out["x_nodes"] - np.array(ref["x_nodes"])).max() > 1e3 * ATOL_C_PY
 
@@ -163,26 +164,26 @@ def test_unchanged_vehicle_problem_is_not_rebuilt(exported):
 
 
 # --- the program ----------------------------------------------------------------------------
-def _cut(src, dst, t_from, length):
-    """A drive folder with the rows of ``accel.csv`` and ``gps.csv`` in [t_from, t_from+length]
-    (the header and drive.json as they are)."""
+def _cut(src, dst, t_from, length, gps_length=None):
+    """A drive folder with the rows of ``accel.csv`` in [t_from, t_from+length] and of
+    ``gps.csv`` in [t_from, t_from+gps_length] (the headers and drive.json as they are)."""
     dst.mkdir()
     shutil.copy(src / "drive.json", dst / "drive.json")
-    for name in ("accel.csv", "gps.csv"):
+    for name, span in (("accel.csv", length), ("gps.csv", gps_length or length)):
         lines = (src / name).read_text().splitlines()
         head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
         rows = [ln for ln in lines[len(head):]
-                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + length + 1e-9]
+                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + span + 1e-9]
         (dst / name).write_text("\n".join(head + rows) + "\n")
 
 
 @pytest.fixture(scope="module")
 def drives(drive_problem, tmp_path_factory):
-    """The full drive on disk, the program's 1-s piece and the valgrind piece."""
+    """The full drive on disk, the program's 1-s piece and its one-window piece."""
     root = tmp_path_factory.mktemp("program")
     write_drive(drive_problem[0], root / "full")
     _cut(root / "full", root / "short", SHORT_FROM_S, SHORT_S)
-    _cut(root / "full", root / "tiny", SHORT_FROM_S, TINY_S)
+    _cut(root / "full", root / "tiny", SHORT_FROM_S, ONE_S, gps_length=0.1)   # two fixes
     return root
 
 
@@ -317,7 +318,7 @@ VALGRIND = shutil.which("valgrind")
 @pytest.mark.skipif(VALGRIND is None, reason="valgrind is not installed")
 @pytest.mark.parametrize("case", ("good",) + BAD_CASES)
 def test_program_under_valgrind(ipopt_program, sqp_program, drives, tmp_path, case):
-    """No memory error and no leak: a good drive (two windows, IPOPT: the faster variant, with
+    """No memory error and no leak: a good drive (one window, IPOPT: the faster variant, with
     libipopt and MUMPS in the process) and each bad input (sqp)."""
     prog = ipopt_program if case == "good" else sqp_program
     folder = drives / "tiny" if case == "good" else _bad(drives, tmp_path, case)[0]

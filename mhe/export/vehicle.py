@@ -13,7 +13,6 @@ import time
 from dataclasses import dataclass
 
 import casadi as ca
-import numpy as np
 
 from models import names
 from models.records import Drive

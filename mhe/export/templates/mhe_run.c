@@ -203,7 +203,10 @@ static int read_table(const char* path, const char* const* wanted, int n_wanted,
                 goto done;
             }
         }
-        if (push(&t->line, (double)lineno)) { error_at(path, lineno, NULL, "out of memory"); goto done; }
+        if (push(&t->line, (double)lineno)) {
+            error_at(path, lineno, NULL, "out of memory");
+            goto done;
+        }
         ++rows;
     }
     if (!rows) {
