@@ -8,7 +8,15 @@ Steps (each a function of the modules named):
    validates;
 2. raw-reading screening (:mod:`calibration.outliers`): dead, stuck, saturating sensors;
 3. motion terms at every accelerometer sample's own time (:mod:`calibration.motion`) and
-   per-sensor statistics (:mod:`calibration.statistics`);
+   per-sensor statistics (:mod:`calibration.statistics`). The reference is a noisy
+   measurement of the motion (errors in variables): with its noise model
+   (:class:`calibration.motion.ReferenceNoise`, by default a tactical-grade unit) the
+   statistics are taken per frequency band, each band weighted by the sensor's residual
+   density there (its own noise plus the reference's specific-force noise and its
+   differentiated gyro noise times the lever arm, eq. (B1)), and corrected for the bias the
+   regressor noise causes (eq. (B2)); every solve below uses them unchanged, and the
+   information of eq. (U1) on them is the errors-in-variables bound (the motion-known bound
+   is kept beside it as ``crb_known_motion``);
 4. coarse start without a guess (:mod:`calibration.initial`), or the better of it and the
    guess; a first offset estimate, the median of the sensors' linear ones;
 5. per-sensor NLPs at that offset (:mod:`calibration.nlp`, one solver reused for every
@@ -18,6 +26,8 @@ Steps (each a function of the modules named):
    re-interpolated at the new offset and the NLP re-solved until the step is below
    ``offset_tolerance_s`` (a Gauss-Newton iteration on the offset);
 7. uncertainty (:mod:`calibration.uncertainty`), validation residuals, identifiability report.
+   The sensor's own noise, for the noisy-sensor test, the std and the validation figure, is
+   estimated from its residual with the reference's modelled share removed (eq. (B3)).
 """
 from __future__ import annotations
 

@@ -139,3 +139,29 @@ def test_piecewise_bias_follows_a_step():
     assert len(b) == 4
     true_b = drive.swarm_truth.sensors[0].bias_ms2
     assert abs(b[0] - true_b) < 0.005 and abs(b[-1] - (true_b + 0.02)) < 0.005
+
+
+SIM_NE_RMS = (0.6, 1.6)   # normalised-error RMS on simulated drives with the tactical reference
+SIM_NE_MAX = 5.0
+
+
+def test_tactical_reference_errors_within_the_errors_in_variables_sigmas():
+    """The simulator's calibration track with its tactical-grade reference (gyro noise
+    differentiated into the angular acceleration, specific-force noise and bias): the errors
+    are within the reported sigmas, which are wider than the motion-known bound (the
+    reference's noise is counted)."""
+    from models.sim import SimConfig, simulate
+    ne, wider = [], []
+    for seed in (5, 6):
+        drive = simulate(SimConfig(scenario="calibration", duration_s=150.0, n_sensors=6,
+                                   seed=seed))
+        res = calibrate_known_motion(drive)
+        assert res.success, res.message
+        ne.append(_normalised(res, drive))
+        for s in res.usable():
+            wider.append(s.crb["position_m"] / s.crb_known_motion["position_m"])
+    ne = np.concatenate(ne)
+    rms = float(np.sqrt(np.mean(ne ** 2)))
+    assert SIM_NE_RMS[0] < rms < SIM_NE_RMS[1], rms
+    assert np.max(np.abs(ne)) < SIM_NE_MAX
+    assert np.all(np.concatenate(wider) > 1.0)
