@@ -14,7 +14,7 @@ The variances of the nodes handed out are the marginals of the window's Gauss-Ne
 information at its solution, from the same pass (the arrival prior included), and the arrival
 update is that pass's forward part over the dropped stages.
 
-A Gauss-Newton window that reaches ``gn_max_iter`` with its last two steps below
+A Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its last step below
 ``gn_acceptable`` posterior sigmas is solved to an acceptable level, a success: at a standstill
 the yaw is seen only through the GPS lever arm, and the iteration wanders along that curved flat
 valley by a fraction of a sigma without settling (these windows used to fail, and their
@@ -71,8 +71,8 @@ class FilterConfig:
     gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
     gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
         of its own posterior sigma (:func:`normalised_step`)
-    gn_acceptable : float or None, posterior sigmas: a window whose last two steps at
-        ``gn_max_iter`` are below this is solved to an acceptable level (status
+    gn_acceptable : float or None, posterior sigmas: a window whose last step at
+        ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
         ``"Solved_To_Acceptable_Level"``, a success) rather than failed: at a standstill the yaw
         is seen only through the GPS lever arm and the iteration wanders by a fraction of a
         sigma along that flat direction (None: fail such windows)

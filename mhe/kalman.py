@@ -498,8 +498,8 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     it grew), that pass is repeated with them. The iterates, the decisions and the result are
     those of the plain iteration; only ``steps[0]`` may be the lower bound.
 
-    ``acceptable`` (posterior sigmas, or None): when ``max_iter`` is reached with the last two
-    steps below it, the last pass is accepted (reported as converged, ``steps[-1] >= tol``
+    ``acceptable`` (posterior sigmas, or None): when ``max_iter`` (> 1) is reached with the
+    last step below it, the last pass is accepted (reported as converged, ``steps[-1] >= tol``
     tells it apart). A flat direction (the yaw at a standstill, seen only through the GPS lever
     arm: a curved valley) makes the iteration wander by a fraction of a sigma without settling;
     such a window is solved to that fraction, not failed. ``skip_first_cov=False`` computes
@@ -539,7 +539,7 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
             r1 = forward_backward(model, bundle, m, p, x1, ws1, k0=k0, n=n, cov_at=cov_at)
             steps[0] = normalised_step(r1, x1, scale)
         if (it + 1 == max_iter and acceptable is not None and len(steps) > 1
-                and max(steps[-2:]) < acceptable):
+                and step < acceptable):
             return True, steps, res, res.x_smooth, res.ws_smooth
         alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
         x = x + alpha * (res.x_smooth - x)

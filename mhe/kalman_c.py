@@ -124,7 +124,7 @@ static void fill_upper(double* p, int n) {
 /* Forward pass over K stages. m (nx), p (nx x nx) in: the prior of the first node; out: the
    prediction of the node after the last stage. With S = H P H' + R = L L' and W = P H' L^-T:
    m+ = m + W L^-1 innov, P+ = P - W W', nis = |L^-1 innov|^2 (the update of mhe.kalman).
-   work: >= 4 nx^2 + nw nx + 3 ne nx + 2 ne^2 + 4 nx + 3 ne.
+   work: >= 3 nx^2 + nw nx + 2 ne nx + ne^2 + 2 nx + 2 ne.
    Returns 0, or 1 + the stage whose innovation covariance was not positive definite. */
 int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
                    int o_e, int o_jx, int o_ew, int o_xn, int o_fx, int o_fw,
@@ -141,11 +141,16 @@ int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
     double* innov = rdiag + ne;           /* ne */
     double* d = innov + ne;               /* nx */
     double* mpost = d + nx;               /* nx */
-    double* ppost = mpost + nx;           /* nx x nx */
-    double* fp = ppost + nx * nx;         /* nx x nx */
-    double* ppost_t = fp + nx * nx;       /* nx x nx */
+    double* ppost_w = mpost + nx;         /* nx x nx */
+    double* fp_w = ppost_w + nx * nx;     /* nx x nx */
+    double* ppost_t = fp_w + nx * nx;     /* nx x nx */
     double* gt = ppost_t + nx * nx;       /* nw x nx */
+    double* p_in = p;                     /* the running prediction (a store when kept) */
     for (int k = 0; k < K; ++k) {
+        /* written straight into the stores when they are kept (no copies) */
+        double* ppost = st_mpost ? st_ppost + (size_t)k * nx * nx : ppost_w;
+        double* fp = st_mpost ? st_fp + (size_t)k * nx * nx : fp_w;
+        double* pn = st_mpost ? st_pnext + (size_t)k * nx * nx : p;
         const double* row = lin + (size_t)k * stride;       /* the stage's packed outputs */
         const double* ek = row + o_e;
         const double* jk = row + o_jx;
@@ -163,7 +168,7 @@ int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
         }
         for (int a = 0; a < nx; ++a) d[a] = m[a] - xl[a];
         memcpy(mpost, m, sizeof(double) * nx);
-        memcpy(ppost, p, sizeof(double) * nx * nx);
+        memcpy(ppost, p_in, sizeof(double) * nx * nx);
         nis[k] = 0.0;
         n_meas[k] = r;
         if (r > 0) {
@@ -173,7 +178,7 @@ int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
                 for (int a = 0; a < nx; ++a) v += hi[a] * d[a];
                 innov[i] = -v;                                   /* -(e0 + H (m - x0)) */
             }
-            gemm('N', 'N', nx, r, nx, 1.0, p, nx, h, nx, 0.0, w, nx);   /* P H' */
+            gemm('N', 'N', nx, r, nx, 1.0, p_in, nx, h, nx, 0.0, w, nx);   /* P H' */
             gemm('T', 'N', r, r, nx, 1.0, h, nx, w, nx, 0.0, s, r);     /* H P H' */
             for (int i = 0; i < r; ++i) s[i + i * r] += rdiag[i];
             if (potrf(s, r)) return 1 + k;                       /* S = L L' */
@@ -207,7 +212,7 @@ int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
         mul_ab(fk, ppost, fp, nx, nx, nx, f_ptr, f_idx);         /* F P+ (F is sparse) */
         for (int a = 0; a < nx; ++a)                             /* (F P+)' = P+ F' */
             for (int b = 0; b < nx; ++b) ppost_t[b * nx + a] = fp[a * nx + b];
-        mul_ab(fk, ppost_t, p, nx, nx, nx, f_ptr, f_idx);        /* F P+ F' */
+        mul_ab(fk, ppost_t, pn, nx, nx, nx, f_ptr, f_idx);       /* F P+ F' */
         for (int a = 0; a < nx; ++a)
             for (int c = 0; c < nw; ++c) gt[c * nx + a] = gk[a * nw + c];
         for (int a = 0; a < nx; ++a)                             /* + G G' (G is sparse) */
@@ -215,24 +220,23 @@ int kalman_forward(int K, int nx, int nw, int ne, const double* lin, int stride,
                 int c = g_idx[q];
                 double f = gk[a * nw + c];
                 const double* gc = gt + c * nx;
-                double* pa = p + a * nx;
+                double* pa = pn + a * nx;
                 for (int b = 0; b < nx; ++b) pa[b] += f * gc[b];
             }
-        symmetrise(p, nx);
+        symmetrise(pn, nx);
+        p_in = pn;
         memcpy(x_filt + (size_t)k * nx, mpost, sizeof(double) * nx);
         for (int a = 0; a < nx; ++a) var_filt[(size_t)k * nx + a] = ppost[a * nx + a];
         if (st_mpost) {
             memcpy(st_mpost + (size_t)k * nx, mpost, sizeof(double) * nx);
-            memcpy(st_ppost + (size_t)k * nx * nx, ppost, sizeof(double) * nx * nx);
-            memcpy(st_fp + (size_t)k * nx * nx, fp, sizeof(double) * nx * nx);
             memcpy(st_mnext + (size_t)k * nx, m, sizeof(double) * nx);
-            memcpy(st_pnext + (size_t)k * nx * nx, p, sizeof(double) * nx * nx);
         }
         if (cov_at == k + 1) {
             memcpy(m_at, m, sizeof(double) * nx);
-            memcpy(p_at, p, sizeof(double) * nx * nx);
+            memcpy(p_at, pn, sizeof(double) * nx * nx);
         }
     }
+    if (p_in != p) memcpy(p, p_in, sizeof(double) * nx * nx);
     return 0;
 }
 
