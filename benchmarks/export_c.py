@@ -2,8 +2,9 @@
 C sliding window's real-time factor on the linear-Gaussian case; and on a vehicle window (the
 structured NLP on ``map``, 3 sensors, a simulated plain-road drive): generated code size, build
 time, and C step time against the Python step (same NLP, same solver and options); and the
-program ``mhe_run`` on a 10-s piece of that drive (in motion) against the Python sliding window
-with the same solver: its real-time factor and the ratio of the two run times. Prints the
+program ``mhe_run`` on a piece of that drive (in motion; 10 s, 1 s for sqp) against the Python
+sliding window with IPOPT: its real-time factor and the ratio of the two run times (CPU
+times: the machine may be shared). Prints the
 machine; JSON to benchmarks/results/export_c.json.
 
     python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp]"""
@@ -99,7 +100,8 @@ def linear():
 
 
 VEH_N, VEH_SHIFT, VEH_REPEAT, VEH_WINDOWS = 20, 10, 2, (0, 700, 1400)
-RUN_FROM_S, RUN_S = 8.0, 10.0      # the program's drive: a piece of the 20-s drive, in motion
+RUN_FROM_S = 8.0                   # the program's drive: a piece of the 20-s drive, in motion,
+RUN_S = {"ipopt": 10.0, "sqp": 1.0}  # of this length (s; sqp: about 1 s CPU per window)
 
 
 def _cut(src, dst, t_from, length):
@@ -148,7 +150,8 @@ def program_run(ex, built, drive_dir, swarm, solver):
         py.update(python_solve_s=py_cpu, python_iterations_mean=est.info["iterations_mean"],
                   run_ratio=py_cpu / c_solve)
     print(f"  program ({solver}): {windows} windows of {VEH_N} stages, shift {VEH_SHIFT}, "
-          f"{RUN_S:.0f} s drive: solving {c_solve:.2f} s CPU ({c_wall:.2f} s wall), {rtf:.2f}x "
+          f"{RUN_S[solver]:.0f} s drive: solving {c_solve:.2f} s CPU ({c_wall:.2f} s wall), "
+          f"{rtf:.2f}x "
           f"real time on the CPU time ({rtf_wall:.2f}x wall; goal >= 100x)"
           + (f"; Python sliding window {py['python_solve_s']:.2f} s CPU "
              f"({py['python_iterations_mean']:.1f} iterations per window), C "
@@ -169,7 +172,9 @@ def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
     keep = np.ones(len(drive.gps), bool)
     root = tempfile.mkdtemp(prefix="export_c_drive_")
     write_drive(drive, os.path.join(root, "full"))
-    _cut(os.path.join(root, "full"), os.path.join(root, "run"), RUN_FROM_S, RUN_S)
+    for solver in solvers:
+        _cut(os.path.join(root, "full"), os.path.join(root, f"run_{solver}"), RUN_FROM_S,
+             RUN_S[solver])
     res = {}
     for solver in solvers:
         folder = tempfile.mkdtemp(prefix=f"export_c_vehicle_{solver}_")
@@ -204,8 +209,8 @@ def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
               f"generate {ex.seconds['generate_s']:.1f} s, build {t_build:.1f} s ({opt}); "
               f"python step {t_py / n * 1e3:.1f} ms, C step {t_c / n * 1e3:.1f} ms, ratio "
               f"{t_py / t_c:.2f}x (goal >= 3x); max |C - Python| {err:.1e}")
-        r["program"] = program_run(ex, built, os.path.join(root, "run"), drive.swarm_truth,
-                                   solver)
+        r["program"] = program_run(ex, built, os.path.join(root, f"run_{solver}"),
+                                   drive.swarm_truth, solver)
         res[solver] = r
     return res
 
