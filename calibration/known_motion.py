@@ -58,6 +58,7 @@ from models.swarm import readings_np
 log = logging.getLogger(__name__)
 COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
 SHIFT_LIMIT_S = 2e-3           # offset steps up to this: eq. (B4) on the band statistics
+SIGMA_FLOOR = 0.5              # std's noise: at least this fraction of the class noise
 REWEIGHTS = 2                  # per-sensor solves re-weighted with the sensor's own eq. (B1)
 # the weighting of a sensor not yet solved: a lever arm of 1 m across a unit axis (eq. (B1))
 NOMINAL = SensorParameters(np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
@@ -109,6 +110,18 @@ class WindowStatistics:
             st = st.without_rate() if st.with_rate else st
             return st.rms(params.coefficients(with_rate=False))
         return float(np.sqrt(self.bands.noise_estimate(i, params, self.noise)))
+
+    def test_rms(self, i: int, params: SensorParameters, sigma: float) -> float:
+        """The figure the noisy-sensor test compares (m/s^2): the smaller of eq. (B3) and the
+        whitened residual RMS (each band weighted by ``sigma^2 / V``). A white-noise excess
+        raises both; a misfit at low frequency (a constraint the data contradict, say) raises
+        eq. (B3), which weighs those bands most, but not the whitened RMS."""
+        b3 = self.residual_rms(i, params, sigma)
+        if self.bands is None:
+            return b3
+        st = self.sensor(i, params, sigma, correct=False)
+        st = st.without_rate() if st.with_rate else st
+        return min(b3, st.rms(params.coefficients(with_rate=False)))
 
     def known_motion(self, i: int):
         """The unweighted, uncorrected statistics (the motion taken as exact)."""
@@ -228,12 +241,13 @@ def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, 
     """The common solve under ``config.constraints`` over the ``active`` sensors: the offset
     re-linearised as in the unconstrained loop (or held, without offset estimation). Updates
     ``stats``, ``params`` and ``rms`` in place (``restat(dt)`` gives the
-    :class:`WindowStatistics` at an offset and ``restat.sigma`` the weighting noise); returns ``(dt, layer, poses, status,
-    iterations, ipopt_iterations)`` or a failed :class:`CalibrationResult` (an infeasible set
-    names the constraints it leaves violated)."""
+    :class:`WindowStatistics` at an offset, ``restat.sigma`` the weighting noise and
+    ``restat.n_bias`` the bias segments); returns ``(dt, layer, poses, status, iterations,
+    ipopt_iterations)`` or a failed :class:`CalibrationResult` (an infeasible set names the
+    constraints it leaves violated)."""
     rate_terms = config.estimate_time_offset
     act_ids = [ids[i] for i in active]
-    layer = ConstraintLayer(config.constraints.resolved(act_ids), act_ids, win.n_bias)
+    layer = ConstraintLayer(config.constraints.resolved(act_ids), act_ids, restat.n_bias)
     nlp = build_constrained_nlp(layer, rate_terms, config.ipopt_max_iter, config.ipopt_tol)
     start, poses = layer.start([params[i] for i in active])
     for i, pa in zip(active, start):
@@ -453,9 +467,10 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         return _failure(failed_status, f"IPOPT failed on every sensor ({failed_status})", ids,
                         t_start)
     if active:
-        level = outliers.reference_level([rms[i] for i in active], sigma_class)
+        test = {i: ws.test_rms(i, params[i], sig_w[i]) for i in active}
+        level = outliers.reference_level([test[i] for i in active], sigma_class)
         for i in active:
-            reasons[i] = outliers.residual_reason(rms[i], level, config.outliers)
+            reasons[i] = outliers.residual_reason(test[i], level, config.outliers)
     active = [i for i in active if reasons[i] is None]
     if not active:
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
@@ -479,6 +494,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
             restat.last = (at_dt, new)
         return restat.last[1]
     restat.sigma = sig_w
+    restat.n_bias = win.n_bias
     restat.last = restat.base = (dt, ws)
     iterations = 0
     status, success = "Solve_Succeeded", True
@@ -531,9 +547,11 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
             if abs(step) < config.offset_tolerance_s:
                 break
     # the residual test again at the final offset (a wrong early offset inflates every residual)
-    level = outliers.reference_level([rms[i] for i in active], sigma_class)
+    ws_now = restat(dt)
+    test = {i: ws_now.test_rms(i, params[i], sig_w[i]) for i in active}
+    level = outliers.reference_level([test[i] for i in active], sigma_class)
     for i in active:
-        reasons[i] = outliers.residual_reason(rms[i], level, config.outliers)
+        reasons[i] = outliers.residual_reason(test[i], level, config.outliers)
         if reasons[i] is None and guess is not None and ids[i] in guess.ids:
             g = guess.by_id(ids[i])
             reasons[i] = outliers.pose_reason(params[i].position, params[i].axis,
@@ -561,6 +579,16 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     for i in active:
         rms[i] = ws.residual_rms(i, params[i], sig_w[i])
     sig_hat = [rms[i] * np.sqrt(stats[i].count / max(stats[i].count - dof, 1)) for i in active]
+    if noise is not None and sigma_class:
+        # eq. (B3) cannot tell the sensor's white noise from the reference's white specific-
+        # force noise on one sensor: a reference model that overstates the latter drives the
+        # estimate down, so it is not trusted below a fraction of the class noise
+        low = [k for k, v in enumerate(sig_hat) if v < SIGMA_FLOOR * sigma_class]
+        if low:
+            log.info("%d sensors' residual noise below %.0f%% of the class noise: the "
+                     "reference noise model may overstate the reference's noise", len(low),
+                     100 * SIGMA_FLOOR)
+        sig_hat = [max(v, SIGMA_FLOOR * sigma_class) for v in sig_hat]
     if noise is None and config.correlated_residuals:
         # residuals of a smoothed reference are correlated in time: widen sigma (HAC, Bartlett)
         motion = ref.at(t_id, dt)

@@ -2,7 +2,6 @@
 reported sigmas, the time offset, the 6-degree misalignment case, faulty sensors,
 identifiability, and a solver failure reported as data."""
 import numpy as np
-import pytest
 
 from calibration import CalibrationConfig, calibrate_known_motion
 from calibration.motion import MotionConfig, ReferenceNoise
