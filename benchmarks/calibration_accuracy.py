@@ -157,10 +157,11 @@ def _timed(fn, *args, **kw):
     return out, time.perf_counter() - t0
 
 
-def speed(duration: float, slice_s: float):
+def speed(duration: float, slice_s: float, slice_start_s: float = 120.0):
     """Known motion on 12 x ``duration`` at 100 Hz (first call, with the solvers' build, and
     warm), the former formulation in the same run, and statistics + NLP against the per-sample
-    IPOPT formulation on a ``slice_s`` slice (offset fixed, constant bias, both ways)."""
+    IPOPT formulation on a ``slice_s`` slice from ``slice_start_s`` (past the standstill start;
+    offset fixed, constant bias, both ways)."""
     drive = simulate(SimConfig(scenario="calibration", duration_s=duration, n_sensors=12, seed=1))
     cfg = CalibrationConfig(split=1.0)
     _, cold = _timed(calibrate_known_motion, drive, cfg)
@@ -169,7 +170,8 @@ def speed(duration: float, slice_s: float):
     calibrate_known_motion(drive, former)
     _, former_s = _timed(calibrate_known_motion, drive, former)
     ref = ReferenceMotion(drive.reference, drive.origin_deg, MotionConfig(derivative="savgol"))
-    sl = slice(100, 100 + int(slice_s * drive.accel_rate_hz))
+    k0 = int(slice_start_s * drive.accel_rate_hz)
+    sl = slice(k0, k0 + int(slice_s * drive.accel_rate_hz))
     mo = ref.at(drive.accel_t[sl], res.time_offset_s)
     x = drive.accel[sl]
     sig = [float(drive.noise_density_ms2_rthz * np.sqrt(drive.accel_rate_hz))] * 12
@@ -229,11 +231,22 @@ def main(argv=None):
     ap.add_argument("--ablation-seeds", type=int, default=4)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--per-sample-slice", type=float, default=20.0)
+    ap.add_argument("--slice-start", type=float, default=120.0, help="s, per-sample slice start")
     ap.add_argument("--quick", action="store_true", help="adxl355 table and speed only")
+    ap.add_argument("--timing-only", action="store_true", help="speed and scaling only "
+                    "(writes calibration_accuracy_timing.json)")
     args = ap.parse_args(argv)
     result = {"machine_note": "wall clock; compare only within this run"}
     t0 = time.perf_counter()
-    result["speed"] = speed(args.duration, args.per_sample_slice)
+    result["speed"] = speed(args.duration, args.per_sample_slice, args.slice_start)
+    if args.timing_only:
+        result["scaling"] = scaling([args.duration / 4, args.duration / 2, args.duration],
+                                    [3, 6, 12])
+        out = HERE / "results" / "calibration_accuracy_timing.json"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(result, indent=2, default=float))
+        print(f"wrote {out}")
+        return
     result["accuracy"] = {"adxl355": accuracy("adxl355", list(range(1, args.seeds + 1)),
                                               args.duration)["default"]}
     if not args.quick:
