@@ -9,7 +9,8 @@ CPU time of the process is the steadier figure when other jobs share the machine
 averages are recorded).
 
 * ``mhe``: the Gauss-Newton MHE over a whole drive (``--mhe-duration``), standstill start
-  included; real-time factor = drive duration / solve time.
+  included; real-time factor = drive duration / solve time; also with
+  ``FilterConfig.gn_acceptable`` (the standstill's windows not failed, no retries).
 * ``ipopt``: the IPOPT window (the Function the C export takes) over the last 15 s of a 30-s
   drive, while moving (``--no-ipopt`` skips it).
 * ``window_length``: the Gauss-Newton MHE with windows of 50, 100 and 200 stages (shift half
@@ -55,6 +56,7 @@ from models.sim import SimConfig, simulate  # noqa: E402
 
 TARGETS = {"mhe_realtime_factor_min": 20.0, "smoother_600s_max_s": 10.0}
 SEED = 1
+ACCEPTABLE = 0.25       # posterior sigmas, FilterConfig.gn_acceptable of the optional MHE run
 
 
 def _setup(duration: float, seed: int = SEED, config: ProblemConfig = ProblemConfig()):
@@ -76,11 +78,12 @@ def _timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def _mhe(problem, bundle, x0, p0, n=None, shift=None, solver="gauss-newton"):
+def _mhe(problem, bundle, x0, p0, n=None, shift=None, solver="gauss-newton", acceptable=None):
     n = problem.config.window_stages if n is None else n
     shift = problem.config.shift if shift is None else shift
     win = window_solver(problem, n) if solver == "ipopt" else SpecOnly(problem.spec(n))
-    sw = SlidingWindow(win, FilterConfig(shift=shift, solver=solver), stage_model(problem))
+    sw = SlidingWindow(win, FilterConfig(shift=shift, solver=solver, gn_acceptable=acceptable),
+                       stage_model(problem))
     return sw.run(bundle, x0, p0)
 
 
@@ -103,6 +106,11 @@ def mhe_speed(duration: float) -> dict:
     est, wall, cpu = _timed(lambda: _mhe(problem, bundle, x0, p0))
     row = _mhe_row(est, float(bundle.t_nodes[-1] - bundle.t_nodes[0]), wall, cpu)
     print("mhe", json.dumps(row), flush=True)
+    # the standstill's windows solved to an acceptable level instead of failed (an option)
+    est, wall, cpu = _timed(lambda: _mhe(problem, bundle, x0, p0, acceptable=ACCEPTABLE))
+    row["with_gn_acceptable"] = _mhe_row(est, row["duration_s"], wall, cpu)
+    row["with_gn_acceptable"]["gn_acceptable"] = ACCEPTABLE
+    print("mhe gn_acceptable", json.dumps(row["with_gn_acceptable"]), flush=True)
     return row
 
 

@@ -14,12 +14,14 @@ The variances of the nodes handed out are the marginals of the window's Gauss-Ne
 information at its solution, from the same pass (the arrival prior included), and the arrival
 update is that pass's forward part over the dropped stages.
 
-A Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its last step below
-``gn_acceptable`` posterior sigmas is solved to an acceptable level, a success: at a standstill
-the yaw is seen only through the GPS lever arm, and the iteration wanders along that curved flat
-valley by a fraction of a sigma without settling (these windows used to fail, and their
-prediction with an inflated prior was worse than the iterate: on seed 1 of a 60-s plain drive
-the MHE's overall max yaw error 13.7 -> 5.3 deg).
+With ``gn_acceptable`` set, a Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its
+last step below that many posterior sigmas is solved to an acceptable level, a success: at a
+standstill the yaw is seen only through the GPS lever arm, and the iteration wanders along that
+curved flat valley by a fraction of a sigma without settling. Off by default: on 60-s plain
+drives it removed the standstill failures (seed 1: 2 -> 0, seed 2: 6 -> 1) and the MHE's
+overall max yaw error (13.7 -> 5.3 deg, 67 -> 5.9 deg), but on seed 2 the MHE's max
+planimetric error through the outage grew 0.24 -> 1.27 m (the smoother's result is the same to
+2e-4 sigma either way); the failed windows' inflated priors are then the safer default.
 
 A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasibility above
 ``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
@@ -75,7 +77,8 @@ class FilterConfig:
         ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
         ``"Solved_To_Acceptable_Level"``, a success) rather than failed: at a standstill the yaw
         is seen only through the GPS lever arm and the iteration wanders by a fraction of a
-        sigma along that flat direction (None: fail such windows)
+        sigma along that flat direction (None, the default: fail such windows; see the module
+        notes)
     """
 
     shift: int = 50
@@ -84,7 +87,7 @@ class FilterConfig:
     solver: str = "gauss-newton"
     gn_max_iter: int = 10
     gn_tol: float = 0.02
-    gn_acceptable: float | None = 0.25
+    gn_acceptable: float | None = None
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
