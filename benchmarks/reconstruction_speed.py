@@ -161,13 +161,15 @@ def drive_length(durations) -> dict:
         print("smoother", json.dumps({k: v for k, v in row.items() if k != "steps"}),
               flush=True)
     d = np.array([r["duration_s"] for r in rows])
-    t = np.array([r["smoother_wall_s"] for r in rows])
-    slope, intercept = np.polyfit(d, t, 1)
-    fit = slope * d + intercept
-    linear = {"slope_s_per_drive_s": float(slope), "intercept_s": float(intercept),
-              "max_relative_residual": float(np.max(np.abs(t - fit) / t)),
-              "per_minute_ratio_longest_to_shortest": float(
-                  rows[-1]["s_per_drive_minute"] / rows[0]["s_per_drive_minute"])}
+    linear = {}
+    for clock in ("cpu", "wall"):       # CPU time: the steadier figure on a shared machine
+        t = np.array([r[f"smoother_{clock}_s"] for r in rows])
+        slope, intercept = np.polyfit(d, t, 1)
+        fit = slope * d + intercept
+        linear[clock] = {"slope_s_per_drive_s": float(slope), "intercept_s": float(intercept),
+                         "max_relative_residual": float(np.max(np.abs(t - fit) / t)),
+                         "per_minute_ratio_longest_to_shortest": float(
+                             (t[-1] / d[-1]) / (t[0] / d[0]))}
     print("linear fit", json.dumps(linear), flush=True)
     return {"rows": rows, "linear_fit": linear}
 
