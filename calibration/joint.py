@@ -41,9 +41,13 @@ Steps:
 
 Status: the time offset is held at the known-motion estimate (its first-order step in (J1)
 made Gauss-Newton converge only linearly) and the solve is the structured Gauss-Newton of
-:mod:`calibration.joint_solver` (IPOPT optional, or as a polish). On 120-s calibration drives it
-converges in 5-15 steps; on some shorter or noisier-gyro drives it still hits ``max_iter``
-(ill-conditioned common-swarm directions), reported as ``success`` false.
+:mod:`calibration.joint_solver` (backtracking and extrapolating line search, a convergence test
+on the decrement in sigma units corrected by the observed rate; IPOPT optional, or as a
+polish). The reference's noise comes from :class:`JointConfig`, else the drive's metadata, else
+the documented tactical-grade defaults (:func:`reference_noise`). On drives whose
+identification window leaves positions unidentified (a known-motion start metres off, sigmas of
+metres) the solve creeps along the flat directions and may still stop at ``max_iter``
+(reported as ``success`` false).
 """
 from __future__ import annotations
 

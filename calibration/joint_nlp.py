@@ -98,6 +98,15 @@ def sensor_residual_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
                        ["r", "jac_nz"])
 
 
+@functools.lru_cache(maxsize=None)
+def sensor_residual_only(n_sensors: int, n_bias: int = 1) -> ca.Function:
+    """:func:`sensor_residual_function` without the Jacobian (the line search's evaluations)."""
+    f = sensor_residual_function(n_sensors, n_bias)
+    args = f.sx_in()
+    return ca.Function("joint_sensor_residual_only", args, [f(*args)[0]],
+                       f.name_in(), ["r"])
+
+
 def sensor_jacobian_sparsity(n_sensors: int, n_bias: int = 1):
     """``(rows, cols)`` (nnz,) of the local Jacobian of :func:`sensor_residual_function`."""
     f = sensor_residual_function(n_sensors, n_bias)
@@ -257,6 +266,19 @@ class JointProblem:
         grad = ca.mtimes(jac.T, resid) + prox_w * dx
         self.prox_w = prox_w
         self.residual = ca.Function("joint_residuals", [x], [resid, jac])
+        fun_r = sensor_residual_only(s, n_bias)
+        rmap = fun_r.map(n, "thread" if threads > 1 else "serial", max(threads, 1))
+        r_only = ca.vec(rmap(z, data.basis_acc.T, data.earth_b.T, data.xi.T, data.weight.T,
+                             onehot.T, axis0, chart))
+        self.residual_only = ca.Function("joint_residuals_only", [x],
+                                         [ca.vertcat(r_only, r_lin)])
+        spy = jac.sparsity()
+        colind, row = spy.get_ccs()
+        self._jac_pattern = (np.asarray(row), np.asarray(colind), (spy.size1(), spy.size2()))
+        # numeric evaluation through buffers (a DM's conversion to NumPy costs more than the
+        # evaluation itself): residuals and the Jacobian's nonzeros in CCS order
+        self._eval_rj = self._buffered(ca.Function("joint_rj", [x], [resid, jac.nz[:]]))
+        self._eval_r = self._buffered(self.residual_only)
         self.solver = None
         if with_ipopt:
             self._build_ipopt(x, p_anchor, obj, grad, jac, prox_w, max_iter, tol)
@@ -338,7 +360,8 @@ class JointProblem:
         if solver == "structured":
             res = solve_structured(self.residual_jacobian, x0, self.n_motion, self.data.n_coef,
                                    self.prox_w, anchor, fixed=[self.n_x - self.n_motion - 1],
-                                   max_iter=max_iter, progress=progress)
+                                   max_iter=max_iter, progress=progress,
+                                   residual=self.residuals)
             cw, cf, params, delta = self.unpack(res.x)
             return JointSolution(res.x, cw, cf, params, delta, res.success, res.status,
                                  res.iterations, res.objective, res.wall_s)
@@ -366,9 +389,29 @@ class JointProblem:
     def residual_jacobian(self, x):
         """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``:
         the accelerometer rows first (sample-major), then the reference and random-walk rows."""
-        r, jac = self.residual(x)
-        spy = jac.sparsity()
-        colind, row = spy.get_ccs()
-        j = sp.csc_matrix((np.asarray(jac.nonzeros()), np.asarray(row), np.asarray(colind)),
-                          shape=(spy.size1(), spy.size2()))
-        return np.asarray(r).ravel(), j
+        r, nz = self._eval_rj(x)
+        row, colind, shape = self._jac_pattern
+        return r, sp.csc_matrix((nz, row, colind), shape=shape)
+
+    def residuals(self, x) -> np.ndarray:
+        """The stacked weighted residuals alone (as :meth:`residual_jacobian`'s first output)."""
+        return self._eval_r(x)[0]
+
+    @staticmethod
+    def _buffered(fun: ca.Function):
+        """``x -> tuple of fresh (n_out_k,) arrays``: ``fun`` evaluated into NumPy buffers."""
+        buf, run = fun.buffer()
+        n_in = fun.nnz_in(0)
+        sizes = [fun.nnz_out(k) for k in range(fun.n_out())]
+
+        def evaluate(x):
+            xin = np.ascontiguousarray(np.asarray(x, float).ravel())
+            if len(xin) != n_in:
+                raise ValueError(f"x must have {n_in} entries, got {len(xin)}")
+            outs = [np.zeros(m) for m in sizes]
+            buf.set_arg(0, memoryview(xin))
+            for k, o in enumerate(outs):
+                buf.set_res(k, memoryview(o))
+            run()
+            return tuple(outs)
+        return evaluate

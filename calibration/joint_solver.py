@@ -175,20 +175,30 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
         g_m, g_t = g[perm], g[n_motion:][keep]
         h_mm, h_mt, h_tt = split_hessian(jac[:, cols], prox_w[cols], n_motion, perm)
         d_m, d_t = h_mm.diagonal(), np.diag(h_tt).copy()
+        band0 = BandedBlock(h_mm)
+        y0 = band0.solve(np.column_stack([h_mt, g_m]))
+        schur0 = h_tt - h_mt.T @ y0[:, :-1]
+        g_red = g_t - h_mt.T @ y0[:, -1]                  # reduced gradient (GN1)
         accepted, converged = False, False
         while not accepted:
-            band = BandedBlock(h_mm + sp.diags(lam * d_m)) if lam else BandedBlock(h_mm)
-            y = band.solve(np.column_stack([h_mt, g_m]))
-            schur = h_tt + np.diag(lam * d_t) - h_mt.T @ y[:, :-1]
-            dt = (-np.linalg.solve(0.5 * (schur + schur.T), g_t - h_mt.T @ y[:, -1])
-                  if len(keep) else np.zeros(0))
+            if lam:
+                band = BandedBlock(h_mm + sp.diags(lam * d_m))
+                y = band.solve(np.column_stack([h_mt, g_m]))
+                schur = h_tt + np.diag(lam * d_t) - h_mt.T @ y[:, :-1]
+                rhs = g_t - h_mt.T @ y[:, -1]
+            else:
+                y, schur, rhs = y0, schur0, g_red
+            schur = 0.5 * (schur + schur.T)
+            dt = np.zeros(0)
+            if len(keep):
+                dt = -np.linalg.solve(schur, rhs)
             dm = -(y[:, -1] + y[:, :-1] @ dt)
             dx = np.zeros(n)
             dx[perm] = dm
             dx[n_motion + keep] = dt
             dec = float(-g @ dx)
             if lam == 0.0 and prev_dec is not None and prev_dec > 0:
-                rho = min(max(dec / prev_dec, 0.0), 0.99) ** 0.5 if dec < prev_dec else 0.0
+                rho = min(dec / prev_dec, 0.99) ** 0.5 if dec < prev_dec else 0.0
             if dec / (1.0 - rho) ** 2 < decrement_tol:
                 converged = True
                 break
