@@ -336,18 +336,33 @@ class ConstraintLayer:
         """Jacobian (m_active, S n_theta + n_extra) of the active constraints at the chart
         centres: every equality row, the inequality rows at their bound, and a unit row for each
         fixed or active bound of ``[theta, z]``."""
+        th, a0, bs, z, pz = self._args(params, poses)
+        return self.active_jacobian_at(th, a0, bs, z, pz)
+
+    def evaluate_at(self, theta, axis0, basis, z, pose_param):
+        """``(g (m,), dg/d[theta, z] (m, S n_theta + n_extra))`` at explicit values: the
+        stacked ``theta`` in the charts of ``axis0`` (3 S,) and ``basis`` (6 S, column-major),
+        board variables ``z`` about the rotation centres ``pose_param``."""
+        n_x = len(self.ids) * self.n_theta + self.n_extra
+        if not self.n_rows:
+            return np.zeros(0), np.zeros((0, n_x))
+        args = (theta, axis0, basis, z, pose_param)
+        return (np.asarray(self._g(*args)).ravel(), np.asarray(self._jac(*args)))
+
+    def active_jacobian_at(self, theta, axis0, basis, z, pose_param) -> np.ndarray:
+        """:meth:`active_jacobian` at explicit values (see :meth:`evaluate_at`): the rows of
+        the equalities, of the inequalities at a bound and of the fixed or active bounds of
+        ``[theta, z]``."""
         n_x = len(self.ids) * self.n_theta + self.n_extra
         parts = []
         if self.n_rows:
-            jac = np.asarray(self._jac(*self._args(params, poses)))
-            g = self.values(params, poses)
+            g, jac = self.evaluate_at(theta, axis0, basis, z, pose_param)
             scale = 1.0 + np.abs(g)
             active = ((self.lbg == self.ubg) | (np.abs(g - self.lbg) < ACTIVE_TOL * scale)
                       | (np.abs(g - self.ubg) < ACTIVE_TOL * scale))
             parts.append(jac[active])
-        lb, ub = self.bounds(params)
-        x = np.concatenate([np.concatenate([p.theta() for p in params]),
-                            self.pose_start(poses)])
+        lb, ub = self.bounds(None)
+        x = np.concatenate([np.asarray(theta, float), np.asarray(z, float)])
         tol = ACTIVE_TOL * (1.0 + np.abs(x))
         at = (lb == ub) | (np.abs(x - lb) < tol) | (np.abs(x - ub) < tol)
         # the default boxes are far away; only the user's bounds can be active here

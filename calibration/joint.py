@@ -59,14 +59,17 @@ import numpy as np
 
 from calibration import outliers
 from calibration.config import CalibrationConfig
-from calibration.joint_nlp import JointData, JointProblem
+from calibration.constraints_layer import ConstraintLayer
+from calibration.joint_nlp import JointData, JointProblem, JointSolution
+from calibration.joint_solver import ConstrainedProblem, solve_structured_constrained
 from calibration.joint_spline import UniformSpline
 from calibration.known_motion import (calibrate_known_motion, class_noise, split_windows,
                                       validation_rms)
 from calibration.motion import ReferenceMotion
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, SensorEstimate
-from calibration.uncertainty import covariance, identifiability_flags, sigma_dict
+from calibration.uncertainty import (constrained_covariance, covariance,
+                                     identifiability_flags, sigma_dict)
 from models import frames
 from models.records import Drive, Swarm
 
@@ -162,6 +165,7 @@ class JointMotion:
     spline: UniformSpline
     coef_omega: np.ndarray
     coef_f: np.ndarray
+    information: np.ndarray | None = None    # (S n_theta, S n_theta) eq. (JU1), motion out
 
     def omega(self, t) -> np.ndarray:
         """(N, 3) rad/s at reference times ``t``."""
@@ -220,6 +224,24 @@ def _problem_data(win: _Window, dt0: float):
     return spline, data, inside
 
 
+def _solve_constrained(problem: JointProblem, layer: ConstraintLayer, poses, x0, a0, bs,
+                       max_iter: int, progress) -> tuple[JointSolution, np.ndarray]:
+    """Eq. (J1) under the layer's constraints (:func:`solve_structured_constrained`), the time
+    offset held; returns the solution and the board variables ``z``."""
+    pz = layer.pose_parameters(poses)
+    lby, uby = layer.bounds(None)
+    cp = ConstrainedProblem(lambda theta, z: layer.evaluate_at(theta, a0, bs, z, pz),
+                            layer.lbg, layer.ubg, lby, uby, layer.pose_start(poses))
+    res, z = solve_structured_constrained(problem.residual_jacobian, x0, problem.n_motion,
+                                          problem.data.n_coef, problem.prox_w,
+                                          problem.anchor(x0), problem.n_x - problem.n_motion - 1,
+                                          cp, max_iter, progress=progress,
+                                          residual=problem.residuals)
+    cw, cf, params, delta = problem.unpack(res.x)
+    return JointSolution(res.x, cw, cf, params, delta, res.success, res.status, res.iterations,
+                         res.objective, res.wall_s), z
+
+
 def _fail(known: CalibrationResult, status: str, message: str, t0: float) -> CalibrationResult:
     return CalibrationResult(False, status, message, "joint",
                              [SensorEstimate(s.id, status="rejected", reason=message)
@@ -276,6 +298,12 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
 
     params = [SensorParameters(known.sensors[i].position, known.sensors[i].axis,
                                known.sensors[i].scale, known.sensors[i].bias) for i in active]
+    layer = poses = None
+    if config.constraints:
+        # the known-motion start already satisfies them; re-centred on the constrained start
+        act_ids = [ids[i] for i in active]
+        layer = ConstraintLayer(config.constraints.resolved(act_ids), act_ids, windows.n_bias)
+        params, poses = layer.start(params)
     dt = float(known.time_offset_s)
     timing = {"known_motion_s": t_known}
     tic = time.perf_counter()
@@ -291,15 +319,25 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     def gn_progress(it, obj):
         report(min(0.4 + 0.05 * it, 0.75), f"joint Gauss-Newton {it}: objective {obj:.6g}")
 
-    sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
-                        progress=gn_progress)                                  # step 3
+    a0 = np.concatenate([c.axis for c in problem.centres])
+    bs = np.concatenate([c.basis.ravel(order="F") for c in problem.centres])
+    z_board = np.zeros(0)
+    if layer is None:
+        sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
+                            progress=gn_progress)                              # step 3
+    else:
+        sol, z_board = _solve_constrained(problem, layer, poses, x0, a0, bs, joint.max_iter,
+                                          gn_progress)
     timing.update({"solve_s": sol.wall_s, "iterations": sol.iterations,
                    "objective": sol.objective, "solver": joint.solver})
     log.info("joint solve (%s): %s, %d iterations, %.2f s", joint.solver, sol.status,
              sol.iterations, sol.wall_s)
     if not sol.success:
-        return _fail(known, sol.status, f"the joint solve failed ({sol.status})",
-                     t_start), None
+        msg = f"the joint solve failed ({sol.status})"
+        if layer is not None:
+            bad = layer.violated(sol.params, layer.update_poses(poses, z_board))
+            msg += "; constraints left violated: " + (", ".join(map(repr, bad)) or "none")
+        return _fail(known, sol.status, msg, t_start), None
     if joint.polish and joint.solver == "structured":
         pol = problem.solve(sol.x, solver="ipopt", anchor=problem.anchor(x0))
         timing["polish"] = {"status": pol.status, "success": pol.success,
@@ -323,7 +361,22 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     n_free = problem.n_x - 1
     chi2_red = float(resid @ resid) / max(n_rows - n_free, 1)
     info = problem.reduced_information(jac)
-    cov_crb = covariance(info)
+    if layer is None:
+        cov_crb = covariance(info)
+    else:
+        # eq. (U2) on the manifold of the active constraints, the board variables (no
+        # information of their own) appended
+        n_t = info.shape[0]
+        full = np.zeros((n_t + layer.n_extra, n_t + layer.n_extra))
+        full[:n_t, :n_t] = info
+        a_act = layer.active_jacobian_at(sol.x[problem.n_motion:-1], a0, bs, z_board,
+                                         layer.pose_parameters(poses))
+        cov_crb = constrained_covariance(full, a_act)[:n_t, :n_t]
+        poses = layer.update_poses(poses, z_board)
+        timing["constraints"] = config.constraints.name
+        timing["violated_constraints"] = layer.violated(params, poses)
+        timing["board_poses"] = [{"position_m": p.position.tolist(),
+                                  "rotation": p.rotation.tolist()} for p in poses]
     cov_std = cov_crb * max(chi2_red, 1e-12)
     timing["reduced_chi2"] = chi2_red
     timing["uncertainty_s"] = time.perf_counter() - tic
@@ -362,7 +415,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
         dt_crb, flags, known.identification_span_s, known.validation_span_s,
         known.iterations + sol.iterations, time.perf_counter() - t_start, timing)
     report(1.0, "done")
-    return result, JointMotion(spline, sol.coef_omega, sol.coef_f)
+    return result, JointMotion(spline, sol.coef_omega, sol.coef_f, info)
 
 
 def calibrate_joint(drive: Drive, config: CalibrationConfig = CalibrationConfig(),

@@ -261,3 +261,149 @@ def _line_search(phi, dx, obj, dec):
                 if ft < best[1]:
                     best = (t, ft)
     return best
+
+
+FEASIBILITY_TOL = 1e-9      # largest constraint violation at convergence (m, rad, cosines)
+MERIT_FACTOR = 2.0          # penalty weight over the largest QP multiplier
+BOARD_REGULARISATION = 1e-9  # relative Hessian weight of the board variables (only constrained)
+
+
+@dataclass
+class ConstrainedProblem:
+    """The constraints of :func:`solve_structured_constrained` over ``y = [theta (n_t), z]``.
+
+    Attributes
+    ----------
+    evaluate : callable (theta, z) -> (g (m,), dg/dy (m, n_t + n_z))
+    lbg, ubg : (m,) row bounds;  lby, uby : (n_t + n_z,) variable bounds
+    z0 : (n_z,) start of the extra (board) variables
+    """
+
+    evaluate: object
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lby: np.ndarray
+    uby: np.ndarray
+    z0: np.ndarray
+
+
+def _violation(g, y, cp: ConstrainedProblem) -> float:
+    """Sum of the constraint and bound violations (the merit's penalty term)."""
+    v = np.maximum(cp.lbg - g, 0.0).sum() + np.maximum(g - cp.ubg, 0.0).sum()
+    return float(v + np.maximum(cp.lby - y, 0.0).sum() + np.maximum(y - cp.uby, 0.0).sum())
+
+
+def solve_structured_constrained(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w,
+                                 anchor, n_theta: int, cp: ConstrainedProblem,
+                                 max_iter: int = 60, decrement_tol: float = DECREMENT_TOL,
+                                 progress=None, residual=None):
+    """:func:`solve_structured` under constraints on the parameters: a sequential quadratic
+    programme whose Hessian is the Gauss-Newton Schur complement (GN1) of the motion.
+
+    Each step solves the small dense QP over ``(dtheta, dz)``::
+
+        min 0.5 dtheta^T S dtheta + g_red^T dtheta
+        s.t. lbg - g <= A [dtheta; dz] <= ubg - g,   lby - y <= [dtheta; dz] <= uby - y     (GN3)
+
+    (``S``, ``g_red`` as in (GN1), the motion following by ``dm = -H_mm^-1 (g_m + H_mt
+    dtheta)``), then a line search on the exact-penalty merit ``f + mu * violation`` with ``mu``
+    above the QP's largest multiplier. The variables after ``n_motion + n_theta`` in ``x`` (the
+    time offset) are held.
+
+    Returns
+    -------
+    (GaussNewtonResult, z (n_z,)): ``success`` when the decrement test of
+    :func:`solve_structured` passed and the violation is below ``FEASIBILITY_TOL``.
+    """
+    import casadi as ca
+    tic = time.perf_counter()
+    perm = motion_permutation(n_coef)
+    x = np.asarray(x0, float).copy()
+    z = np.asarray(cp.z0, float).copy()
+    prox_w, anchor = np.asarray(prox_w, float), np.asarray(anchor, float)
+    n, n_z = len(x), len(z)
+    cols = np.arange(n_motion + n_theta)
+    th = slice(n_motion, n_motion + n_theta)
+    resid = residual or (lambda xx: residual_jacobian(xx)[0])
+    n_y = n_theta + n_z
+    g0, a0 = cp.evaluate(x[th], z)
+    m = len(g0)
+    qp = ca.conic("joint_step", "qpoases", {"h": ca.Sparsity.dense(n_y, n_y),
+                                            "a": ca.Sparsity.dense(max(m, 1), n_y)},
+                  {"printLevel": "none", "error_on_fail": False, "sparse": False})
+
+    def objective(r, xx):
+        return 0.5 * float(r @ r) + 0.5 * float(np.sum(prox_w * (xx - anchor) ** 2))
+
+    r, jac = residual_jacobian(x)
+    obj = objective(r, x)
+    mu, history, status, dec = 1.0, [], "max_iter", np.inf
+    prev_dec, rho, it, step = None, 0.0, 0, 0.0
+    for it in range(1, max_iter + 1):
+        g = jac.T @ r + prox_w * (x - anchor)
+        g_m, g_t = g[perm], g[th]
+        h_mm, h_mt, h_tt = split_hessian(jac[:, cols], prox_w[cols], n_motion, perm)
+        y_sol = BandedBlock(h_mm).solve(np.column_stack([h_mt, g_m]))
+        schur = h_tt - h_mt.T @ y_sol[:, :-1]
+        schur = 0.5 * (schur + schur.T)
+        g_red = g_t - h_mt.T @ y_sol[:, -1]
+        gc, ac = cp.evaluate(x[th], z)
+        yv = np.concatenate([x[th], z])
+        hq = np.zeros((n_y, n_y))
+        hq[:n_theta, :n_theta] = schur
+        reg = BOARD_REGULARISATION * max(float(np.max(np.diag(schur))), 1.0)
+        hq[n_theta:, n_theta:] = reg * np.eye(n_z)
+        gq = np.concatenate([g_red, np.zeros(n_z)])
+        if m:
+            aq, lba, uba = ac, cp.lbg - gc, cp.ubg - gc
+        else:
+            aq, lba, uba = np.zeros((1, n_y)), -np.inf * np.ones(1), np.inf * np.ones(1)
+        sol = qp(h=hq, g=gq, a=aq, lba=lba, uba=uba, lbx=cp.lby - yv, ubx=cp.uby - yv)
+        if not qp.stats().get("success", False):
+            status = f"qp_failed ({qp.stats().get('return_status', '?')})"
+            break
+        dy = np.asarray(sol["x"]).ravel()
+        lam_max = max(float(np.max(np.abs(np.asarray(sol["lam_a"])), initial=0.0)),
+                      float(np.max(np.abs(np.asarray(sol["lam_x"])), initial=0.0)))
+        mu = max(mu, MERIT_FACTOR * lam_max)
+        dt, dz = dy[:n_theta], dy[n_theta:]
+        dm = -(y_sol[:, -1] + y_sol[:, :-1] @ dt)
+        dx = np.zeros(n)
+        dx[perm] = dm
+        dx[th] = dt
+        dec = float(-g @ dx)
+        viol = _violation(gc, yv, cp)
+        if prev_dec is not None and prev_dec > 0:
+            rho = min(dec / prev_dec, 0.99) ** 0.5 if 0 <= dec < prev_dec else 0.0
+        history.append((obj, dec, viol, step))
+        log.debug("joint SQP %d: objective %.8g, decrement %.3g, violation %.3g, mu %.3g", it,
+                  obj, dec, viol, mu)
+        if abs(dec) / (1.0 - rho) ** 2 < decrement_tol and viol < 10 * FEASIBILITY_TOL:
+            status = "converged"
+            break
+
+        def merit(t):
+            xx, zz = x + t * dx, z + t * dz
+            gg, _ = cp.evaluate(xx[th], zz)
+            return (objective(resid(xx), xx)
+                    + mu * _violation(gg, np.concatenate([xx[th], zz]), cp))
+
+        m0 = obj + mu * viol
+        # the merit's directional derivative: -dec for the objective, -viol for the
+        # linearised penalty (the QP step removes the linearised violation)
+        slope = dec + mu * viol
+        step, _ = _line_search(lambda t, _d: merit(t), dx, m0, slope)
+        if step <= 0:
+            status = "line_search"
+            break
+        x, z = x + step * dx, z + step * dz
+        r, jac = residual_jacobian(x)
+        obj = objective(r, x)
+        prev_dec = dec
+        if progress is not None:
+            progress(it, obj)
+    gc, _ = cp.evaluate(x[th], z)
+    feasible = _violation(gc, np.concatenate([x[th], z]), cp) < 10 * FEASIBILITY_TOL
+    res = GaussNewtonResult(x, status == "converged" and feasible, status, it, obj, dec,
+                            history, time.perf_counter() - tic)
+    return res, z
