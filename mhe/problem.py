@@ -4,9 +4,10 @@ a drive's measurements into stages.
 Two channels (:mod:`mhe.window`): the swarm (eq. (7) through ``VehicleModel.accel``, every
 sample at its own time stamp, one row per sensor, a NaN reading is a missing one) and GPS
 (``VehicleModel.gps``, the antenna's position with its lever arm, sigmas from ``gps.csv``,
-Huber loss). The node constraint is the nonholonomic one: ``v_by = v_bz = a_by = a_bz = 0``
-(hard), or ``|v_by|, |v_bz| <= nonholonomic_bound_ms`` (soft, the model's own lateral mode
-does the rest). Bias states are bounded by ``|b - b_cal| <= k sqrt(sigma_cal^2 + q_b T)``
+Huber loss). The node constraint is the nonholonomic one: ``v_by = v_eq`` (hard: the rear
+axle's slip equilibrium; the vertical heave mode stays, :mod:`models.vehicle`), or ``|v_by -
+v_eq|, |v_bz - v_zeq| <= nonholonomic_bound_ms`` (soft, the model's own lateral mode does the
+rest). Bias states are bounded by ``|b - b_cal| <= k sqrt(sigma_cal^2 + q_b T)``
 (calibration uncertainty plus the random walk over the record) and their random walk is the
 process-noise cost.
 
@@ -217,7 +218,7 @@ def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None,
     ant = ca.SX.sym("antenna_b", 3)
     gps = ca.Function("gps_channel", [x, ant], [model.gps(x, ant)])
     nh = model.nonholonomic(x)
-    hard = ca.Function("nonholonomic_hard", [x], [nh])
+    hard = ca.Function("nonholonomic_hard", [x], [nh[0]])       # v_by - v_eq
     soft = ca.Function("nonholonomic_soft", [x], [nh[:2]])
     return accel, gps, hard, soft
 
@@ -334,7 +335,7 @@ class VehicleProblem:
         x_lb[b_idx] = self.bias_cal - half
         x_ub[b_idx] = self.bias_cal + half
         if self.vehicle.nonholonomic == "hard":
-            c_lb = c_ub = np.zeros(4)
+            c_lb = c_ub = np.zeros(1)
         else:
             c_ub = np.full(2, cfg.nonholonomic_bound_ms)
             c_lb = -c_ub

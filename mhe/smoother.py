@@ -53,7 +53,8 @@ def bound_violations(problem, bundle: Bundle, x: np.ndarray) -> dict:
     """How many nodes break the NLP's bounds: state bounds (biases) and the soft node bound."""
     lo = np.sum(np.any(x < bundle.x_lb - 1e-12, axis=1))
     hi = np.sum(np.any(x > bundle.x_ub + 1e-12, axis=1))
-    c = x[:, problem.model.index("vy", "vz")] if problem.vehicle.nonholonomic == "soft" else None
+    c = (np.array(problem.model.nonholonomic.map(len(x))(x.T))[:2].T
+         if problem.vehicle.nonholonomic == "soft" else None)     # v_b's departures, (K+1, 2)
     nh = 0 if c is None else int(np.sum(np.any((c < bundle.c_lb[:2]) | (c > bundle.c_ub[:2]),
                                                axis=1)))
     return {"state_bound_nodes": int(lo + hi), "nonholonomic_bound_nodes": nh}

@@ -12,6 +12,7 @@ accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, p
     a_bx'  = w_jx                                             longitudinal jerk
     a_by'  = -2 z w a_by - w^2 (v_by - v_eq) + w_jy  (soft)   small lateral and vertical body
     a_bz'  = -2 z_h w_h a_bz - w_h^2 (v_bz - v_zeq) + w_jz    velocity dynamics, ref. [7]
+                                                              (a_by' = w_jy when hard)
     omega' = alpha
     alpha' = w_alpha                         (kinematic)
     alpha_{x,y}' = (alpha_susp - alpha_{x,y}) / tau + w  (suspension, below)
@@ -30,9 +31,13 @@ the road's grade, and the heave noise had to absorb the difference: over a 120-s
 it 0.058 / 0.037 / 0.069 m. The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
 the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
-With ``nonholonomic="hard"`` the lateral/vertical lines are plain jerk inputs and the estimator
-imposes ``v_by = v_bz = 0`` (and ``a_by = a_bz = 0``) as equality constraints, read from
-:attr:`VehicleModel.nonholonomic`.
+With ``nonholonomic="hard"`` the lateral line is a plain jerk input and the estimator imposes
+``v_by = v_eq`` as an equality constraint (read from :attr:`VehicleModel.nonholonomic`); the
+vertical line keeps its heave mode in both modes, since the body's heave is real motion that the
+accelerometers see (constraining ``v_bz = a_bz = 0`` as well failed 19 of 39 MHE windows of a
+20-s plain drive, with normalised innovations about 100 per row; lateral only: none; and
+``v_by = 0`` instead of the slip equilibrium put the slip angle into the yaw, normalised yaw
+errors 2.8 RMS on a 60-s drive).
 
 Roll/pitch suspension dynamics (load transfer, the seed's ref. [7]): the body's roll and pitch
 relative to the road, ``phi_s = roll - road_roll`` and ``theta_s = pitch - road_pitch``, are
@@ -167,7 +172,9 @@ class VehicleModel:
     accel_jacobian : same inputs ``-> jac_x[S x nx]``
     gps : ``(x, antenna_b[3]) -> p_ant_n[3]``, the antenna position ``p_n + mat_nb antenna_b``
     gps_jacobian : same inputs ``-> jac_x[3 x nx]``
-    nonholonomic : ``(x) -> c[4]`` = ``(v_by, v_bz, a_by, a_bz)``, zero under the hard constraint
+    nonholonomic : ``(x) -> c[4]`` = ``(v_by - v_eq, v_bz - v_zeq, a_by, a_bz)``, the body
+        velocity's departures from what the wheels allow; the hard constraint holds the first
+        at zero, the soft mode bounds the first two
     """
 
     config: VehicleConfig
@@ -195,6 +202,17 @@ class VehicleModel:
         return names.index(self.state_names, *wanted)
 
 
+def _equilibria(config: VehicleConfig, get: dict):
+    """The lateral and vertical body velocities ``(v_eq, vz_eq)`` m/s the wheels allow: the rear
+    axle's side slip ``-k_slip v_bx a_lat`` and the body-z component ``v_bx sin(theta_s)`` of the
+    velocity along the road with the body pitched by ``theta_s = pitch - road_pitch`` on its
+    suspension (0 with the kinematic attitude model)."""
+    a_lat = get["ay"] + get["wz"] * get["vx"] - get["wx"] * get["vz"]     # lateral, of O_B
+    v_eq = -config.slip_gradient * get["vx"] * a_lat
+    vz_eq = get["vx"] * ca.sin(get["pitch"] - get["road_pitch"]) if config.suspension else 0.0
+    return v_eq, vz_eq
+
+
 def _dynamics(config: VehicleConfig, x, w, theta):
     """Right-hand side of the continuous dynamics (module docstring), symbolic."""
     sn = config.state_names()
@@ -210,20 +228,17 @@ def _dynamics(config: VehicleConfig, x, w, theta):
 
     p_dot = ca.mtimes(frames.mat_nb(euler[0], euler[1], euler[2]), v_b)
     a_lat = get["ay"] + get["wz"] * get["vx"] - get["wx"] * get["vz"]     # lateral, of O_B
-    jerk = w[0:3]
+    # the vertical mode in both nonholonomic modes (the body heaves on its suspension)
+    wh = 2 * ca.pi * par["heave_frequency_hz"]
+    zh = par["heave_damping"]
+    v_eq, vz_eq = _equilibria(config, get)
+    jerk_z = -2 * zh * wh * get["az"] - wh ** 2 * (get["vz"] - vz_eq) + w[2]
+    jerk_y = w[1]                                       # hard: v_by = v_eq constrained
     if config.nonholonomic == "soft":
         wl = 2 * ca.pi * par["lateral_frequency_hz"]
         zl = par["lateral_damping"]
-        wh = 2 * ca.pi * par["heave_frequency_hz"]
-        zh = par["heave_damping"]
-        v_eq = -config.slip_gradient * get["vx"] * a_lat                  # side slip
-        # the wheels follow the road: with the body pitched by theta_s on its suspension,
-        # O_B's velocity along the road has the body-z component v_bx sin(theta_s)
-        vz_eq = (get["vx"] * ca.sin(get["pitch"] - get["road_pitch"]) if config.suspension
-                 else 0.0)
-        jerk = ca.vertcat(jerk[0],
-                          -2 * zl * wl * get["ay"] - wl ** 2 * (get["vy"] - v_eq) + jerk[1],
-                          -2 * zh * wh * get["az"] - wh ** 2 * (get["vz"] - vz_eq) + jerk[2])
+        jerk_y = -2 * zl * wl * get["ay"] - wl ** 2 * (get["vy"] - v_eq) + w[1]
+    jerk = ca.vertcat(w[0], jerk_y, jerk_z)
     alpha_dot = w[3:6]
     road_dot = []
     if config.suspension:
@@ -309,7 +324,9 @@ def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
     gps = ca.Function("vehicle_gps", [x, antenna], [p_ant], ["x", "antenna_b"], ["p_ant_n"])
     gps_jac = ca.Function("vehicle_gps_jacobian", [x, antenna], [ca.jacobian(p_ant, x)],
                           ["x", "antenna_b"], ["jac_x"])
+    get = {k: x[i] for i, k in enumerate(sn)}
+    v_eq, vz_eq = _equilibria(config, get)
     nh = ca.Function("vehicle_nonholonomic", [x],
-                     [ca.vertcat(*(x[sn.index(k)] for k in ("vy", "vz", "ay", "az")))],
+                     [ca.vertcat(get["vy"] - v_eq, get["vz"] - vz_eq, get["ay"], get["az"])],
                      ["x"], ["c"])
     return VehicleModel(config, sn, nn, ode, step, step_jac, accel, accel_jac, gps, gps_jac, nh)

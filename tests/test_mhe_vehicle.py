@@ -24,6 +24,7 @@ SMOOTHER_VS_IPOPT_SIGMA = 0.05  # agreement of the two solvers, in posterior sig
 OUTLIER_M = 30.0               # m, size of the injected bad fix
 FALLBACK_ERR_M = 3.0           # m, every window predicted, GPS present
 MHE_FAILED_MAX = 3             # windows recovered by prediction (the standstill's flat yaw)
+HARD_CONSTRAINT_TOL = 1e-4    # m/s: a pseudo-measurement of sigma PSEUDO_SIGMA (1e-5)
 
 
 @pytest.fixture(scope="module")
@@ -137,3 +138,19 @@ def test_an_outlier_gps_fix_does_not_drag_the_estimate():
     near = np.abs(rec.smoothed.t[:-1] - 4.0) < 0.5
     # Huber weighting in the update: far below the outlier's size
     assert np.abs(de[near]).max() < 0.05 * OUTLIER_M
+
+
+def test_hard_nonholonomic_holds_and_stays_within_its_uncertainty(sim_drive):
+    """The hard mode holds the lateral velocity at the slip equilibrium (the body's heave stays
+    a mode of its own): the smoothed v_by follows it and the errors match the sigmas."""
+    rec = reconstruct(sim_drive, sim_drive.swarm_truth, "ekf", [OUTAGE],
+                      ProblemConfig(nonholonomic="hard"))
+    est = rec.smoothed
+    nh = rec.problem.model.nonholonomic
+    lateral = np.array([float(nh(x)[0]) for x in est.x])          # v_by - v_eq
+    assert np.max(np.abs(lateral)) < HARD_CONSTRAINT_TOL
+    assert np.max(np.abs(est.x[:, est.state_names.index("vy")])) > 10 * HARD_CONSTRAINT_TOL
+    outage = _nees(est, sim_drive, mask_outage=True)
+    for k, v in _nees(est, sim_drive)["nees_rms"].items():
+        assert NEES_RMS_MIN < v < NEES_RMS_MAX, (k, v)
+    assert outage["planimetric_m"]["max"] < RTS_OUTAGE_M
