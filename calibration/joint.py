@@ -322,12 +322,40 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     a0 = np.concatenate([c.axis for c in problem.centres])
     bs = np.concatenate([c.basis.ravel(order="F") for c in problem.centres])
     z_board = np.zeros(0)
+    offset_steps = []
     if layer is None:
+        free = config.estimate_time_offset and joint.solver == "structured"
         sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
-                            progress=gn_progress)                              # step 3
+                            progress=gn_progress, free_offset=free)            # step 3
+        for _ in range(config.max_outer if free else 0):
+            # the offset re-linearised: the problem rebuilt at the new offset, the motion
+            # refitted on the new grid from the refined one
+            offset_steps.append(sol.delta)
+            if not sol.success or abs(sol.delta) < config.offset_tolerance_s:
+                break
+            dt += sol.delta
+            if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
+                return _fail(known, "offset_out_of_bounds", "the time offset left its bound "
+                             f"(+-{config.max_time_offset_s} s)", t_start), None
+            old = JointMotion(spline, sol.coef_omega, sol.coef_f)
+            spline, data, inside = _problem_data(win, dt)
+            tk = spline.t0 + spline.h * np.arange(spline.n_coef - 2)
+            tk = np.clip(tk, old.spline.t0, old.spline.t_end)
+            t_fit = np.union1d(tk, np.clip(win.ref_t[inside], old.spline.t0, old.spline.t_end))
+            coef_w = spline.fit(t_fit, old.omega(t_fit))
+            coef_f = spline.fit(t_fit, old.f_o(t_fit))
+            params = sol.params
+            problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter,
+                                   joint.ipopt_tol, joint.threads, with_ipopt=joint.polish)
+            x0 = problem.pack(coef_w, coef_f, params)
+            sol = problem.solve(x0, max_iter=joint.max_iter, progress=gn_progress,
+                                free_offset=True)
+        if free and sol.success:
+            dt += sol.delta
     else:
         sol, z_board = _solve_constrained(problem, layer, poses, x0, a0, bs, joint.max_iter,
                                           gn_progress)
+    timing["offset_steps_s"] = offset_steps
     timing.update({"solve_s": sol.wall_s, "iterations": sol.iterations,
                    "objective": sol.objective, "solver": joint.solver})
     log.info("joint solve (%s): %s, %d iterations, %.2f s", joint.solver, sol.status,

@@ -343,14 +343,17 @@ class JointProblem:
                               + [c.theta() for c in self.centres] + [[0.0]])
 
     def solve(self, x0, solver: str = "structured", max_iter: int = 30,
-              max_offset_step: float = 0.0, progress=None, anchor=None) -> JointSolution:
+              max_offset_step: float = 0.0, progress=None, anchor=None,
+              free_offset: bool = False) -> JointSolution:
         """Minimise eq. (J1) from ``x0``.
 
         Parameters
         ----------
         x0 : (n_x,) start (:meth:`pack`)
-        solver : "structured" (:func:`calibration.joint_solver.solve_structured`, the time
-            offset held at its centre) or "ipopt" (built with ``with_ipopt``)
+        solver : "structured" (:func:`calibration.joint_solver.solve_structured`) or "ipopt"
+            (built with ``with_ipopt``)
+        free_offset : bool, structured only: the first-order offset step ``delta`` is free
+            (else held at its centre)
         max_iter : int, Gauss-Newton iterations (IPOPT's are set at construction)
         max_offset_step : float, s, IPOPT only: bound on the offset step (0 holds it)
         progress : callable(iteration, objective) or None, structured solver only
@@ -358,8 +361,9 @@ class JointProblem:
         """
         anchor = self.anchor(x0) if anchor is None else np.asarray(anchor, float)
         if solver == "structured":
+            fixed = [] if free_offset else [self.n_x - self.n_motion - 1]
             res = solve_structured(self.residual_jacobian, x0, self.n_motion, self.data.n_coef,
-                                   self.prox_w, anchor, fixed=[self.n_x - self.n_motion - 1],
+                                   self.prox_w, anchor, fixed=fixed,
                                    max_iter=max_iter, progress=progress,
                                    residual=self.residuals)
             cw, cf, params, delta = self.unpack(res.x)

@@ -8,14 +8,16 @@ import dataclasses
 
 import numpy as np
 
-from calibration import calibrate_known_motion
-from calibration.joint import JointConfig, calibrate_joint_detailed
+from calibration import CalibrationConfig, calibrate_known_motion
+from calibration.joint import (DEFAULT_ACCEL_DENSITY_MS2_RTHZ, DEFAULT_GYRO_DENSITY_RADS_RTHZ,
+                               JointConfig, calibrate_joint_detailed, reference_noise)
 from calibration.joint_nlp import JointData, JointProblem
 from calibration.joint_spline import UniformSpline
 from calibration.parameters import SensorParameters
 from calibration.uncertainty import normalised_errors
 from models.sim.reference import ReferenceSpec
 from models.sim.simulator import SimConfig, simulate
+from test_calibration_factory import SynthConfig, synthetic_drive
 
 POLY_TOL = 1e-9          # a cubic is reproduced exactly by a cubic spline (units of the data)
 JAC_REL_TOL = 1e-5       # finite-difference step 1e-6 on O(1) residuals
@@ -85,6 +87,16 @@ def _drive(seed, duration_s=120.0, n_sensors=4, gyro_factor=1.0):
     return drive, JointConfig(gyro_density_rads_rthz=spec.gyro_density_rads_rthz)
 
 
+def test_reference_noise_comes_from_config_else_drive_else_default():
+    drive = synthetic_drive(SynthConfig(duration_s=20.0, seed=1))
+    g, a, src = reference_noise(drive, JointConfig())
+    assert (g, a, src) == (DEFAULT_GYRO_DENSITY_RADS_RTHZ, DEFAULT_ACCEL_DENSITY_MS2_RTHZ,
+                           "default")
+    drive.reference_gyro_density_rads_rthz = 3e-4
+    g, a, src = reference_noise(drive, JointConfig(accel_density_ms2_rthz=1e-3))
+    assert (g, a, src) == (3e-4, 1e-3, "drive+config")
+
+
 def _errors(result, drive):
     ne, pos = [], []
     for s in result.usable():
@@ -134,3 +146,17 @@ def test_bad_solver_name_is_refused():
     else:
         raise AssertionError("an unknown solver was accepted")
 
+
+
+OFFSET_TRUE_S = 0.125
+OFFSET_TOL_S = 5e-4        # the joint's offset against the truth, s (known-motion's sigma ~4e-4)
+
+
+def test_joint_refines_the_time_offset():
+    drive = synthetic_drive(SynthConfig(duration_s=30.0, n_sensors=4, seed=3,
+                                        time_offset_s=OFFSET_TRUE_S, gyro_noise_rads=2e-3))
+    res, _ = calibrate_joint_detailed(drive, CalibrationConfig(offset_tolerance_s=1e-5))
+    assert res.success, res.message
+    steps = res.stats["offset_steps_s"]
+    assert len(steps) >= 1 and abs(steps[-1]) < 1e-5
+    assert abs(res.time_offset_s - OFFSET_TRUE_S) < OFFSET_TOL_S, res.time_offset_s
