@@ -120,16 +120,24 @@ def _stat(v) -> dict:
     return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
 
 
+def failed(row) -> bool:
+    """A smoother that did not converge (every node flagged) is a failure: listed, never
+    scored."""
+    return row["method"] == "smoother" and row.get("status_not_ok", 0) > 0
+
+
 def summary(rows) -> dict:
     """Per method: mean and standard deviation over realisations of the max errors (Table I),
     their ratio to the bound (of the means, and per realisation), the normalised-error RMS."""
     out = {}
     bound = {r["seed"]: r for r in rows if r["method"] == "bound"}
     for method in ("bound",) + METHODS:
-        sel = [r for r in rows if r["method"] == method]
+        sel = [r for r in rows if r["method"] == method and not failed(r)]
         if not sel:
             continue
-        entry = {"runs": len(sel)}
+        entry = {"runs": len(sel),
+                 "failed_seeds": [r["seed"] for r in rows if r["method"] == method
+                                  and failed(r)]}
         for q in metrics.QUANTITIES + ("wall_s",):
             entry[q] = _stat([r[q] for r in sel])
         if method != "bound" and bound:
@@ -161,13 +169,16 @@ def markdown(summ: dict, protocol: dict) -> str:
              "max error of an efficient estimator). Ratio: estimator mean / bound mean.", "",
              "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
     for method, e in summ.items():
-        lines.append(f"| {method} | " + " | ".join(f"{e[q]['mean']:.4g} +- {e[q]['std']:.2g}"
-                                                  for q in qs) + " |")
+        lines.append(f"| {method} ({e['runs']}) | " + " | ".join(
+            f"{e[q]['mean']:.4g} +- {e[q]['std']:.2g}" for q in qs) + " |")
     lines.append("| target | " + " | ".join(f"{TARGETS[q]:.4g}" if q in TARGETS else "-"
                                             for q in qs) + " |")
     if "bound" in summ:
         lines.append("| bound max sigma | " + " | ".join(
             f"{summ['bound']['max_sigma'][q]['mean']:.4g}" for q in qs) + " |")
+    for method, e in summ.items():
+        if e["failed_seeds"]:
+            lines.append(f"\n{method}: not converged (left out) on seeds {e['failed_seeds']}")
     lines += ["", "Ratio to the bound (goal <= 1.5):", "",
               "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
     for method, e in summ.items():
@@ -207,7 +218,12 @@ def main():
     if args.summarise:
         rows = [json.loads(x) for x in partial.read_text().splitlines() if x.strip()]
         args.runs = len({r["seed"] for r in rows})
-        print(markdown(summary(rows), vars(args)))
+        result = {"protocol": vars(args), "targets": TARGETS, "rows": rows,
+                  "summary": summary(rows)}
+        table = markdown(result["summary"], vars(args))
+        print(table)
+        (RESULTS / f"{out}.json").write_text(json.dumps(result, indent=2, default=float))
+        (RESULTS / f"{out}.md").write_text(table)
         return
     partial.unlink(missing_ok=True)
     job = (lambda s: (s, args.scenario, args.duration, (start, length), args.sensors,
