@@ -55,6 +55,8 @@ N_BOARD = 6                  # [p_B (3), r_B (3)]
 ROTATION_BOUND = 1.0         # |r_B| box of the Cayley vector (90 deg; re-centred every solve)
 FEASIBILITY_TOL = 1e-6       # a row violated by more than this is reported (m, rad, cosine)
 ACTIVE_TOL = 1e-6            # relative distance to a bound below which it counts as active
+_CACHE_SIZE = 32             # compiled constraint sets kept (a comparison runs a few)
+_BUILT: dict = {}
 
 
 @dataclass
@@ -114,6 +116,22 @@ class ConstraintLayer:
         self.n_extra = N_BOARD * len(self.boards)
         self.n_pose_param = 9 * len(self.boards)
         self.fixed = {s: _fixed(constraints, s) for s in self.ids}
+        key = (constraints, tuple(self.ids), n_bias)
+        try:
+            built = _BUILT.get(key)
+        except TypeError:                       # an unhashable constraint value: no cache
+            key, built = None, None
+        if built is None:
+            built = self._build()
+            if key is not None:
+                if len(_BUILT) >= _CACHE_SIZE:
+                    _BUILT.pop(next(iter(_BUILT)))
+                _BUILT[key] = built
+        self._g, self._jac, rows, self.lbg, self.ubg = built
+        self.rows = list(rows)
+
+    def _build(self):
+        """The compiled rows and their Jacobian (cached per constraint set, ids, n_bias)."""
         s = len(self.ids)
         th = ca.SX.sym("theta", s * self.n_theta)
         a0, bs = ca.SX.sym("axis0", 3 * s), ca.SX.sym("basis", 6 * s)
@@ -121,12 +139,11 @@ class ConstraintLayer:
         thetas = [th[i * self.n_theta:(i + 1) * self.n_theta] for i in range(s)]
         axis0s = [a0[3 * i:3 * i + 3] for i in range(s)]
         bases = [ca.reshape(bs[6 * i:6 * i + 6], 3, 2) for i in range(s)]
-        g, self.rows, lbg, ubg = self._rows(thetas, axis0s, bases, z, pz)
-        self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        g, rows, lbg, ubg = self._rows(thetas, axis0s, bases, z, pz)
         xz = ca.vertcat(th, z)
-        self._g = ca.Function("constraints_g", [th, a0, bs, z, pz], [g])
-        self._jac = ca.Function("constraints_jac", [th, a0, bs, z, pz],
-                                [ca.jacobian(g, xz)])
+        return (ca.Function("constraints_g", [th, a0, bs, z, pz], [g]),
+                ca.Function("constraints_jac", [th, a0, bs, z, pz], [ca.jacobian(g, xz)]),
+                rows, np.asarray(lbg, float), np.asarray(ubg, float))
 
     @property
     def n_rows(self) -> int:
