@@ -87,6 +87,22 @@ class ReferenceNoise:
             raise ValueError(f"ReferenceNoise rate_hz must be > 0, got {self.rate_hz!r}")
 
 
+REFERENCE_GRADES = {
+    "navigation": ReferenceNoise(gyro_density_rads_rthz=0.002 * DEG / 60,
+                                 gyro_bias_rads=0.01 * DEG / 3600,
+                                 accel_density_ms2_rthz=10 * UG, accel_bias_ms2=25 * UG),
+    "tactical": ReferenceNoise(),
+    "industrial": ReferenceNoise(gyro_density_rads_rthz=0.3 * DEG / 60,
+                                 gyro_bias_rads=10.0 * DEG / 3600,
+                                 accel_density_ms2_rthz=100 * UG, accel_bias_ms2=1000 * UG),
+    "exact": None,
+}
+"""Reference error models by grade (datasheet classes: navigation 0.002 deg/sqrt(h), 0.01 deg/h,
+10 ug/sqrt(Hz), 25 ug; tactical the defaults; industrial 0.3 deg/sqrt(h), 10 deg/h,
+100 ug/sqrt(Hz), 1 mg; ``exact``: None, a reference without errors, such as a simulator's
+truth: the motion-known bounds)."""
+
+
 @dataclass(frozen=True)
 class MotionNoise:
     """Per-sample errors of the motion terms at the accelerometer samples (see

@@ -1,6 +1,8 @@
 """``swarmnav calibrate`` end to end: a good drive writes swarm.json; every bad input is one
 line, exit status 2 and no file."""
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -91,3 +93,22 @@ def test_joint_mode_writes_a_calibration_close_to_the_truth(tmp_path, capsys):
     error = estimate.positions() - drive.swarm_truth.positions()
     sigma = np.array([s.std["position_m"] for s in estimate.sensors])
     assert np.sqrt(np.mean((error / sigma) ** 2)) < 2.0      # normalised position errors
+
+
+def test_reference_grade_widens_the_bounds_with_the_reference_errors(tmp_path):
+    drive = synthetic_drive(SynthConfig(duration_s=40.0, n_sensors=3, seed=81))
+    path = _write(tmp_path, drive)
+    crb = {}
+    for grade in ("exact", "industrial"):
+        out = tmp_path / f"swarm_{grade}.json"
+        assert main(["calibrate", str(path), "--out", str(out), "--reference-grade", grade]) == 0
+        crb[grade] = np.array([s.crb["position_m"] for s in read_swarm(out).sensors])
+    assert np.all(crb["industrial"] > crb["exact"])
+
+
+def test_unknown_reference_grade_is_refused(tmp_path):
+    out = tmp_path / "swarm.json"
+    run = subprocess.run([sys.executable, "-m", "swarmnav", "calibrate", str(tmp_path), "--out",
+                          str(out), "--reference-grade", "x"], capture_output=True, text=True)
+    assert run.returncode == BAD_EXIT and not out.exists()
+    assert "--reference-grade" in run.stderr and "Traceback" not in run.stderr

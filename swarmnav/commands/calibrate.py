@@ -20,6 +20,7 @@ import calibration
 from calibration import CalibrationConfig, CalibrationInputError
 from calibration.constraints import ConstraintError
 from calibration.constraints import check as check_constraints
+from calibration.motion import REFERENCE_GRADES
 from calibration.parameters import axis_error_in_chart
 from swarmnav.constraints_file import read_constraints
 from swarmnav.errors import InputError, SolverError, UsageError
@@ -59,6 +60,11 @@ def add_parser(subparsers):
     p.add_argument("--no-time-offset", action="store_true",
                    help="do not estimate the accelerometer-to-reference time offset")
     p.add_argument("--max-iter", type=int, default=200, help="IPOPT iteration limit")
+    p.add_argument("--reference-grade", choices=tuple(REFERENCE_GRADES), default="tactical",
+                   help="the reference GPS/INS's error class, treated as errors in the "
+                        "variables (its gyro and accelerometer noise and bias; they widen the "
+                        "std and the Cramer-Rao bounds): navigation, tactical (default), "
+                        "industrial, or exact (a reference without errors)")
     p.add_argument("--constraints", metavar="FILE",
                    help="a TOML file of what is known of the mounting (fixed parameters, "
                         "boxes, rigid boards, triads, planes, cones, common scale/bias; see "
@@ -78,9 +84,12 @@ def _config(args) -> CalibrationConfig:
     if args.bias_segment is not None and (args.bias_walk is None or args.bias_walk <= 0
                                           or args.bias_segment <= 0):
         raise UsageError("--bias-segment S needs a positive S and a positive --bias-walk Q")
+    base = CalibrationConfig()
+    motion = dataclasses.replace(base.motion,
+                                 reference_noise=REFERENCE_GRADES[args.reference_grade])
     return CalibrationConfig(split=args.split, estimate_time_offset=not args.no_time_offset,
                              bias_segment_s=args.bias_segment, bias_random_walk=args.bias_walk,
-                             ipopt_max_iter=args.max_iter)
+                             ipopt_max_iter=args.max_iter, motion=motion)
 
 
 def _calibrate(drive, drive_dir, config, guess, mode, cfile=None):
