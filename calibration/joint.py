@@ -85,6 +85,8 @@ DRIVE_ACCEL_DENSITY = "reference_accel_density_ms2_rthz"
 START_SMOOTHING = 100.0      # the start's spline fit to the reference: smoothed, since a spline
                              # through its noisy rate has a derivative far noisier than the
                              # swarm allows (far fewer Gauss-Newton steps; the optimum is the same)
+OFFSET_TOL_SIGMAS = 0.1     # stop re-linearising the offset when its step is below this many
+                             # of its known-motion Cramer-Rao bound
 DOMAIN_MARGIN_S = 0.05       # spline domain beyond the first and last sample's reference time
 
 
@@ -327,11 +329,15 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
         free = config.estimate_time_offset and joint.solver == "structured"
         sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
                             progress=gn_progress, free_offset=free)            # step 3
+        # the offset's tolerance in its own units: a tenth of its known-motion bound (or the
+        # config's absolute tolerance, the larger)
+        off_tol = max(config.offset_tolerance_s, OFFSET_TOL_SIGMAS * float(
+            known.time_offset_crb_s or 0.0))
         for _ in range(config.max_outer if free else 0):
             # the offset re-linearised: the problem rebuilt at the new offset, the motion
             # refitted on the new grid from the refined one
             offset_steps.append(sol.delta)
-            if not sol.success or abs(sol.delta) < config.offset_tolerance_s:
+            if not sol.success or abs(sol.delta) < off_tol:
                 break
             dt += sol.delta
             if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
