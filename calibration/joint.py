@@ -85,8 +85,10 @@ DRIVE_ACCEL_DENSITY = "reference_accel_density_ms2_rthz"
 START_SMOOTHING = 100.0      # the start's spline fit to the reference: smoothed, since a spline
                              # through its noisy rate has a derivative far noisier than the
                              # swarm allows (far fewer Gauss-Newton steps; the optimum is the same)
-OFFSET_TOL_SIGMAS = 0.1     # stop re-linearising the offset when its step is below this many
-                             # of its known-motion Cramer-Rao bound
+OFFSET_TOL_SIGMAS = 0.5     # stop re-linearising the offset when its step is below this many
+                             # of its known-motion Cramer-Rao bound: the step is applied, and
+                             # the error it leaves is a fraction of it (0.14 on the seeded
+                             # 0.125-s test drive), so below ~0.1 bound
 DOMAIN_MARGIN_S = 0.05       # spline domain beyond the first and last sample's reference time
 
 
@@ -329,8 +331,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
         free = config.estimate_time_offset and joint.solver == "structured"
         sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
                             progress=gn_progress, free_offset=free)            # step 3
-        # the offset's tolerance in its own units: a tenth of its known-motion bound (or the
-        # config's absolute tolerance, the larger)
+        # the offset's tolerance in its own units: a fraction of its known-motion bound (or
+        # the config's absolute tolerance, the larger)
         off_tol = max(config.offset_tolerance_s, OFFSET_TOL_SIGMAS * float(
             known.time_offset_crb_s or 0.0))
         for _ in range(config.max_outer if free else 0):
