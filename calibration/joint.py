@@ -375,7 +375,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
             msg += "; constraints left violated: " + (", ".join(map(repr, bad)) or "none")
         return _fail(known, sol.status, msg, t_start), None
     if joint.polish and joint.solver == "structured":
-        pol = problem.solve(sol.x, solver="ipopt", anchor=problem.anchor(x0))
+        pol = problem.solve(sol.x, solver="ipopt", anchor=problem.anchor(x0),
+                            offset_centre=sol.delta)
         timing["polish"] = {"status": pol.status, "success": pol.success,
                             "iterations": pol.iterations, "objective": pol.objective,
                             "theta_change": np.abs(pol.x - sol.x)[problem.n_motion:-1]}

@@ -301,7 +301,7 @@ class JointProblem:
                 "ipopt.acceptable_obj_change_tol": 1e-9, "grad_f": grad_f, "hess_lag": hess_lag}
         self.solver = ca.nlpsol("joint_calibration", "ipopt", nlp, opts)
 
-    def bounds(self, max_offset_step: float):
+    def bounds(self, max_offset_step: float, offset_centre: float = 0.0):
         s = len(self.centres)
         lb = np.full(self.n_x, -np.inf)
         ub = np.full(self.n_x, np.inf)
@@ -312,7 +312,7 @@ class JointProblem:
         m = self.n_motion
         lb[m:m + s * self.n_theta] = np.tile(one, s)
         ub[m:m + s * self.n_theta] = np.tile(top, s)
-        lb[-1], ub[-1] = -max_offset_step, max_offset_step
+        lb[-1], ub[-1] = offset_centre - max_offset_step, offset_centre + max_offset_step
         return lb, ub
 
     def pack(self, coef_omega, coef_f, params: list[SensorParameters], delta=0.0) -> np.ndarray:
@@ -344,7 +344,7 @@ class JointProblem:
 
     def solve(self, x0, solver: str = "structured", max_iter: int = 30,
               max_offset_step: float = 0.0, progress=None, anchor=None,
-              free_offset: bool = False) -> JointSolution:
+              free_offset: bool = False, offset_centre: float = 0.0) -> JointSolution:
         """Minimise eq. (J1) from ``x0``.
 
         Parameters
@@ -354,6 +354,8 @@ class JointProblem:
             (built with ``with_ipopt``)
         free_offset : bool, structured only: the first-order offset step ``delta`` is free
             (else held at its centre)
+        offset_centre : float, s, IPOPT only: the centre of ``delta``'s box (a polish holds
+            the structured solution's step)
         max_iter : int, Gauss-Newton iterations (IPOPT's are set at construction)
         max_offset_step : float, s, IPOPT only: bound on the offset step (0 holds it)
         progress : callable(iteration, objective) or None, structured solver only
@@ -371,7 +373,7 @@ class JointProblem:
                                  res.iterations, res.objective, res.wall_s)
         if solver != "ipopt" or self.solver is None:
             raise ValueError(f"solver {solver!r} is not available (IPOPT needs with_ipopt)")
-        lb, ub = self.bounds(max_offset_step)
+        lb, ub = self.bounds(max_offset_step, offset_centre)
         tic = time.perf_counter()
         sol = self.solver(x0=x0, lbx=lb, ubx=ub, p=anchor[:-1])
         wall = time.perf_counter() - tic
