@@ -85,6 +85,39 @@ class Reconstruction:
         return self.smoothed if self.smoothed is not None else self.filtered
 
 
+def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
+                ) -> Estimate:
+    """The full-horizon smoother from the first of ``starts`` it converges from.
+
+    A filter pass that went astray (windows recovered by prediction through a long outage, a
+    yaw flipped where the estimated speed crossed zero) can be a start the Gauss-Newton
+    iteration does not leave; another, independent pass is then tried.
+
+    Parameters
+    ----------
+    starts : sequence of ``(name, callable() -> Estimate)``, tried in order (each made only
+        when needed)
+
+    Returns
+    -------
+    Estimate
+        The first converged solve, else the last one (its status says it did not converge);
+        ``info["start"]`` names the start, ``info["failed_starts"]`` lists the others' status.
+    """
+    from mhe.smoother import smooth_full
+    failed = []
+    for i, (name, make) in enumerate(starts):
+        est = smooth_full(problem, bundle, x0, p0, make(), progress=progress)
+        est.info["start"] = name
+        est.info["failed_starts"] = list(failed)
+        if est.info["status"] == "ok" or i == len(starts) - 1:
+            return est
+        log.warning("the smoother from the %s pass did not converge (%s); trying the next "
+                    "start", name, est.info["status"])
+        failed.append((name, est.info["status"]))
+    raise ValueError("no start for the smoother")
+
+
 def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
                 config: ProblemConfig = ProblemConfig(),
                 init: InitialisationConfig = InitialisationConfig(),
@@ -95,7 +128,8 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     ----------
     drive : Drive, with GPS;  swarm : Swarm (rejected sensors are left out)
     method : {"mhe", "smoother", "ekf"}
-        ``mhe``: the sliding-window MHE; ``smoother``: MHE then the full-horizon NLP from it;
+        ``mhe``: the sliding-window MHE; ``smoother``: MHE then the full-horizon NLP from it
+        (from the EKF+RTS pass where it does not converge from the MHE's, :func:`smooth_from`);
         ``ekf``: the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
     progress : callable(phase: str, done: int, total: int) or None
@@ -129,8 +163,11 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     timing["mhe_s"] = time.perf_counter() - tic
     smooth = None
     if method == "smoother":
-        from mhe.smoother import smooth_full
         tic = time.perf_counter()
-        smooth = smooth_full(problem, bundle, x0, p0, filt, progress=phase("smoother"))
+        from mhe.ekf import ekf_rts
+        smooth = smooth_from(problem, bundle, x0, p0, [
+            ("mhe", lambda: filt),
+            ("ekf+rts", lambda: ekf_rts(problem, bundle, x0, p0, progress=phase("ekf"))[1])],
+            progress=phase("smoother"))
         timing["smoother_s"] = time.perf_counter() - tic
     return Reconstruction(method, filt, smooth, problem, bundle, keep, timing)

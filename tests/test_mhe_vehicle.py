@@ -154,3 +154,23 @@ def test_hard_nonholonomic_holds_and_stays_within_its_uncertainty(sim_drive):
     for k, v in _nees(est, sim_drive)["nees_rms"].items():
         assert NEES_RMS_MIN < v < NEES_RMS_MAX, (k, v)
     assert outage["planimetric_m"]["max"] < RTS_OUTAGE_M
+
+
+def test_smoother_tries_the_next_start_when_the_first_does_not_converge(drive):
+    """An injected start the iteration cannot use (every node NaN, as a filter pass that lost
+    the track): the smoother says so and converges from the EKF+RTS pass instead."""
+    import dataclasses
+    from mhe.ekf import ekf_rts
+    from mhe.initialise import initialise
+    from mhe.problem import vehicle_problem
+    from mhe.reconstruct import smooth_from
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    _, rts = ekf_rts(problem, bundle, x0, p0)
+    lost = dataclasses.replace(rts, x=np.full_like(rts.x, np.nan))
+    est = smooth_from(problem, bundle, x0, p0, [("lost", lambda: lost), ("ekf+rts", lambda: rts)])
+    assert est.info["status"] == "ok" and est.info["start"] == "ekf+rts"
+    assert [name for name, _ in est.info["failed_starts"]] == ["lost"]
+    de, sd = _errors(drive, est, "e")
+    assert np.all(np.abs(de) < 4 * sd)
