@@ -43,8 +43,9 @@ Status: the time offset is held at the known-motion estimate (its first-order st
 made Gauss-Newton converge only linearly) and the solve is the structured Gauss-Newton of
 :mod:`calibration.joint_solver` (backtracking and extrapolating line search, a convergence test
 on the decrement in sigma units corrected by the observed rate; IPOPT optional, or as a
-polish). The reference's noise comes from :class:`JointConfig`, else the drive's metadata, else
-the documented tactical-grade defaults (:func:`reference_noise`). On drives whose
+polish). The reference's noise comes from :class:`JointConfig`, else from the calibration
+config's reference error model (``config.motion.reference_noise``, the one the known-motion
+formulation uses; :func:`reference_noise`). On drives whose
 identification window leaves positions unidentified (a known-motion start metres off, sigmas of
 metres) the solve creeps along the flat directions and may still stop at ``max_iter``
 (reported as ``success`` false).
@@ -65,7 +66,7 @@ from calibration.joint_solver import ConstrainedProblem, solve_structured_constr
 from calibration.joint_spline import UniformSpline
 from calibration.known_motion import (calibrate_known_motion, class_noise, split_windows,
                                       validation_rms)
-from calibration.motion import ReferenceMotion
+from calibration.motion import REFERENCE_GRADES, ReferenceMotion, ReferenceNoise
 from calibration.parameters import SensorParameters
 from calibration.result import CalibrationResult, SensorEstimate
 from calibration.uncertainty import (constrained_covariance, covariance,
@@ -75,13 +76,6 @@ from models.records import Drive, Swarm
 
 log = logging.getLogger(__name__)
 
-# The reference's white-noise densities when neither the JointConfig nor the drive's metadata
-# gives them: a tactical-grade GPS/INS (0.1 deg/sqrt(h) angular random walk, 50 ug/sqrt(Hz)).
-DEFAULT_GYRO_DENSITY_RADS_RTHZ = float(np.radians(0.1) / 60.0)
-DEFAULT_ACCEL_DENSITY_MS2_RTHZ = 50e-6 * 9.80665
-# the drive attributes read when present (the drive.json "reference" block)
-DRIVE_GYRO_DENSITY = "reference_gyro_density_rads_rthz"
-DRIVE_ACCEL_DENSITY = "reference_accel_density_ms2_rthz"
 START_SMOOTHING = 100.0      # the start's spline fit to the reference: smoothed, since a spline
                              # through its noisy rate has a derivative far noisier than the
                              # swarm allows (far fewer Gauss-Newton steps; the optimum is the same)
@@ -101,11 +95,9 @@ class JointConfig:
     knot_spacing_s : float or None, s, spline knot spacing (None: the reference's sample
         spacing)
     gyro_density_rads_rthz : float or None, rad/s/sqrt(Hz), the reference's angular-rate white
-        noise; None: the drive's ``reference_gyro_density_rads_rthz`` when it has one, else
-        ``DEFAULT_GYRO_DENSITY_RADS_RTHZ`` (a tactical-grade unit, 0.1 deg/sqrt(h))
+        noise; None: the calibration config's reference error model's
     accel_density_ms2_rthz : float or None, m/s^2/sqrt(Hz), its specific-force white noise;
-        None: the drive's ``reference_accel_density_ms2_rthz``, else
-        ``DEFAULT_ACCEL_DENSITY_MS2_RTHZ`` (50 ug/sqrt(Hz))
+        None: as the gyro's
     solver : {"structured", "ipopt"}, the reduced Gauss-Newton of
         :mod:`calibration.joint_solver` (the default) or IPOPT on the same NLP (a check)
     max_iter : int, Gauss-Newton iterations
@@ -135,22 +127,25 @@ class JointConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
 
 
-def reference_noise(drive: Drive, joint: "JointConfig") -> tuple[float, float, str]:
+def reference_noise(joint: "JointConfig", motion: ReferenceNoise | None
+                    ) -> tuple[float, float, str]:
     """The reference's white-noise densities ``(gyro rad/s/sqrt(Hz), accel m/s^2/sqrt(Hz),
-    source)``: the config's when set, else the drive's metadata, else the documented defaults
-    (``source`` is "config", "drive" or "default"; mixed sources are joined by "+")."""
+    source)``: the :class:`JointConfig`'s where set, else the calibration config's reference
+    error model ``motion`` (``config.motion.reference_noise``), else, for a reference taken as
+    exact, the tactical grade's (the joint formulation weighs the reference as a measurement;
+    use the known-motion formulation for an exact one). ``source`` is "config", "motion" or
+    "tactical default", joined by "+" when mixed."""
+    base, base_source = motion, "motion"
+    if base is None:
+        base, base_source = REFERENCE_GRADES["tactical"], "tactical default"
     out, sources = [], []
-    for name, attr, default in (("gyro_density_rads_rthz", DRIVE_GYRO_DENSITY,
-                                 DEFAULT_GYRO_DENSITY_RADS_RTHZ),
-                                ("accel_density_ms2_rthz", DRIVE_ACCEL_DENSITY,
-                                 DEFAULT_ACCEL_DENSITY_MS2_RTHZ)):
+    for name in ("gyro_density_rads_rthz", "accel_density_ms2_rthz"):
         value, source = getattr(joint, name), "config"
         if value is None:
-            value, source = getattr(drive, attr, None), "drive"
-            if value is not None and not (np.isfinite(value) and value > 0):
-                raise ValueError(f"the drive's {attr} must be positive, got {value!r}")
-        if value is None:
-            value, source = default, "default"
+            value, source = getattr(base, name), base_source
+        if not value > 0:
+            raise ValueError(f"the joint formulation needs a positive reference {name}, got "
+                             f"{value!r}")
         out.append(float(value))
         sources.append(source)
     return out[0], out[1], "+".join(dict.fromkeys(sources))
@@ -287,7 +282,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     lat0 = np.radians(drive.origin_deg[0])
     earth_n = (frames.EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
                if config.motion.earth_rotation else np.zeros(3))
-    gyro_density, accel_density, noise_source = reference_noise(drive, joint)
+    gyro_density, accel_density, noise_source = reference_noise(joint,
+                                                                config.motion.reference_noise)
     rw_weight = None
     if windows.n_bias > 1:
         seg = float(windows.bias_times[1] - windows.bias_times[0])

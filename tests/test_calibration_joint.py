@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 
 from calibration import CalibrationConfig, calibrate_known_motion
-from calibration.joint import (DEFAULT_ACCEL_DENSITY_MS2_RTHZ, DEFAULT_GYRO_DENSITY_RADS_RTHZ,
-                               JointConfig, calibrate_joint_detailed, reference_noise)
+from calibration.joint import JointConfig, calibrate_joint_detailed, reference_noise
+from calibration.motion import REFERENCE_GRADES
 from calibration.joint_nlp import JointData, JointProblem
 from calibration.joint_spline import UniformSpline
 from calibration.parameters import SensorParameters
@@ -87,14 +87,15 @@ def _drive(seed, duration_s=120.0, n_sensors=4, gyro_factor=1.0):
     return drive, JointConfig(gyro_density_rads_rthz=spec.gyro_density_rads_rthz)
 
 
-def test_reference_noise_comes_from_config_else_drive_else_default():
-    drive = synthetic_drive(SynthConfig(duration_s=20.0, seed=1))
-    g, a, src = reference_noise(drive, JointConfig())
-    assert (g, a, src) == (DEFAULT_GYRO_DENSITY_RADS_RTHZ, DEFAULT_ACCEL_DENSITY_MS2_RTHZ,
-                           "default")
-    drive.reference_gyro_density_rads_rthz = 3e-4
-    g, a, src = reference_noise(drive, JointConfig(accel_density_ms2_rthz=1e-3))
-    assert (g, a, src) == (3e-4, 1e-3, "drive+config")
+def test_reference_noise_comes_from_the_joint_config_else_the_reference_grade():
+    nav, tac = REFERENCE_GRADES["navigation"], REFERENCE_GRADES["tactical"]
+    g, a, src = reference_noise(JointConfig(), nav)
+    assert (g, a, src) == (nav.gyro_density_rads_rthz, nav.accel_density_ms2_rthz, "motion")
+    g, a, src = reference_noise(JointConfig(accel_density_ms2_rthz=1e-3), nav)
+    assert (g, a, src) == (nav.gyro_density_rads_rthz, 1e-3, "motion+config")
+    g, a, src = reference_noise(JointConfig(), None)           # an "exact" reference
+    assert (g, a, src) == (tac.gyro_density_rads_rthz, tac.accel_density_ms2_rthz,
+                           "tactical default")
 
 
 def _errors(result, drive):
