@@ -27,8 +27,10 @@ A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasi
 ``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
 through the window). If that fails too, the window's nodes come from the EKF through the window
 (a prediction corrected by the window's measurements), the next prior's covariance is inflated
-by ``inflate``, and the nodes carry the status ``"recovered: <status>"``. A failed solve is
-never used silently.
+by ``inflate``, and the nodes carry the status ``"recovered: <status>"``. Given a
+``reinitialise`` callback (the reconstruction's: a prior from the GPS fixes at the window, the
+biases kept), a failed window is first solved once more from that fresh prior. A failed solve
+is never used silently.
 """
 from __future__ import annotations
 
@@ -241,7 +243,24 @@ class SlidingWindow:
                       else "non-finite step")
         return False, status, iters, len(starts) - 1, None, None, None
 
-    def run(self, bundle: Bundle, x0: np.ndarray, p0: np.ndarray, progress=None) -> Estimate:
+    def _solve(self, bundle, k0, m, p, warm, guess, shift):
+        """One window by the configured solver from the prior ``(m, p)``: ``(ok, status,
+        iterations, attempt, x_nodes, ws, pass, z, lam_x, lam_g)`` (the last three IPOPT's)."""
+        n = self.win.spec.n_stages
+        if self.config.solver == "ipopt":
+            args = bundle.window(k0, n)
+            args.update(x_prior=m, prior_sqrt_info=sqrt_information(
+                p, np.asarray(self.win.spec.x_scale)), _p=p)
+            ok, st, iters, attempt, x_nodes, ws, zsol, lx, lg = self._ipopt(
+                bundle, k0, args, m, warm)
+            res = (forward_backward(self.model, bundle, m, p, x_nodes, ws, k0=k0, n=n,
+                                    cov_at=shift) if ok else None)
+            return ok, st, iters, attempt, x_nodes, ws, res, zsol, lx, lg
+        ok, st, iters, attempt, x_nodes, ws, res = self._gauss_newton(bundle, k0, m, p, guess)
+        return ok, st, iters, attempt, x_nodes, ws, res, None, None, None
+
+    def run(self, bundle: Bundle, x0: np.ndarray, p0: np.ndarray, progress=None,
+            reinitialise=None) -> Estimate:
         """Filter a whole bundle.
 
         Parameters
@@ -250,6 +269,12 @@ class SlidingWindow:
             Its stage data must match the window's channels.
         x0 : (nx,) prior mean of the first node;  p0 : (nx, nx) its covariance
         progress : callable(done_stages, total_stages) or None
+        reinitialise : callable(k0, m, p, x_nodes) -> (m, p) or None, optional
+            A fresh prior for the window at node ``k0`` whose solve failed (``x_nodes`` None)
+            or whose solution ``x_nodes`` (n+1, nx) has lost the track (e.g. after an outage,
+            against the GPS fixes there), or None; the window is then solved once more from it
+            and, where that succeeds, the new solution is taken (status ``"recovered:
+            re-initialised"``); else the first outcome stands.
 
         Returns
         -------
@@ -264,7 +289,6 @@ class SlidingWindow:
         if bundle.data.shape[0] != sp.n_data:
             raise ValueError(f"bundle data has {bundle.data.shape[0]} rows, the window expects "
                              f"{sp.n_data}")
-        scale = np.asarray(sp.x_scale)
         x_out = np.full((total + 1, nx), np.nan)
         var_out = np.full((total + 1, nx), np.nan)
         status = np.full(total + 1, "ok", dtype=object)
@@ -278,16 +302,26 @@ class SlidingWindow:
             shift = min(s_next, n)
             self._shift = shift
             tic = time.perf_counter()
-            if cfg.solver == "ipopt":
-                args = bundle.window(k0, n)
-                args.update(x_prior=m, prior_sqrt_info=sqrt_information(p, scale), _p=p)
-                ok, st, iters, attempt, x_nodes, ws, zsol, lx, lg = self._ipopt(
-                    bundle, k0, args, m, warm)
-                res = (forward_backward(self.model, bundle, m, p, x_nodes, ws, k0=k0, n=n,
-                                        cov_at=shift) if ok else None)
-            else:
-                ok, st, iters, attempt, x_nodes, ws, res = self._gauss_newton(bundle, k0, m, p,
-                                                                              guess)
+            ok, st, iters, attempt, x_nodes, ws, res, zsol, lx, lg = self._solve(
+                bundle, k0, m, p, warm, guess, shift)
+            reinit = None
+            if reinitialise is not None:
+                reinit = reinitialise(k0, m, p, x_nodes if ok else None)
+            if reinit is not None:
+                log.warning("window at t=%.2f s %s; solving it again from a prior "
+                            "re-initialised from GPS", bundle.t_nodes[k0],
+                            f"failed ({st})" if not ok else "lost the track")
+                first = (ok, st, x_nodes, ws, res, zsol, lx, lg)
+                again = self._solve(bundle, k0, *reinit, None, None, shift)
+                iters += again[2]
+                if again[0]:
+                    m, p = reinit
+                    ok, st, _, _, x_nodes, ws, res, zsol, lx, lg = again
+                    attempt += 1
+                else:
+                    reinit = None
+                    ok, st, x_nodes, ws, res, zsol, lx, lg = first
+                    st = st if ok else f"{st}; re-initialised: {again[1]}"
             elapsed = time.perf_counter() - tic
             t_solve += elapsed
             # nodes not handed out yet: all of the first window, then the newest ones
@@ -295,7 +329,9 @@ class SlidingWindow:
             recovered = None
             if ok:
                 variances = res.var_smooth
-                if attempt > 0:
+                if reinit is not None:
+                    recovered = "re-initialised"
+                elif attempt > 0:
                     recovered = "retry"
                 m, p = res.at
                 if i + 1 < len(starts):
@@ -310,7 +346,7 @@ class SlidingWindow:
                         z0 = win.pack(x_w, ws_w, np.vstack([vp[nxt:], pad]),
                                       np.vstack([vm[nxt:], pad]))
                         warm = (z0, *_shift_duals(win, lx, lg, nxt))
-                rec_status = "ok"
+                rec_status = "recovered: re-initialised" if reinit is not None else "ok"
             else:
                 log.warning("window at t=%.2f s failed (%s); using the prediction",
                             bundle.t_nodes[k0], st)

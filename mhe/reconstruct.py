@@ -85,6 +85,72 @@ class Reconstruction:
         return self.smoothed if self.smoothed is not None else self.filtered
 
 
+REINIT_NIS = 100.0      # a fix this many squared sigmas from a failed window's prior: track lost
+REINIT_YAW_SIGMA_RAD = 0.1   # ... or a prior this unsure of the heading (inflated by failures)
+REINIT_FIX_STRIDE = 2        # every other fix of a window checks whether it lost the track
+
+
+def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, keep: np.ndarray,
+                      init: InitialisationConfig):
+    """The sliding window's ``reinitialise`` callback: for a failed window whose prior has
+    lost the track (the first GPS fix in it contradicts the prior's antenna position by a
+    normalised innovation above :data:`REINIT_NIS`, or the prior's heading sigma, inflated by
+    failed windows, is above :data:`REINIT_YAW_SIGMA_RAD` while the fixes there know it
+    better), a fresh prior from those fixes (:func:`mhe.initialise.initialise`) with the biases
+    and GPS-error states kept from the old one; the same for a window that converged but misses
+    its own fixes by a median normalised squared residual above it (a wrong local minimum
+    whose Huber loss set the GPS aside); None otherwise (no fix there, or a prior that agrees
+    with them)."""
+    t_fix, p_fix = drive.gps.t[keep], drive.gps.p_n[keep]
+    sig_h, sig_v = drive.gps.sigma_h[keep], drive.gps.sigma_v[keep]
+    names = problem.model.state_names
+    ipos = problem.model.index("e", "n", "u")
+    iyaw = problem.model.index("yaw")[0]
+    antenna = np.asarray(drive.antenna_b, float)
+    kept = [i for i, k in enumerate(names) if k[0] == "b" and k[1:].isdigit()
+            or k.startswith("gps_")]
+
+    def lost(k0, x_nodes) -> bool:
+        """The window's solution misses its own fixes (median of their normalised squared
+        residuals above REINIT_NIS): a wrong local minimum whose Huber loss set the GPS
+        aside."""
+        t0, t1 = bundle.t_nodes[k0], bundle.t_nodes[min(k0 + len(x_nodes) - 1,
+                                                        bundle.t_nodes.size - 1)]
+        sel = np.flatnonzero((t_fix >= t0) & (t_fix <= t1))[::REINIT_FIX_STRIDE]
+        if sel.size == 0:
+            return False
+        k = np.clip(np.searchsorted(bundle.t_nodes, t_fix[sel]) - k0, 0, len(x_nodes) - 1)
+        ant = np.array(problem.model.gps.map(sel.size)(x_nodes[k].T, antenna)).T
+        r = (p_fix[sel] - ant) / np.column_stack([sig_h[sel], sig_h[sel], sig_v[sel]])
+        return float(np.median(np.sum(r ** 2, axis=1))) > REINIT_NIS
+
+    def reinitialise(k0, m, p, x_nodes=None):
+        t = float(bundle.t_nodes[k0])
+        j = int(np.searchsorted(t_fix, t - 1e-9))
+        if j >= t_fix.size or t_fix[j] > t + init.fit_s:
+            return None
+        if x_nodes is not None:
+            return fresh(t, m, p) if lost(k0, x_nodes) else None
+        d = p_fix[j] - np.array(problem.model.gps(m, antenna)).ravel()   # the antenna's
+        # position from the prior, against the fix (its sigma: the position's, roughly)
+        s = p[np.ix_(ipos, ipos)] + np.diag([sig_h[j], sig_h[j], sig_v[j]]) ** 2
+        contradicted = float(d @ np.linalg.solve(s, d)) > REINIT_NIS
+        if not contradicted and p[iyaw, iyaw] < REINIT_YAW_SIGMA_RAD ** 2:
+            return None
+        x1, p1 = fresh(t, m, p)
+        if not contradicted and p1[iyaw, iyaw] >= p[iyaw, iyaw]:
+            return None             # the fixes know the heading no better (a standstill)
+        return x1, p1
+
+    def fresh(t, m, p):
+        x1, p1 = initialise(problem, drive, t, keep, init)
+        x1[kept] = m[kept]
+        p1[np.ix_(kept, kept)] = p[np.ix_(kept, kept)]
+        return x1, p1
+
+    return reinitialise
+
+
 def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
                 ) -> Estimate:
     """The full-horizon smoother from the first of ``starts`` it converges from.
@@ -157,8 +223,9 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     win = (window_solver(problem) if fc.solver == "ipopt"
            else SpecOnly(problem.spec(problem.config.window_stages)))
     tic = time.perf_counter()
-    filt = SlidingWindow(win, fc, stage_model(problem)).run(bundle, x0, p0,
-                                                             progress=phase("mhe"))
+    filt = SlidingWindow(win, fc, stage_model(problem)).run(
+        bundle, x0, p0, progress=phase("mhe"),
+        reinitialise=gps_reinitialiser(problem, drive, bundle, keep, init))
     filt.state_names = names
     timing["mhe_s"] = time.perf_counter() - tic
     smooth = None

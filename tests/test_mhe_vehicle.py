@@ -174,3 +174,39 @@ def test_smoother_tries_the_next_start_when_the_first_does_not_converge(drive):
     assert [name for name, _ in est.info["failed_starts"]] == ["lost"]
     de, sd = _errors(drive, est, "e")
     assert np.all(np.abs(de) < 4 * sd)
+
+
+def test_gps_reinitialiser_acts_only_on_a_prior_the_fixes_contradict(sim_drive, ekf_rec):
+    """The callback gives a fresh prior (position at the fix, biases kept) when the fix is many
+    sigmas from the failed window's prior, and None when it agrees."""
+    from mhe.initialise import InitialisationConfig, initialise
+    from mhe.problem import vehicle_problem
+    from mhe.reconstruct import REINIT_NIS, REINIT_YAW_SIGMA_RAD, gps_reinitialiser
+    problem = vehicle_problem(sim_drive, sim_drive.swarm_truth, ProblemConfig(compile=False))
+    keep = np.ones(len(sim_drive.gps), bool)
+    bundle = problem.bundle(sim_drive, keep)
+    k0 = int(np.searchsorted(bundle.t_nodes, 20.0))
+    m, p = initialise(problem, sim_drive, float(bundle.t_nodes[k0]), keep)
+    reinit = gps_reinitialiser(problem, sim_drive, bundle, keep, InitialisationConfig())
+    assert reinit(k0, m, p) is None
+    lost = m.copy()
+    ie = problem.model.index("e")[0]
+    lost[ie] += 10 * np.sqrt(REINIT_NIS * p[ie, ie])
+    ib = problem.model.index("b00")[0]
+    lost[ib] += 1e-3
+    fresh = reinit(k0, lost, p)
+    assert fresh is not None
+    x1, p1 = fresh
+    assert abs(x1[ie] - m[ie]) < 3 * np.sqrt(p1[ie, ie])
+    assert x1[ib] == lost[ib] and p1[ib, ib] == p[ib, ib]
+    iy = problem.model.index("yaw")[0]
+    unsure = p.copy()
+    unsure[iy, iy] = (2 * REINIT_YAW_SIGMA_RAD) ** 2        # heading lost after failed windows
+    fresh = reinit(k0, m, unsure)
+    assert fresh is not None and fresh[1][iy, iy] < p[iy, iy] * 10
+    # a converged window: kept where it fits its fixes, re-initialised where it misses them
+    nodes = ekf_rec.smoothed.x[k0:k0 + 101]
+    assert reinit(k0, m, p, nodes) is None
+    astray = nodes.copy()
+    astray[:, ie] += 100.0
+    assert reinit(k0, m, p, astray) is not None
