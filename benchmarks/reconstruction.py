@@ -12,8 +12,10 @@ of the normalised errors (error / reported sigma, goal 0.7-1.5) in the outage an
 Estimators:
 
 * ``ekf`` / ``rts``: the EKF on the same model and its RTS smoother (the baseline);
-* ``mhe``: the sliding-window MHE (window and shift of ``ProblemConfig``, ``--mhe-solver``);
-* ``smoother``: the full-horizon NLP (Gauss-Newton, :mod:`mhe.smoother`) from the MHE pass.
+* ``mhe``: the sliding-window MHE (window and shift of ``ProblemConfig``, ``--mhe-solver``),
+  re-initialised from GPS where a window lost the track, as ``swarmnav reconstruct`` runs it;
+* ``smoother``: the full-horizon NLP (Gauss-Newton, :mod:`mhe.smoother`) from the MHE pass,
+  or from the RTS pass where it does not converge from the MHE's (``mhe.reconstruct``).
 
     python benchmarks/reconstruction.py --runs 10 --duration 600 --outage 150:300 --workers 2
     python benchmarks/reconstruction.py --scenario mountain --runs 4 --workers 2
@@ -36,11 +38,11 @@ import numpy as np
 from mhe.bound import drive_bound
 from mhe.ekf import ekf_rts, stage_model
 from mhe.filter import FilterConfig, SlidingWindow
-from mhe.initialise import initialise
+from mhe.initialise import InitialisationConfig, initialise
 from mhe.problem import ProblemConfig, vehicle_problem
-from mhe.reconstruct import outage_mask, window_solver
+from mhe.reconstruct import (SpecOnly, gps_reinitialiser, outage_mask, smooth_from,
+                             window_solver)
 from mhe.result import to_trajectory
-from mhe.smoother import smooth_full
 from models.sim import SimConfig, simulate
 from swarmnav import metrics
 
@@ -88,23 +90,30 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
     for est in (ekf, rts):
         rows.append(_row(seed, est, drive, outage, wall, duration,
                          {"nis_per_row": est.info["nis_per_row"]}))
-    win = window_solver(problem)
+    # the product's paths (mhe.reconstruct): the MHE re-initialised from GPS where a window
+    # lost the track, the smoother from the RTS pass where it does not converge from the MHE's
+    win = (window_solver(problem) if mhe_solver == "ipopt"
+           else SpecOnly(problem.spec(config.window_stages)))
     tic = time.perf_counter()
     mhe = SlidingWindow(win, FilterConfig(shift=config.shift, solver=mhe_solver),
-                        stage_model(problem)).run(bundle, x0, p0)
+                        stage_model(problem)).run(
+        bundle, x0, p0, reinitialise=gps_reinitialiser(problem, drive, bundle, keep,
+                                                       InitialisationConfig()))
     wall = time.perf_counter() - tic
     mhe.state_names = problem.model.state_names
     info = mhe.info
     rows.append(_row(seed, mhe, drive, outage, wall, duration,
                      {"windows": info["windows"], "failed": info["failed"],
+                      "reinitialised": sum(r.recovered == "re-initialised"
+                                           for r in mhe.windows),
                       "iterations_mean": info["iterations_mean"],
                       "iterations_max": info["iterations_max"], "solver": mhe_solver}))
     tic = time.perf_counter()
-    sm = smooth_full(problem, bundle, x0, p0, mhe)
+    sm = smooth_from(problem, bundle, x0, p0, [("mhe", lambda: mhe), ("ekf+rts", lambda: rts)])
     wall = time.perf_counter() - tic
     rows.append(_row(seed, sm, drive, outage, wall, duration,
                      {k: sm.info[k] for k in ("iterations", "steps", "state_bound_nodes",
-                                              "nonholonomic_bound_nodes")}))
+                                              "nonholonomic_bound_nodes", "start")}))
     if partial is not None:
         with open(partial, "a") as fh:
             fh.write("".join(json.dumps(r, default=float) + "\n" for r in rows))
