@@ -227,7 +227,7 @@ def scaling(lengths, counts, repeats: int = 2):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20, help="seeds for the adxl355 table")
-    ap.add_argument("--other-seeds", type=int, default=10, help="seeds for adxl345, mpu6050")
+    ap.add_argument("--other-seeds", type=int, default=20, help="seeds for adxl345, mpu6050")
     ap.add_argument("--ablation-seeds", type=int, default=4)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--per-sample-slice", type=float, default=20.0)

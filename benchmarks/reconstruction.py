@@ -63,10 +63,11 @@ def _row(seed, est, drive, outage, wall, duration, extra=None):
 
 
 def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, samples,
-            partial=None):
+            partial=None, baseline=True):
     """Every estimator and the bound on one realisation: a list of rows (also appended, one
     JSON line per row, to the file ``partial`` when given, so that a long run can be read
-    before it ends)."""
+    before it ends). ``baseline=False`` leaves the EKF+RTS rows out (its pass is then made
+    only if the smoother needs it as a second start)."""
     logging.basicConfig(level=logging.WARNING)
     config = ProblemConfig()
     sim = SimConfig(scenario=scenario, duration_s=duration, n_sensors=sensors, accel=accel,
@@ -84,12 +85,20 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
                  **{q: fig[q]["expected_max"] for q in metrics.QUANTITIES},
                  "max_sigma": {q: fig[q]["max_sigma"] for q in metrics.QUANTITIES},
                  "std_max": {q: fig[q]["std_max"] for q in metrics.QUANTITIES}})
-    tic = time.perf_counter()
-    ekf, rts = ekf_rts(problem, bundle, x0, p0)
-    wall = time.perf_counter() - tic
-    for est in (ekf, rts):
-        rows.append(_row(seed, est, drive, outage, wall, duration,
-                         {"nis_per_row": est.info["nis_per_row"]}))
+    passes = {}
+
+    def rts():
+        if "rts" not in passes:
+            tic = time.perf_counter()
+            passes["ekf"], passes["rts"] = ekf_rts(problem, bundle, x0, p0)
+            passes["wall"] = time.perf_counter() - tic
+        return passes["rts"]
+
+    if baseline:
+        rts()
+        for est in (passes["ekf"], passes["rts"]):
+            rows.append(_row(seed, est, drive, outage, passes["wall"], duration,
+                             {"nis_per_row": est.info["nis_per_row"]}))
     # the product's paths (mhe.reconstruct): the MHE re-initialised from GPS where a window
     # lost the track, the smoother from the RTS pass where it does not converge from the MHE's
     win = (window_solver(problem) if mhe_solver == "ipopt"
@@ -109,7 +118,7 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
                       "iterations_mean": info["iterations_mean"],
                       "iterations_max": info["iterations_max"], "solver": mhe_solver}))
     tic = time.perf_counter()
-    sm = smooth_from(problem, bundle, x0, p0, [("mhe", lambda: mhe), ("ekf+rts", lambda: rts)])
+    sm = smooth_from(problem, bundle, x0, p0, [("mhe", lambda: mhe), ("ekf+rts", rts)])
     wall = time.perf_counter() - tic
     rows.append(_row(seed, sm, drive, outage, wall, duration,
                      {k: sm.info[k] for k in ("iterations", "steps", "state_bound_nodes",
@@ -215,6 +224,8 @@ def main():
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--mhe-solver", default="gauss-newton")
     ap.add_argument("--samples", type=int, default=200, help="posterior samples of the bound")
+    ap.add_argument("--no-baseline", action="store_true",
+                    help="leave the EKF+RTS baseline out (sensor class and count studies)")
     ap.add_argument("--out", default=None)
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the rows a (running or stopped) run has written")
@@ -236,7 +247,8 @@ def main():
         return
     partial.unlink(missing_ok=True)
     job = (lambda s: (s, args.scenario, args.duration, (start, length), args.sensors,
-                      args.accel, args.mhe_solver, args.samples, str(partial)))
+                      args.accel, args.mhe_solver, args.samples, str(partial),
+                      not args.no_baseline))
     if args.workers > 1:
         from joblib import Parallel, delayed
         per = Parallel(n_jobs=args.workers)(delayed(run_one)(*job(s)) for s in seeds)
