@@ -59,6 +59,9 @@ log = logging.getLogger(__name__)
 COARSE_OFFSET_STEP_S = 0.2     # largest offset step taken from the coarse linear estimate
 SHIFT_LIMIT_S = 2e-3           # offset steps up to this: eq. (B4) on the band statistics
 SIGMA_FLOOR = 0.5              # std's noise: at least this fraction of the class noise
+NOISIER_THAN_CLASS = 1.2       # a kept sensor this much noisier than its class: its own noise
+#                                is the bound's (a chip's noisier z axis; eq. (B3)'s estimate
+#                                is good to a fraction of a percent on a drive of minutes)
 REWEIGHTS = 2                  # per-sensor solves re-weighted with the sensor's own eq. (B1)
 # the weighting of a sensor not yet solved: a lever arm of 1 m across a unit axis (eq. (B1))
 NOMINAL = SensorParameters(np.array([0.0, 1.0, 0.0]), np.array([1.0, 0.0, 0.0]))
@@ -589,6 +592,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
                      "reference noise model may overstate the reference's noise", len(low),
                      100 * SIGMA_FLOOR)
         sig_hat = [max(v, SIGMA_FLOOR * sigma_class) for v in sig_hat]
+    sig_own = list(sig_hat)     # white noise, before any widening for correlation
     if noise is None and config.correlated_residuals:
         # residuals of a smoothed reference are correlated in time: widen sigma (HAC, Bartlett)
         motion = ref.at(t_id, dt)
@@ -601,7 +605,11 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
             infl = correlation_inflation(res, lag)
             log.debug("sensor %s: residual correlation inflation %.2f", ids[i], infl)
             sig_hat[k] *= np.sqrt(infl)
-    sig_crb = [sigma_class or s for s in sig_hat]
+    # the bound's noise model: the class's, unless eq. (B3) (the reference's share removed)
+    # finds the sensor clearly noisier than its class yet kept by the noisy-sensor test
+    sig_crb = [s if not sigma_class or (noise is not None
+                                        and s > NOISIER_THAN_CLASS * sigma_class)
+               else sigma_class for s in sig_own]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
     # eq. (U1) on the eq.-(B2) statistics: the errors-in-variables information (the reference's
     # noise in the weights and the correction); the motion-known bound beside it

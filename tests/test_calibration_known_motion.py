@@ -164,3 +164,19 @@ def test_tactical_reference_errors_within_the_errors_in_variables_sigmas():
     assert SIM_NE_RMS[0] < rms < SIM_NE_RMS[1], rms
     assert np.max(np.abs(ne)) < SIM_NE_MAX
     assert np.all(np.concatenate(wider) > 1.0)
+
+
+def test_bound_takes_the_own_noise_of_a_sensor_clearly_noisier_than_its_class():
+    """ADXL345: every third sensor is a chip's z axis, 430 ug/rtHz against the class's 290
+    (the density the drive file states). Kept (below the noisy-sensor test), its bound is
+    that of its own noise: the bound and the residual-based std agree for every sensor,
+    where the class's noise would put the z sensors' bound at about 290/430 of their std."""
+    from models.sim import SimConfig, simulate
+    drive = simulate(SimConfig(scenario="calibration", duration_s=150.0, n_sensors=6,
+                               accel="adxl345", seed=3))
+    res = calibrate_known_motion(drive)
+    assert res.success, res.message
+    assert len(res.usable()) == 6
+    ratio = np.array([np.asarray(s.crb["position_m"]) / np.asarray(s.std["position_m"])
+                      for s in res.usable()])
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
