@@ -81,12 +81,16 @@ def _sig(est, kind, group):
     return np.atleast_1d(np.asarray(d[key], float))[sl if sl is not None else slice(None)]
 
 
-def gains(free, res):
-    """Median over sensors of sigma_with / sigma_without per group, and the same for the CRB."""
+def gains(free, res, constrained):
+    """Median over the sensors a set constrains (``constrained``: ids) of sigma_with /
+    sigma_without per group, and the same for the CRB (a set that fixes one sensor per board
+    leaves the others' sigmas as they were: a median over all would hide what it buys)."""
     out = {}
     for group in GROUPS:
         r_std, r_crb = [], []
         for e in res.usable():
+            if e.id not in constrained:
+                continue
             f = free.by_id(e.id)
             r_std.append(_sig(e, "std", group) / _sig(f, "std", group))
             r_crb.append(_sig(e, "crb", group) / _sig(f, "crb", group))
@@ -108,6 +112,7 @@ def run_calibration_drive(duration, n_boards, seed):
           f" (unconstrained: {t_free:.2f} s)")
     print(f"{'constraint':<34}" + "".join(f"{g:>16}" for g in GROUPS) + f"{'time x':>8}")
     print(f"{'':<34}" + "".join(f"{'std/CRB ratio':>16}" for _ in GROUPS))
+    print("(sigma with / without the set: median over the sensors it constrains)")
     for name, cs in constraint_sets(swarm, boards).items():
         calibrate(drive, CalibrationConfig(constraints=cs))         # warm-up (solver build)
         tic = time.perf_counter()
@@ -117,7 +122,7 @@ def run_calibration_drive(duration, n_boards, seed):
             print(f"{name:<34} failed: {res.message}")
             rows[name] = {"success": False, "message": res.message}
             continue
-        g = gains(free, res)
+        g = gains(free, res, {sid for c in cs.constraints for sid in c.sensors})
         err = [np.linalg.norm(e.position - drive.swarm_truth.by_id(e.id).position_m)
                for e in res.usable()]
         rows[name] = {"success": True, "gains": g, "time_s": wall,
