@@ -4,14 +4,17 @@ tactical reference and on one with a noisier gyro, consistency, and the time of 
     python benchmarks/calibration_joint.py [--seeds 3] [--duration 120] [--sensors 5]
         [--gyro-factor 5] [--speed-duration 600] [--speed-sensors 12]
         [--lengths 120 300 600] [--counts 4 8 12] [--scaling-sensors 6]
-        [--scaling-duration 120]
+        [--scaling-duration 120] [--speed-only] [--estimates FILE.json]
 
+``--speed-only`` runs only the speed part (``--speed-duration`` x ``--speed-sensors``, seed 1);
+``--estimates`` writes that run's joint estimates and stds (to compare two versions).
 Prints the figures and writes benchmarks/results/calibration_joint.json.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import time
 
 
@@ -113,6 +116,25 @@ def scaling(lengths, counts, sensors: int, duration: float) -> dict:
     return out
 
 
+def _estimates(res) -> dict:
+    """Estimates and reported stds by sensor, and the time offset (a comparison's input)."""
+    out = {"time_offset_s": res.time_offset_s, "time_offset_std_s": res.time_offset_std_s,
+           "sensors": {}}
+    for s in res.usable():
+        out["sensors"][s.id] = {
+            "value": np.concatenate([s.position, np.atleast_1d(s.bias), [s.scale]]).tolist(),
+            "axis": np.asarray(s.axis).tolist(),
+            "std": np.concatenate([s.std["position_m"], np.atleast_1d(s.std["bias_ms2"]),
+                                   [s.std["scale"]]]).tolist(),
+            "axis_std": np.asarray(s.std["axis_rad"]).tolist()}
+    return out
+
+
+def _solves(rows) -> str:
+    return ", ".join(f"({r['build_s']:.2f}, {r['solve_s']:.2f}, {r['iterations']}, "
+                     f"{r['offset_step_s']:.3g})" for r in rows or [])
+
+
 def speed(duration: float, sensors: int, quiet: bool = False) -> dict:
     drive = simulate(SimConfig(scenario="calibration", duration_s=duration, n_sensors=sensors,
                                seed=1))
@@ -129,13 +151,16 @@ def speed(duration: float, sensors: int, quiet: bool = False) -> dict:
            "joint_stages_s": {k: st.get(k) for k in ("known_motion_s", "build_s", "solve_s",
                                                       "uncertainty_s")},
            "joint_iterations": st.get("iterations"), "n_variables": st.get("n_variables"),
-           "joint_status": joint.status}
+           "joint_status": joint.status, "offset_steps_s": st.get("offset_steps_s"),
+           "joint_solves": st.get("offset_solves"),
+           "estimates": _estimates(joint) if joint.success else None}
     if quiet:
         return out
     print(f"\nspeed, {sensors} sensors x {duration:g} s: known {t_known:.2f} s, joint "
           f"{t_joint:.2f} s (ratio {t_joint / t_known:.1f}; target: joint <= 60 s); stages "
           f"{out['joint_stages_s']}, {out['joint_iterations']} iterations, "
-          f"{out['n_variables']} variables")
+          f"{out['n_variables']} variables; per linearisation (build s, solve s, iterations, "
+          f"offset step s): {_solves(out['joint_solves'])}")
     return out
 
 
@@ -151,7 +176,18 @@ def main(argv=None):
     ap.add_argument("--counts", type=int, nargs="+", default=[4, 8, 12])
     ap.add_argument("--scaling-sensors", type=int, default=6)
     ap.add_argument("--scaling-duration", type=float, default=120.0)
+    ap.add_argument("--speed-only", action="store_true",
+                    help="only the speed part (--speed-duration x --speed-sensors)")
+    ap.add_argument("--estimates", default=None,
+                    help="write the speed run's joint estimates and stds to this JSON file")
     args = ap.parse_args(argv)
+    if args.speed_only:
+        row = speed(args.speed_duration, args.speed_sensors)
+        if args.estimates:
+            with open(args.estimates, "w") as fh:
+                json.dump(row["estimates"], fh, indent=1)
+        save("calibration_joint_speed", {"speed": row})
+        return
     figures = {"accuracy": [accuracy(1.0, args.seeds, args.duration, args.sensors),
                             accuracy(args.gyro_factor, args.seeds, args.duration, args.sensors)]}
     figures["speed"] = speed(args.speed_duration, args.speed_sensors)

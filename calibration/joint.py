@@ -20,7 +20,10 @@ Steps:
    (parameters and time offset) and its result for the rejected sensors;
 2. the spline fit to the reference over the identification window (the motion's start);
 3. the NLP (J1) over the usable sensors; the time-offset step is first order, and the
-   problem is rebuilt around the new offset while the step exceeds a quarter of a knot;
+   problem is rebuilt around the new offset while the step exceeds ``OFFSET_TOL_SIGMAS`` of the
+   offset's known-motion Cramer-Rao bound (a rebuild changes only the numbers handed to the
+   compiled per-sample functions, and the motion's warm start; ``stats["offset_solves"]``
+   has each linearisation's build and solve time, iterations and offset step);
 4. uncertainty: the Gauss-Newton information ``J^T J`` of the stacked weighted residuals, with
    the motion coefficients eliminated (Schur complement, a sparse factorisation of the
    banded motion block)::
@@ -39,8 +42,8 @@ Steps:
 5. validation against the reference (the validation window has no refined motion), and the
    identifiability report of :mod:`calibration.uncertainty`.
 
-Status: the time offset is held at the known-motion estimate (its first-order step in (J1)
-made Gauss-Newton converge only linearly) and the solve is the structured Gauss-Newton of
+Status: the time offset is refined by the structured solve (step 3; held at the known-motion
+estimate with IPOPT or under constraints) and the solve is the structured Gauss-Newton of
 :mod:`calibration.joint_solver` (backtracking and extrapolating line search, a convergence test
 on the decrement in sigma units corrected by the observed rate; IPOPT optional, or as a
 polish). The reference's noise comes from :class:`JointConfig`, else from the calibration
@@ -57,6 +60,7 @@ import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from calibration import outliers
 from calibration.config import CalibrationConfig
@@ -104,7 +108,14 @@ class JointConfig:
     polish : bool, after the structured solve, IPOPT on the same NLP from its solution (a check
         that it is the NLP's optimum: ``stats["polish"]`` has IPOPT's status, objective and the
         largest parameter change)
-    ipopt_max_iter : int;  ipopt_tol : float;  threads : int, parallel map evaluations
+    ipopt_max_iter : int;  ipopt_tol : float
+    threads : int, threads evaluating the per-sample functions (compiled, they are a small part
+        of an iteration; on a shared machine a second thread only contends: 2 took twice as
+        long as 1 at a load of 9 on 2 cores)
+    compile : bool, evaluate C-compiled copies of the per-sample residual functions (a one-off
+        build of a few seconds per sensor count and bias-segment count, cached by content hash
+        (:mod:`models.compiled`); several times faster than CasADi's virtual machine, which is
+        used when no C compiler works)
     """
 
     knot_spacing_s: float | None = None
@@ -115,7 +126,8 @@ class JointConfig:
     polish: bool = False
     ipopt_max_iter: int = 100
     ipopt_tol: float = 1e-8
-    threads: int = 2
+    threads: int = 1
+    compile: bool = True
 
     def __post_init__(self):
         if self.knot_spacing_s is not None and not self.knot_spacing_s > 0:
@@ -205,13 +217,17 @@ def _earth_body(win: _Window, t_ref) -> np.ndarray:
     return np.einsum("nji,j->ni", mat_nb, win.earth_n)
 
 
-def _problem_data(win: _Window, dt0: float):
-    """The spline grid and :class:`JointData` with the samples at reference times ``t + dt0``."""
+def _problem_data(win: _Window, dt0: float, spline: UniformSpline | None = None):
+    """The spline grid and :class:`JointData` with the samples at reference times ``t + dt0``;
+    ``spline``: the grid to keep if it still holds every sample (a re-linearisation then starts
+    from the previous solution itself)."""
     t_ref = win.t + dt0
-    # knots on the reference's own sample times where possible, so the first and last
-    # coefficients have reference samples at the domain's ends
-    i0 = max(int(np.searchsorted(win.ref_t, t_ref[0] - DOMAIN_MARGIN_S)) - 1, 0)
-    spline = UniformSpline.covering(float(win.ref_t[i0]), t_ref[-1] + DOMAIN_MARGIN_S, win.h)
+    if spline is None or not spline.t0 <= t_ref[0] <= t_ref[-1] <= spline.t_end:
+        # knots on the reference's own sample times where possible, so the first and last
+        # coefficients have reference samples at the domain's ends
+        i0 = max(int(np.searchsorted(win.ref_t, t_ref[0] - DOMAIN_MARGIN_S)) - 1, 0)
+        spline = UniformSpline.covering(float(win.ref_t[i0]), t_ref[-1] + DOMAIN_MARGIN_S,
+                                        win.h)
     k_acc, b_acc = spline.basis(t_ref)
     inside = (win.ref_t >= spline.t0) & (win.ref_t <= spline.t_end)
     k_ref, b_ref = spline.basis(win.ref_t[inside])
@@ -239,6 +255,12 @@ def _solve_constrained(problem: JointProblem, layer: ConstraintLayer, poses, x0,
     cw, cf, params, delta = problem.unpack(res.x)
     return JointSolution(res.x, cw, cf, params, delta, res.success, res.status, res.iterations,
                          res.objective, res.wall_s), z
+
+
+def _solve_stats(build_s: float, sol: JointSolution) -> dict:
+    """One linearisation's figures: its build and solve times (s), iterations, offset step (s)."""
+    return {"build_s": build_s, "solve_s": sol.wall_s, "iterations": sol.iterations,
+            "offset_step_s": sol.delta}
 
 
 def _fail(known: CalibrationResult, status: str, message: str, t0: float) -> CalibrationResult:
@@ -311,7 +333,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     coef_w = spline.fit(win.ref_t[inside], win.ref_omega[inside], START_SMOOTHING)
     coef_f = spline.fit(win.ref_t[inside], win.ref_f[inside], START_SMOOTHING)
     problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter, joint.ipopt_tol,
-                           joint.threads, with_ipopt=joint.solver == "ipopt" or joint.polish)
+                           joint.threads, with_ipopt=joint.solver == "ipopt" or joint.polish,
+                           compile_c=joint.compile)
     x0 = problem.pack(coef_w, coef_f, params)
     timing["build_s"] = time.perf_counter() - tic
     report(0.4, "joint solve")
@@ -322,18 +345,20 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     a0 = np.concatenate([c.axis for c in problem.centres])
     bs = np.concatenate([c.basis.ravel(order="F") for c in problem.centres])
     z_board = np.zeros(0)
-    offset_steps = []
+    offset_steps, solves = [], []
+    build_s = timing["build_s"]
     if layer is None:
         free = config.estimate_time_offset and joint.solver == "structured"
         sol = problem.solve(x0, solver=joint.solver, max_iter=joint.max_iter,
                             progress=gn_progress, free_offset=free)            # step 3
+        solves.append(_solve_stats(build_s, sol))
         # the offset's tolerance in its own units: a fraction of its known-motion bound (or
         # the config's absolute tolerance, the larger)
         off_tol = max(config.offset_tolerance_s, OFFSET_TOL_SIGMAS * float(
             known.time_offset_crb_s or 0.0))
         for _ in range(config.max_outer if free else 0):
-            # the offset re-linearised: the problem rebuilt at the new offset, the motion
-            # refitted on the new grid from the refined one
+            # the offset re-linearised: the problem rebuilt at the new offset on the same knot
+            # grid, warm from the solution (the motion refitted if the grid had to move)
             offset_steps.append(sol.delta)
             if not sol.success or abs(sol.delta) < off_tol:
                 break
@@ -342,24 +367,33 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
                 return _fail(known, "offset_out_of_bounds", "the time offset left its bound "
                              f"(+-{config.max_time_offset_s} s)", t_start), None
             old = JointMotion(spline, sol.coef_omega, sol.coef_f)
-            spline, data, inside = _problem_data(win, dt)
-            tk = spline.t0 + spline.h * np.arange(spline.n_coef - 2)
-            tk = np.clip(tk, old.spline.t0, old.spline.t_end)
-            t_fit = np.union1d(tk, np.clip(win.ref_t[inside], old.spline.t0, old.spline.t_end))
-            coef_w = spline.fit(t_fit, old.omega(t_fit))
-            coef_f = spline.fit(t_fit, old.f_o(t_fit))
+            tic = time.perf_counter()
+            spline, data, inside = _problem_data(win, dt, old.spline)
+            if spline == old.spline:
+                coef_w, coef_f = sol.coef_omega, sol.coef_f
+            else:
+                tk = spline.t0 + spline.h * np.arange(spline.n_coef - 2)
+                tk = np.clip(tk, old.spline.t0, old.spline.t_end)
+                t_fit = np.union1d(tk, np.clip(win.ref_t[inside], old.spline.t0,
+                                               old.spline.t_end))
+                coef_w = spline.fit(t_fit, old.omega(t_fit))
+                coef_f = spline.fit(t_fit, old.f_o(t_fit))
             params = sol.params
             problem = JointProblem(data, params, windows.n_bias, joint.ipopt_max_iter,
-                                   joint.ipopt_tol, joint.threads, with_ipopt=joint.polish)
+                                   joint.ipopt_tol, joint.threads, with_ipopt=joint.polish,
+                                   compile_c=joint.compile)
             x0 = problem.pack(coef_w, coef_f, params)
+            build_s = time.perf_counter() - tic
             sol = problem.solve(x0, max_iter=joint.max_iter, progress=gn_progress,
                                 free_offset=True)
+            solves.append(_solve_stats(build_s, sol))
         if free and sol.success:
             dt += sol.delta
     else:
         sol, z_board = _solve_constrained(problem, layer, poses, x0, a0, bs, joint.max_iter,
                                           gn_progress)
     timing["offset_steps_s"] = offset_steps
+    timing["offset_solves"] = solves        # per linearisation: build, solve time, iterations
     timing.update({"solve_s": sol.wall_s, "iterations": sol.iterations,
                    "objective": sol.objective, "solver": joint.solver})
     log.info("joint solve (%s): %s, %d iterations, %.2f s", joint.solver, sol.status,
@@ -381,7 +415,10 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
 
     # step 4: Gauss-Newton information with the motion eliminated (JU1)
     tic = time.perf_counter()
-    resid, jac = problem.residual_jacobian(sol.x)
+    with threadpool_limits(1):
+        ne = problem.normal_equations(sol.x)
+        info = problem.reduced_information(ne)
+    resid = ne.r
     n_acc = data.xi.size
     r_acc = resid[:n_acc].reshape(len(win.t), len(active))        # row-major: sample, sensor
     lay = problem.layout
@@ -393,7 +430,6 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     n_rows = int(count.sum()) + (len(resid) - n_acc)
     n_free = problem.n_x - 1
     chi2_red = float(resid @ resid) / max(n_rows - n_free, 1)
-    info = problem.reduced_information(jac)
     if layer is None:
         cov_crb = covariance(info)
     else:
@@ -438,7 +474,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     flags += [f for f in known.identifiability if f.parameter == "time_offset"]
     n_rej = len(ids) - len(active)
     timing.update({"n_motion_variables": problem.n_motion, "n_variables": problem.n_x,
-                   "n_residuals": int(jac.shape[0]), "knot_spacing_s": win.h,
+                   "n_residuals": int(len(resid)), "knot_spacing_s": win.h,
                    "sigma_gyro_rads": win.sigma_g, "sigma_f_ms2": win.sigma_f,
                    "reference_noise_source": noise_source,
                    "known_motion": known.stats})

@@ -23,41 +23,47 @@ omega x e_b`` (``e_b`` the Earth's rate in body axes, from the reference attitud
 ``t_j + dt0``. The first sum is eq. (7) at every sample's own time; the second is the reference
 GPS/INS as a measurement of the motion, weighted by its white-noise levels.
 
-The per-sample residuals are compiled once (SX) and mapped over the samples (MX); the
-Jacobian of the stacked residual vector gives the Gauss-Newton information (eq. (JU1) in
-:mod:`calibration.joint`).
+The per-sample residuals and their Jacobian's row blocks are compiled once per sensor count
+(SX) and mapped over fixed chunks of samples; a problem only gathers each sample's variables,
+calls the chunks and assembles the Gauss-Newton normal equations from the row blocks (the motion
+block banded, eq. (GN1) of :mod:`calibration.joint_solver`). Rebuilding the problem around a new
+time offset changes only the numbers handed to the compiled functions. The same normal equations
+give the Gauss-Newton information (eq. (JU1) in :mod:`calibration.joint`); IPOPT (a check) gets
+an MX graph of the same functions.
 """
 from __future__ import annotations
 
 import functools
+import logging
 import time
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
-from calibration.joint_solver import motion_permutation, reduced_information, solve_structured
+from calibration.joint_solver import (NormalEquations, band_storage, motion_permutation,
+                                      reduced_information, solve_structured)
 from calibration.nlp import BIAS_BOUND_MS2, CHART_BOUND, POSITION_BOUND_M, PROXIMAL, SCALE_BOUNDS
 from calibration.parameters import (SensorLayout, SensorParameters, axis_error_in_chart,
                                    axis_from_chart)
 from models import frames
+from models.compiled import compiled
+
+log = logging.getLogger(__name__)
 
 MOTION_PROXIMAL = 1e-6      # weight of the motion's proximal term, relative to the reference's
+CHUNK = 512                 # samples per call of a compiled map (building a map of all samples at
+                            # once costs seconds, growing faster than its length)
+N_LOCAL_MOTION = 24         # motion coefficients of one knot interval: 4 knots x (cw, cf) x 3
+BANDWIDTH = N_LOCAL_MOTION - 1   # lower bandwidth of the interleaved motion block
+SHARED_INPUTS = (6, 7)      # axis0 and chart: the same for every sample of a map
 
 
-@functools.lru_cache(maxsize=None)
-def sensor_residual_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
-    """One accelerometer sample time: ``n_sensors`` weighted residuals of eq. (J1) and their
-    Jacobian's nonzeros with respect to the sample's local variables
-    ``z = [cw (12), cf (12), theta (S n_theta), delta]`` (``cw``, ``cf`` the four (3,) spline
-    coefficients of the sample's interval, column-major).
-
-    Inputs: ``z``; ``basis`` (12,) = ``[B, B', B'']``; ``earth_b`` (3,) rad/s; ``xi``,
-    ``weight`` (S,); ``segment`` (K_b,) one-hot bias segment; ``axis0`` (3 S,) and ``chart``
-    (6 S,) the axis charts' centres and tangent bases (column-major). Outputs: ``r`` (S,),
-    ``jac_nz`` (nnz,) in the order of :func:`sensor_jacobian_sparsity`.
-    """
+def _sensor_expressions(n_sensors: int, n_bias: int):
+    """The symbolic inputs ``[z, basis, earth_b, xi, weight, segment, axis0, chart]`` and the
+    residuals ``r`` (S,) of one sample (see :func:`sensor_residual_function`)."""
     s = n_sensors
     lay = SensorLayout(n_bias)
     n_z = 25 + s * lay.size
@@ -90,21 +96,124 @@ def sensor_residual_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
         model = th[5] * ca.dot(axis, f_tot + ca.mtimes(m_tot, th[0:3])) + bias       # eq. (7)
         res.append(weight[i] * (xi[i] - model))                                     # (J1)
     r = ca.vertcat(*res)
-    jac = ca.jacobian(r, z)
-    return ca.Function("joint_sensor_residual",
-                       [z, basis, earth_b, xi, weight, segment, axis0, chart],
-                       [r, jac.nz[:]],
-                       ["z", "basis", "earth_b", "xi", "weight", "segment", "axis0", "chart"],
+    return [z, basis, earth_b, xi, weight, segment, axis0, chart], r
+
+
+INPUT_NAMES = ["z", "basis", "earth_b", "xi", "weight", "segment", "axis0", "chart"]
+
+
+@functools.lru_cache(maxsize=None)
+def sensor_residual_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
+    """One accelerometer sample time: ``n_sensors`` weighted residuals of eq. (J1) and their
+    Jacobian's nonzeros with respect to the sample's local variables
+    ``z = [cw (12), cf (12), theta (S n_theta), delta]`` (``cw``, ``cf`` the four (3,) spline
+    coefficients of the sample's interval, column-major).
+
+    Inputs: ``z``; ``basis`` (12,) = ``[B, B', B'']``; ``earth_b`` (3,) rad/s; ``xi``,
+    ``weight`` (S,); ``segment`` (K_b,) one-hot bias segment; ``axis0`` (3 S,) and ``chart``
+    (6 S,) the axis charts' centres and tangent bases (column-major). Outputs: ``r`` (S,),
+    ``jac_nz`` (nnz,) in the order of :func:`sensor_jacobian_sparsity`.
+    """
+    args, r = _sensor_expressions(n_sensors, n_bias)
+    jac = ca.jacobian(r, args[0])
+    return ca.Function("joint_sensor_residual", args, [r, jac.nz[:]], INPUT_NAMES,
                        ["r", "jac_nz"])
+
+
+def local_width(n_bias: int = 1) -> int:
+    """Entries ``W`` of one row block of :func:`sensor_block_function`: the interval's motion
+    coefficients, the sensor's own parameters and the time offset."""
+    return N_LOCAL_MOTION + SensorLayout(n_bias).size + 1
+
+
+def local_motion_order() -> np.ndarray:
+    """``order`` (24,): the interval's coefficients in the interleaved order of the motion block
+    (:func:`calibration.joint_solver.motion_permutation`): offset ``o`` holds the local ``z``
+    index ``order[o]`` (``cw`` at ``3 r + a`` sits at ``6 r + a``, ``cf`` at ``12 + 3 r + a`` at
+    ``6 r + 3 + a``, knot ``r`` of the interval, axis ``a``)."""
+    r, a = np.meshgrid(np.arange(4), np.arange(3), indexing="ij")
+    return np.argsort(np.concatenate([(6 * r + a).ravel(), (6 * r + 3 + a).ravel()]))
+
+
+@functools.lru_cache(maxsize=None)
+def sensor_block_function(n_sensors: int, n_bias: int = 1) -> ca.Function:
+    """:func:`sensor_residual_function` with the Jacobian as dense row blocks: row ``i``
+    against ``[motion (24, in :func:`local_motion_order`), theta_i (n_theta), delta]``
+    (:func:`local_width` entries; the other sensors' parameters do not enter it). Outputs ``r``
+    (S,) and ``rows`` (S W,), sensor-major."""
+    args, r = _sensor_expressions(n_sensors, n_bias)
+    z = args[0]
+    n_theta = SensorLayout(n_bias).size
+    jac = ca.jacobian(r, z)
+    blocks = []
+    for i in range(n_sensors):
+        cols = (local_motion_order().tolist()
+                + list(range(N_LOCAL_MOTION + i * n_theta, N_LOCAL_MOTION + (i + 1) * n_theta))
+                + [z.numel() - 1])
+        blocks.append(ca.densify(jac[i, cols]).T)
+    return ca.Function("joint_sensor_blocks", args, [r, ca.vertcat(*blocks)], INPUT_NAMES,
+                       ["r", "rows"])
 
 
 @functools.lru_cache(maxsize=None)
 def sensor_residual_only(n_sensors: int, n_bias: int = 1) -> ca.Function:
     """:func:`sensor_residual_function` without the Jacobian (the line search's evaluations)."""
-    f = sensor_residual_function(n_sensors, n_bias)
-    args = f.sx_in()
-    return ca.Function("joint_sensor_residual_only", args, [f(*args)[0]],
-                       f.name_in(), ["r"])
+    args, r = _sensor_expressions(n_sensors, n_bias)
+    return ca.Function("joint_sensor_residual_only", args, [r], INPUT_NAMES, ["r"])
+
+
+@functools.lru_cache(maxsize=None)
+def chunk_map(fun: ca.Function, threads: int = 1, compile_c: bool = False) -> ca.Function:
+    """``fun`` mapped over ``CHUNK`` samples (times ``threads``, evaluated in parallel), the
+    axis charts shared: built once per function and thread count, whatever the drive.
+    ``compile_c``: the chunk C-compiled (:func:`models.compiled.compiled`, cached by content
+    hash; CasADi's virtual machine, several times slower, when no compiler works)."""
+    out = fun.map(f"{fun.name()}_chunk", "serial", CHUNK, list(SHARED_INPUTS), [])
+    if compile_c:
+        try:
+            out = compiled(out)
+        except RuntimeError as err:
+            log.warning("%s; the joint residuals run in CasADi's virtual machine", err)
+    if threads > 1:
+        out = out.map(f"{fun.name()}_threads", "thread", threads, list(SHARED_INPUTS), [])
+    return out
+
+
+class _SampleMap:
+    """A :func:`chunk_map` evaluated over all (padded) samples through NumPy buffers.
+
+    Parameters
+    ----------
+    fun : the mapped function (its first input ``z`` (n_z, B) per call of ``B`` samples)
+    samples : list of (N_pad, k) C-ordered arrays, the per-sample inputs after ``z``
+    shared : list of 1-D arrays, the inputs common to all samples
+    """
+
+    def __init__(self, fun: ca.Function, samples, shared):
+        self.block = fun.size_in(0)[1]
+        self.samples = [np.ascontiguousarray(a, float) for a in samples]
+        self.shared = [np.ascontiguousarray(a, float) for a in shared]
+        self.n_pad = self.samples[0].shape[0]
+        if self.n_pad % self.block:
+            raise ValueError(f"{self.n_pad} padded samples are not a multiple of {self.block}")
+        self.sizes = [fun.size_out(k)[0] for k in range(fun.n_out())]
+        self.buf, self.run = fun.buffer()
+
+    def __call__(self, z):
+        """Outputs (N_pad, m_k) of the samples' local variables ``z`` (N_pad, n_z)."""
+        z = np.ascontiguousarray(z, float)
+        outs = [np.empty((self.n_pad, m)) for m in self.sizes]
+        buf, b = self.buf, self.block
+        for k, a in enumerate(self.shared):
+            buf.set_arg(1 + len(self.samples) + k, memoryview(a))
+        for c in range(0, self.n_pad, b):
+            buf.set_arg(0, memoryview(z[c:c + b]))
+            for k, a in enumerate(self.samples):
+                buf.set_arg(1 + k, memoryview(a[c:c + b]))
+            for k, o in enumerate(outs):
+                buf.set_res(k, memoryview(o[c:c + b]))
+            self.run()
+        return outs
 
 
 def sensor_jacobian_sparsity(n_sensors: int, n_bias: int = 1):
@@ -148,7 +257,7 @@ class JointData:
 
 @dataclass(frozen=True)
 class JointSolution:
-    """One IPOPT solve of eq. (J1)."""
+    """One solve of eq. (J1) (structured or IPOPT)."""
 
     x: np.ndarray
     coef_omega: np.ndarray      # (K, 3)
@@ -176,14 +285,16 @@ def _reference_jacobian(data: JointData) -> sp.csc_matrix:
 
 
 class JointProblem:
-    """Eq. (J1) for one drive window, built once, solved (and re-solved warm) by IPOPT.
+    """Eq. (J1) for one drive window: its residuals, Jacobian and Gauss-Newton normal equations,
+    solved by the structured Gauss-Newton (IPOPT optional, a check).
 
-    IPOPT gets the exact gradient and the Gauss-Newton Hessian ``J^T J`` of the least-squares
-    objective: the per-sample residuals and their Jacobians are compiled once (SX) and mapped
-    over the samples (MX); their nonzeros are scattered into the global sparse Jacobian whose
-    pattern is assembled here from the samples' knot intervals (a generic sparsity detection of
-    the whole horizon would cost minutes). The reference and bias random-walk residuals are
-    linear, their Jacobian a constant.
+    The per-sample residuals and their Jacobian's row blocks come from compiled maps over fixed
+    chunks of samples (:func:`chunk_map`, built once per sensor count and reused by every
+    problem); the problem holds the samples' numbers, the indices that gather each sample's
+    variables (its knot interval's coefficients, all sensor parameters, the offset step) and
+    those that scatter the row blocks into the normal equations. The reference and bias
+    random-walk residuals are linear, their Jacobian (and their part of the normal equations)
+    a constant.
 
     Parameters
     ----------
@@ -191,11 +302,13 @@ class JointProblem:
     centres : list of S SensorParameters, the axis-chart centres (and the proximal anchors)
     n_bias : int, bias segments per sensor
     max_iter, tol : IPOPT settings;  threads : int, parallel evaluations of the map
+    with_ipopt : bool, also build IPOPT on an MX graph of the same functions (seconds more)
+    compile_c : bool, evaluate C-compiled copies of the per-sample functions (:func:`chunk_map`)
     """
 
     def __init__(self, data: JointData, centres: list[SensorParameters], n_bias: int = 1,
-                 max_iter: int = 100, tol: float = 1e-8, threads: int = 2,
-                 with_ipopt: bool = True):
+                 max_iter: int = 100, tol: float = 1e-8, threads: int = 1,
+                 with_ipopt: bool = True, compile_c: bool = False):
         tic = time.perf_counter()
         self.data, self.centres, self.n_bias = data, centres, n_bias
         s, k = len(centres), data.n_coef
@@ -206,30 +319,38 @@ class JointProblem:
         self.n_theta = lay.size
         n_par = s * lay.size
         self.n_x = self.n_motion + n_par + 1
-        x = ca.MX.sym("x", self.n_x)
+        self.threads = max(int(threads), 1)
         # local variables of every sample: its interval's coefficients, all theta, delta
         kk = np.asarray(data.k_acc, int)
         loc = np.arange(12)
         idx = np.concatenate([3 * kk[:, None] + loc, 3 * k + 3 * kk[:, None] + loc,
                               np.broadcast_to(6 * k + np.arange(n_par + 1), (n, n_par + 1))],
                              axis=1)                                          # (N, n_z)
-        z = ca.reshape(x[idx.ravel().tolist()], idx.shape[1], n)
+        self._idx = idx
+        block = CHUNK * self.threads
+        n_pad = -(-n // block) * block
         onehot = np.zeros((n, n_bias))
         onehot[np.arange(n), np.asarray(data.segment, int)] = 1.0
-        axis0 = np.concatenate([c.axis for c in centres])
-        chart = np.concatenate([c.basis.ravel(order="F") for c in centres])
-        fun = sensor_residual_function(s, n_bias)
-        fmap = fun.map(n, "thread" if threads > 1 else "serial", max(threads, 1))
-        r_acc, jnz = fmap(z, data.basis_acc.T, data.earth_b.T, data.xi.T, data.weight.T,
-                          onehot.T, axis0, chart)
-        # global pattern of the accelerometer rows: sample j, sensor i -> row j S + i
-        lr, lc = sensor_jacobian_sparsity(s, n_bias)
-        rows = (np.arange(n)[:, None] * s + lr[None, :]).ravel()
-        cols = idx[:, lc].ravel()
-        order = np.lexsort((rows, cols))                       # column-major (CCS) order
-        spj = ca.Sparsity.triplet(n * s, self.n_x, rows[order].tolist(), cols[order].tolist())
-        jac_acc = ca.MX(spj, ca.vec(jnz)[order.tolist()])
-        r_acc = ca.vec(r_acc)
+        samples = [data.basis_acc, data.earth_b, data.xi, data.weight, onehot]
+        self._samples = [np.zeros((n_pad,) + a.shape[1:]) for a in samples]  # weight 0 pads
+        for a, b in zip(self._samples, samples):
+            a[:n] = b
+        self._idx_pad = np.zeros((n_pad, idx.shape[1]), np.intp)
+        self._idx_pad[:n] = idx
+        self._axis0 = np.concatenate([c.axis for c in centres])
+        self._chart = np.concatenate([c.basis.ravel(order="F") for c in centres])
+        shared = [self._axis0, self._chart]
+        self._map_rows = _SampleMap(chunk_map(sensor_block_function(s, n_bias), self.threads,
+                                              compile_c), self._samples, shared)
+        self._map_r = _SampleMap(chunk_map(sensor_residual_only(s, n_bias), self.threads,
+                                           compile_c), self._samples, shared)
+        # scatter of the row blocks: a sample's 24 motion entries (interleaved) are the motion
+        # block's rows 6 k + o; its lower products (o >= p) the band's entries (o - p, 6 k + p)
+        self._motion_rows = (6 * kk[:, None] + np.arange(N_LOCAL_MOTION)).ravel()  # (N 24,)
+        tri_o, tri_p = np.tril_indices(N_LOCAL_MOTION)
+        self._tri = tri_o * N_LOCAL_MOTION + tri_p
+        self._band_index = ((tri_o - tri_p)[None, :] * self.n_motion + 6 * kk[:, None]
+                            + tri_p[None, :]).ravel()
         # constant parts: the reference residuals and the bias random walk (linear)
         j_ref = _reference_jacobian(data)
         r0_ref = np.concatenate([data.w_g * data.omega_ref, data.w_f * data.f_ref], 1).ravel()
@@ -247,44 +368,172 @@ class JointProblem:
             vv += [-q, q]                                       # (b_k+1 - b_k) / sqrt(q_i)
         j_lin = sp.csc_matrix((np.concatenate(vv), (np.concatenate(rr), np.concatenate(cc))),
                               (lin_rows, self.n_x))
-        r0_lin = np.concatenate([r0_ref, np.zeros(n_rw)])
         self.j_lin = j_lin
-        self.r0_lin = r0_lin
-        jl = ca.DM(ca.Sparsity(j_lin.shape[0], j_lin.shape[1], j_lin.indptr.tolist(),
-                               j_lin.indices.tolist()), j_lin.data)
-        r_lin = r0_lin + ca.mtimes(jl, x)                                       # linear rows
-        resid = ca.vertcat(r_acc, r_lin)
-        jac = ca.vertcat(jac_acc, jl)
+        self.r0_lin = np.concatenate([r0_ref, np.zeros(n_rw)])
+        # their normal equations: the reference rows touch only the motion, the random walk
+        # only the biases
+        perm = motion_permutation(k)
+        self._perm = perm
+        jm, jt = j_lin[:, perm], j_lin[:, self.n_motion:]
+        if (jm.T @ jt).nnz:
+            raise ValueError("a linear row couples the motion and the parameters")
+        self._lin_band = np.zeros((BANDWIDTH + 1, self.n_motion))
+        band = band_storage((jm.T @ jm).tocsc())
+        if band.shape[0] > BANDWIDTH + 1:
+            raise ValueError(f"the reference rows' bandwidth {band.shape[0] - 1} exceeds "
+                             f"{BANDWIDTH}")
+        self._lin_band[:band.shape[0]] = band
+        self._lin_tt = (jt.T @ jt).toarray()
         # proximal terms: the parameters (as in calibration.nlp) and the motion coefficients,
         # the latter weighted MOTION_PROXIMAL times the reference's own weight (pins the end
         # coefficients that few samples touch; a negligible pull elsewhere)
-        p_anchor = ca.MX.sym("anchor", self.n_x - 1)
         wm = np.concatenate([np.full(3 * k, data.w_g ** 2), np.full(3 * k, data.w_f ** 2)])
-        prox_w = np.concatenate([MOTION_PROXIMAL * wm, np.full(n_par + 1, PROXIMAL)])
+        self.prox_w = np.concatenate([MOTION_PROXIMAL * wm, np.full(n_par + 1, PROXIMAL)])
+        self._csc = None
+        self.solver = None
+        if with_ipopt:
+            self._build_ipopt(max_iter, tol)
+        self.build_s = time.perf_counter() - tic
+
+    # --- numeric evaluation ------------------------------------------------------------------
+
+    def _rows(self, x):
+        """``(r (N, S), rows (N, S, W))``: the accelerometer residuals and their row blocks."""
+        x = np.asarray(x, float).ravel()
+        if len(x) != self.n_x:
+            raise ValueError(f"x must have {self.n_x} entries, got {len(x)}")
+        r, rows = self._map_rows(x[self._idx_pad])
+        n, s = self.data.xi.shape
+        return r[:n], rows[:n].reshape(n, s, -1)
+
+    def residuals(self, x) -> np.ndarray:
+        """The stacked weighted residuals (n_r,): the accelerometer rows first (sample-major),
+        then the reference and random-walk rows."""
+        x = np.asarray(x, float).ravel()
+        if len(x) != self.n_x:
+            raise ValueError(f"x must have {self.n_x} entries, got {len(x)}")
+        n = self.data.xi.shape[0]
+        r = self._map_r(x[self._idx_pad])[0][:n]
+        return np.concatenate([r.ravel(), self.r0_lin + self.j_lin @ x])
+
+    def normal_equations(self, x) -> NormalEquations:
+        """The Gauss-Newton normal equations (:class:`~calibration.joint_solver.NormalEquations`,
+        no proximal terms) at ``x``: the row blocks' products scattered by interval, the motion
+        block banded (lower bandwidth ``BANDWIDTH``), plus the linear rows' constant part."""
+        x = np.asarray(x, float).ravel()
+        r_acc, rows = self._rows(x)
+        n, s = r_acc.shape
+        n_m, nt = self.n_motion, self.n_theta
+        r_lin = self.r0_lin + self.j_lin @ x
+        am = rows[:, :, :N_LOCAL_MOTION]                       # (N, S, 24), interleaved
+        by_sensor = np.ascontiguousarray(rows.transpose(1, 0, 2))      # (S, N, W)
+        at = by_sensor[:, :, N_LOCAL_MOTION:]                           # (S, N, nt + 1)
+        g = self._gradient(r_acc, am, at, r_lin)
+        # the motion block: each sample's 24 x 24 product, its lower triangle into the band
+        local = np.matmul(am.transpose(0, 2, 1), am).reshape(n, -1)
+        band = np.bincount(self._band_index, np.take(local, self._tri, axis=1).ravel(),
+                           minlength=(BANDWIDTH + 1) * n_m).reshape(BANDWIDTH + 1, n_m)
+        band += self._lin_band
+        # the motion-parameter block, sensor by sensor: J_m,i^T (n_m, N) has in column j the
+        # sample's 24 entries at rows 6 k_j + o
+        h_mt = np.zeros((n_m, s * nt + 1), order="F")
+        indptr = N_LOCAL_MOTION * np.arange(n + 1)
+        for i in range(s):
+            jmi = sp.csc_matrix((by_sensor[i, :, :N_LOCAL_MOTION].ravel(), self._motion_rows,
+                                 indptr), (n_m, n))
+            blk = jmi @ at[i]
+            h_mt[:, i * nt:(i + 1) * nt] = blk[:, :nt]
+            h_mt[:, -1] += blk[:, nt]
+        tt = np.matmul(at.transpose(0, 2, 1), at)                     # (S, nt + 1, nt + 1)
+        h_tt = np.zeros((s * nt + 1, s * nt + 1))
+        for i in range(s):
+            sl = slice(i * nt, (i + 1) * nt)
+            h_tt[sl, sl] = tt[i, :nt, :nt]
+            h_tt[sl, -1] = h_tt[-1, sl] = tt[i, :nt, nt]
+        h_tt[-1, -1] = tt[:, nt, nt].sum()
+        h_tt += self._lin_tt
+        return NormalEquations(np.concatenate([r_acc.ravel(), r_lin]), g, band, h_mt, h_tt)
+
+    def _gradient(self, r_acc, am, at, r_lin) -> np.ndarray:
+        """``J^T r`` from the accelerometer residuals (N, S), the row blocks' motion (N, S, 24)
+        and parameter (S, N, nt + 1) entries and the linear rows' residuals: the motion by
+        interval, each sensor's parameters, the offset."""
+        g = np.empty(self.n_x)
+        g[self._perm] = np.bincount(self._motion_rows,
+                                    np.matmul(r_acc[:, None, :], am).ravel(),
+                                    minlength=self.n_motion)
+        g_t = np.einsum("sjq,js->sq", at, r_acc)
+        g[self.n_motion:-1] = g_t[:, :-1].ravel()
+        g[-1] = g_t[:, -1].sum()
+        return g + self.j_lin.T @ r_lin
+
+    def residual_jacobian(self, x):
+        """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``:
+        the accelerometer rows first (sample-major), then the reference and random-walk rows."""
+        x = np.asarray(x, float).ravel()
+        r_acc, rows = self._rows(x)
+        if self._csc is None:
+            self._csc = self._jacobian_pattern()
+        order, indices, indptr, shape = self._csc
+        lin = self.j_lin.tocoo()
+        nz = np.concatenate([rows.ravel(), lin.data])[order]
+        r = np.concatenate([r_acc.ravel(), self.r0_lin + self.j_lin @ x])
+        return r, sp.csc_matrix((nz, indices, indptr), shape=shape)
+
+    def _jacobian_pattern(self):
+        """``(order, indices, indptr, shape)``: the global CSC pattern of the row blocks and the
+        linear rows, ``order`` taking their concatenated values to CSC order."""
+        n, s = self.data.xi.shape
+        nt, n_m = self.n_theta, self.n_motion
+        w = local_width(self.n_bias)
+        cols = np.empty((n, s, w), np.intp)
+        cols[:, :, :N_LOCAL_MOTION] = self._idx[:, None, local_motion_order()]
+        cols[:, :, N_LOCAL_MOTION:-1] = (n_m + np.arange(s)[:, None] * nt
+                                         + np.arange(nt)[None, :])[None]
+        cols[:, :, -1] = self.n_x - 1
+        rows = np.broadcast_to(np.arange(n * s).reshape(n, s, 1), (n, s, w))
+        lin = self.j_lin.tocoo()
+        all_rows = np.concatenate([rows.ravel(), n * s + lin.row])
+        all_cols = np.concatenate([cols.ravel(), lin.col])
+        shape = (n * s + lin.shape[0], self.n_x)
+        code = sp.csc_matrix((np.arange(1, len(all_rows) + 1, dtype=float),
+                              (all_rows, all_cols)), shape=shape)
+        code.sort_indices()
+        return code.data.astype(np.intp) - 1, code.indices, code.indptr, shape
+
+    def _build_ipopt(self, max_iter, tol):
+        """IPOPT with the exact gradient and the Gauss-Newton Hessian ``J^T J``: an MX graph of
+        the chunked per-sample function, its nonzeros scattered into the global sparse Jacobian
+        whose pattern is assembled from the samples' knot intervals (a generic sparsity
+        detection of the whole horizon would cost minutes)."""
+        data, s, n_bias = self.data, len(self.centres), self.n_bias
+        n = len(data.k_acc)
+        n_pad = self._idx_pad.shape[0]
+        x = ca.MX.sym("x", self.n_x)
+        z = ca.reshape(x[self._idx_pad.ravel().tolist()], self._idx_pad.shape[1], n_pad)
+        inner = chunk_map(sensor_residual_function(s, n_bias), 1)
+        fmap = inner.map(n_pad // CHUNK, "thread" if self.threads > 1 else "serial",
+                         self.threads)
+        r_acc, jnz = fmap(z, *[a.T for a in self._samples], self._axis0, self._chart)
+        r_acc, jnz = r_acc[:, :n], jnz[:, :n]
+        # global pattern of the accelerometer rows: sample j, sensor i -> row j S + i
+        lr, lc = sensor_jacobian_sparsity(s, n_bias)
+        rows = (np.arange(n)[:, None] * s + lr[None, :]).ravel()
+        cols = self._idx[:, lc].ravel()
+        order = np.lexsort((rows, cols))                       # column-major (CCS) order
+        spj = ca.Sparsity.triplet(n * s, self.n_x, rows[order].tolist(), cols[order].tolist())
+        jac_acc = ca.MX(spj, ca.vec(jnz)[order.tolist()])
+        r_acc = ca.vec(r_acc)
+        j_lin = self.j_lin
+        jl = ca.DM(ca.Sparsity(j_lin.shape[0], j_lin.shape[1], j_lin.indptr.tolist(),
+                               j_lin.indices.tolist()), j_lin.data)
+        resid = ca.vertcat(r_acc, self.r0_lin + ca.mtimes(jl, x))
+        jac = ca.vertcat(jac_acc, jl)
+        p_anchor = ca.MX.sym("anchor", self.n_x - 1)
+        prox_w = self.prox_w
         dx = x - ca.vertcat(p_anchor, 0)
         obj = 0.5 * ca.sumsqr(resid) + 0.5 * ca.sumsqr(np.sqrt(prox_w) * dx)
         grad = ca.mtimes(jac.T, resid) + prox_w * dx
-        self.prox_w = prox_w
-        self.residual = ca.Function("joint_residuals", [x], [resid, jac])
-        fun_r = sensor_residual_only(s, n_bias)
-        rmap = fun_r.map(n, "thread" if threads > 1 else "serial", max(threads, 1))
-        r_only = ca.vec(rmap(z, data.basis_acc.T, data.earth_b.T, data.xi.T, data.weight.T,
-                             onehot.T, axis0, chart))
-        self.residual_only = ca.Function("joint_residuals_only", [x],
-                                         [ca.vertcat(r_only, r_lin)])
-        spy = jac.sparsity()
-        colind, row = spy.get_ccs()
-        self._jac_pattern = (np.asarray(row), np.asarray(colind), (spy.size1(), spy.size2()))
-        # numeric evaluation through buffers (a DM's conversion to NumPy costs more than the
-        # evaluation itself): residuals and the Jacobian's nonzeros in CCS order
-        self._eval_rj = self._buffered(ca.Function("joint_rj", [x], [resid, jac.nz[:]]))
-        self._eval_r = self._buffered(self.residual_only)
-        self.solver = None
-        if with_ipopt:
-            self._build_ipopt(x, p_anchor, obj, grad, jac, prox_w, max_iter, tol)
-        self.build_s = time.perf_counter() - tic
-
-    def _build_ipopt(self, x, p_anchor, obj, grad, jac, prox_w, max_iter, tol):
         lam_f = ca.MX.sym("lam_f")
         lam_g = ca.MX.sym("lam_g", 0)
         prox_h = ca.diag(ca.DM(prox_w))
@@ -364,10 +613,11 @@ class JointProblem:
         anchor = self.anchor(x0) if anchor is None else np.asarray(anchor, float)
         if solver == "structured":
             fixed = [] if free_offset else [self.n_x - self.n_motion - 1]
-            res = solve_structured(self.residual_jacobian, x0, self.n_motion, self.data.n_coef,
-                                   self.prox_w, anchor, fixed=fixed,
-                                   max_iter=max_iter, progress=progress,
-                                   residual=self.residuals)
+            with threadpool_limits(1):      # tall-skinny products: threads only contend
+                res = solve_structured(None, x0, self.n_motion, self.data.n_coef,
+                                       self.prox_w, anchor, fixed=fixed,
+                                       max_iter=max_iter, progress=progress,
+                                       residual=self.residuals, normal=self.normal_equations)
             cw, cf, params, delta = self.unpack(res.x)
             return JointSolution(res.x, cw, cf, params, delta, res.success, res.status,
                                  res.iterations, res.objective, res.wall_s)
@@ -384,40 +634,9 @@ class JointProblem:
                              str(st.get("return_status", "?")), int(st.get("iter_count", -1)),
                              float(sol["f"]), wall)
 
-    def reduced_information(self, jac) -> np.ndarray:
+    def reduced_information(self, ne: NormalEquations) -> np.ndarray:
         """Eq. (JU1) of :mod:`calibration.joint`: the sensor parameters' Gauss-Newton
-        information (S n_theta, S n_theta) from the Jacobian ``jac`` (possibly row-weighted) of
-        :meth:`residual_jacobian`, the motion eliminated, the time offset held."""
-        cols = np.arange(self.n_x - 1)
-        return reduced_information(sp.csc_matrix(jac)[:, cols], self.prox_w[cols],
-                                   self.n_motion, motion_permutation(self.data.n_coef))
-
-    def residual_jacobian(self, x):
-        """``(r (n_r,), J (n_r, n_x) scipy CSC)`` of the stacked weighted residuals at ``x``:
-        the accelerometer rows first (sample-major), then the reference and random-walk rows."""
-        r, nz = self._eval_rj(x)
-        row, colind, shape = self._jac_pattern
-        return r, sp.csc_matrix((nz, row, colind), shape=shape)
-
-    def residuals(self, x) -> np.ndarray:
-        """The stacked weighted residuals alone (as :meth:`residual_jacobian`'s first output)."""
-        return self._eval_r(x)[0]
-
-    @staticmethod
-    def _buffered(fun: ca.Function):
-        """``x -> tuple of fresh (n_out_k,) arrays``: ``fun`` evaluated into NumPy buffers."""
-        buf, run = fun.buffer()
-        n_in = fun.nnz_in(0)
-        sizes = [fun.nnz_out(k) for k in range(fun.n_out())]
-
-        def evaluate(x):
-            xin = np.ascontiguousarray(np.asarray(x, float).ravel())
-            if len(xin) != n_in:
-                raise ValueError(f"x must have {n_in} entries, got {len(xin)}")
-            outs = [np.zeros(m) for m in sizes]
-            buf.set_arg(0, memoryview(xin))
-            for k, o in enumerate(outs):
-                buf.set_res(k, memoryview(o))
-            run()
-            return tuple(outs)
-        return evaluate
+        information (S n_theta, S n_theta) from :meth:`normal_equations`, the motion
+        eliminated, the time offset held."""
+        keep = np.arange(self.n_x - self.n_motion - 1)
+        return reduced_information(ne, self.prox_w, keep)

@@ -11,17 +11,21 @@ of ``H_mm`` is 23, and one step solves::
     dt = -S^-1 (g_t - H_tm (H_mm + lambda D_m)^-1 g_m)
     dm = -(H_mm + lambda D_m)^-1 (g_m + H_mt dt)
 
-by a banded Cholesky factorisation (cost linear in the knot count) and a dense one of the
-parameters' Schur complement ``S``. ``lambda`` is the Levenberg-Marquardt damping (``D`` the
-diagonal of ``H``), zero while Gauss-Newton steps (full, or shortened by backtracking) decrease
-the objective. The problem is ill-conditioned (with the motion free, common changes of all
-sensors -- a shift of the whole swarm, say -- are pinned only by the reference's noisy specific
-force and rate; the reduced matrix ``S`` has relative eigenvalues ~1e-6 on short drives), so a
-damping that stays on turns Gauss-Newton into a crawl along those directions: it is removed as
-soon as steps succeed.
+by a banded Cholesky factorisation ``H_mm = L L^T`` (cost linear in the knot count) and a dense
+one of the parameters' Schur complement ``S``. Only the forward substitution runs on the many
+right-hand sides (``W = L^-1 [H_mt, g_m]``, then ``S = H_tt - W^T W`` and the reduced gradient
+from one product ``W^T W``), the back substitution on one (``dm = -L^-T (w_g + W dt)``).
+``lambda`` is the Levenberg-Marquardt damping (``D`` the diagonal of ``H``), zero while
+Gauss-Newton steps (full, or shortened by backtracking) decrease the objective. The problem is
+ill-conditioned (with the motion free, common changes of all sensors -- a shift of the whole
+swarm, say -- are pinned only by the reference's noisy specific force and rate; the reduced
+matrix ``S`` has relative eigenvalues ~1e-6 on short drives), so a damping that stays on turns
+Gauss-Newton into a crawl along those directions: it is removed as soon as steps succeed.
 
 The same banded factorisation gives the parameters' information with the motion eliminated
-(eq. (JU1) of :mod:`calibration.joint`).
+(eq. (JU1) of :mod:`calibration.joint`). The solver takes the normal equations either from a
+sparse Jacobian (:func:`normal_from_jacobian`) or assembled by the problem itself
+(:class:`NormalEquations`, :meth:`calibration.joint_nlp.JointProblem.normal_equations`).
 """
 from __future__ import annotations
 
@@ -31,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
+import scipy.linalg.lapack as lapack
 import scipy.sparse as sp
 
 log = logging.getLogger(__name__)
@@ -52,24 +57,99 @@ def motion_permutation(n_coef: int) -> np.ndarray:
 
 
 class BandedBlock:
-    """The Cholesky factor of a symmetric positive definite banded sparse matrix.
+    """The Cholesky factor ``L`` of a symmetric positive definite banded matrix.
 
     Parameters
     ----------
-    h : (n, n) scipy sparse, symmetric, in the banded (interleaved) ordering
+    h : (n, n) scipy sparse, symmetric, in the banded (interleaved) ordering (or None with
+        ``band``)
+    band : (bw + 1, n) or None, its lower band storage ``band[d, c] = h[c + d, c]``
     """
 
-    def __init__(self, h):
-        coo = sp.tril(h).tocoo()
-        n = h.shape[0]
-        self.bandwidth = int((coo.row - coo.col).max()) if coo.nnz else 0
-        ab = np.zeros((self.bandwidth + 1, n))
-        np.add.at(ab, (coo.row - coo.col, coo.col), coo.data)
-        self.factor = sla.cholesky_banded(ab, lower=True, check_finite=False)
+    def __init__(self, h=None, band=None):
+        if band is None:
+            band = band_storage(h)
+        self.bandwidth = band.shape[0] - 1
+        self.factor = sla.cholesky_banded(band, lower=True, check_finite=False)
 
     def solve(self, b) -> np.ndarray:
         """``h^-1 b`` for ``b`` (n,) or (n, m)."""
         return sla.cho_solve_banded((self.factor, True), b, check_finite=False)
+
+    def forward(self, b) -> np.ndarray:
+        """``L^-1 b`` for ``b`` (n,) or (n, m) (Fortran order avoids a copy)."""
+        out, info = lapack.dtbtrs(self.factor, b, uplo="L", trans="N")
+        if info != 0:
+            raise np.linalg.LinAlgError(f"banded triangular solve failed (info {info})")
+        return out
+
+    def backward(self, b) -> np.ndarray:
+        """``L^-T b`` for ``b`` (n,) or (n, m)."""
+        out, info = lapack.dtbtrs(self.factor, b, uplo="L", trans="T")
+        if info != 0:
+            raise np.linalg.LinAlgError(f"banded triangular solve failed (info {info})")
+        return out
+
+
+def band_storage(h) -> np.ndarray:
+    """The lower band storage ``(bw + 1, n)`` of a symmetric sparse matrix (``bw`` its lower
+    bandwidth): ``band[d, c] = h[c + d, c]``."""
+    coo = sp.tril(h).tocoo()
+    n = h.shape[0]
+    bandwidth = int((coo.row - coo.col).max()) if coo.nnz else 0
+    band = np.zeros((bandwidth + 1, n))
+    np.add.at(band, (coo.row - coo.col, coo.col), coo.data)
+    return band
+
+
+@dataclass
+class NormalEquations:
+    """The Gauss-Newton normal equations ``J^T J``, ``J^T r`` of stacked residuals at one point,
+    without the proximal terms, split into the motion (the first ``n_m`` variables, in the
+    interleaved order of :func:`motion_permutation`) and the parameters (the ``n_t`` after).
+
+    Attributes
+    ----------
+    r : (n_r,) residuals;  g : (n_m + n_t,) ``J^T r`` in the variables' own order
+    band : (bw + 1, n_m) lower band storage of ``J_m^T J_m``, ``band[d, c] = H[c + d, c]``
+    h_mt : (n_m, n_t) ``J_m^T J_t`` (rows interleaved);  h_tt : (n_t, n_t) ``J_t^T J_t``
+    """
+
+    r: np.ndarray
+    g: np.ndarray
+    band: np.ndarray
+    h_mt: np.ndarray
+    h_tt: np.ndarray
+
+
+def normal_from_jacobian(r, jac, n_motion: int, perm: np.ndarray) -> NormalEquations:
+    """:class:`NormalEquations` from residuals ``r`` (n_r,) and their sparse Jacobian
+    ``jac`` (n_r, n)."""
+    jac = sp.csc_matrix(jac)
+    h_mm, h_mt, h_tt = split_hessian(jac, np.zeros(jac.shape[1]), n_motion, perm)
+    return NormalEquations(np.asarray(r, float), np.asarray(jac.T @ r).ravel(),
+                           band_storage(h_mm), h_mt, h_tt)
+
+
+def _reduced_system(band, h_mt, h_tt, g_m, g_t):
+    """Eq. (GN1) through the factor ``L`` of the motion block: ``(L, w, S, g_red)`` with
+    ``w = L^-1 [H_mt, g_m]`` (n_m, n_t + 1), ``S = H_tt - W^T W`` and ``g_red = g_t - W^T w_g``
+    (``W``, ``w_g`` the columns of ``w``)."""
+    fac = BandedBlock(band=band)
+    rhs = np.empty((band.shape[1], h_mt.shape[1] + 1), order="F")
+    rhs[:, :-1] = h_mt
+    rhs[:, -1] = g_m
+    w = fac.forward(rhs)
+    gram = w.T @ w
+    schur = h_tt - gram[:-1, :-1]
+    return fac, w, 0.5 * (schur + schur.T), g_t - gram[:-1, -1]
+
+
+def _reduced_step(fac, w, schur, g_red):
+    """The step ``(dm, dt)`` of (GN1) from :func:`_reduced_system`."""
+    dt = -np.linalg.solve(schur, g_red) if len(g_red) else np.zeros(0)
+    dm = -fac.backward(w[:, -1] + w[:, :-1] @ dt)
+    return dm, dt
 
 
 def split_hessian(jac: sp.spmatrix, prox_w, n_motion: int, perm: np.ndarray):
@@ -85,12 +165,18 @@ def split_hessian(jac: sp.spmatrix, prox_w, n_motion: int, perm: np.ndarray):
     return h_mm, h_mt, h_tt
 
 
-def reduced_information(jac: sp.spmatrix, prox_w, n_motion: int, perm: np.ndarray):
-    """Eq. (JU1): ``H_tt - H_tm H_mm^-1 H_mt`` (n_t, n_t), the parameters' Gauss-Newton
-    information with the motion coefficients eliminated."""
-    h_mm, h_mt, h_tt = split_hessian(jac, prox_w, n_motion, perm)
-    info = h_tt - h_mt.T @ BandedBlock(h_mm).solve(h_mt)
-    return 0.5 * (info + info.T)
+def reduced_information(ne: NormalEquations, prox_w, keep) -> np.ndarray:
+    """Eq. (JU1): ``H_tt - H_tm H_mm^-1 H_mt`` (n_keep, n_keep), the parameters' Gauss-Newton
+    information with the motion coefficients eliminated, from :class:`NormalEquations` and the
+    proximal weights ``prox_w`` (n,) (the motion's first, in the variables' own order), over
+    the parameters ``keep`` (indices among the ``n_t``; the others held)."""
+    n_m = ne.band.shape[1]
+    band = ne.band.copy()
+    band[0] += np.asarray(prox_w)[motion_permutation(n_m // 6)]
+    h_tt = ne.h_tt[np.ix_(keep, keep)] + np.diag(np.asarray(prox_w)[n_m:][keep])
+    _, _, info, _ = _reduced_system(band, ne.h_mt[:, keep], h_tt, np.zeros(n_m),
+                                    np.zeros(len(keep)))
+    return info
 
 
 @dataclass
@@ -117,7 +203,7 @@ class GaussNewtonResult:
 
 def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, anchor,
                      fixed=(), max_iter: int = 30, decrement_tol: float = DECREMENT_TOL,
-                     progress=None, residual=None) -> GaussNewtonResult:
+                     progress=None, residual=None, normal=None) -> GaussNewtonResult:
     """Minimise ``0.5 |r(x)|^2 + 0.5 sum prox_w (x - anchor)^2`` by the reduced steps (GN1).
 
     Globalisation: along each (damped) Gauss-Newton direction a line search that backtracks
@@ -134,13 +220,16 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
 
     Parameters
     ----------
-    residual_jacobian : callable x -> (r (n_r,), J (n_r, n) scipy sparse)
+    residual_jacobian : callable x -> (r (n_r,), J (n_r, n) scipy sparse), or None with
+        ``normal``
     x0 : (n,) start;  n_motion : int, leading motion variables (6 ``n_coef``)
     prox_w, anchor : (n,) proximal weights and centres
     fixed : indices (among the parameters after the motion) held at ``x0``
     max_iter : int;  decrement_tol : float, objective units
     progress : callable(iteration, objective) or None
     residual : callable x -> r (n_r,) or None, the residuals alone (cheaper line search)
+    normal : callable x -> NormalEquations or None, the normal equations assembled by the
+        problem (instead of from ``residual_jacobian``'s sparse Jacobian)
 
     Returns
     -------
@@ -155,8 +244,12 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
     anchor = np.asarray(anchor, float)
     n = len(x)
     keep = np.setdiff1d(np.arange(n - n_motion), np.asarray(fixed, int))
-    cols = np.concatenate([np.arange(n_motion), n_motion + keep])
-    resid = residual or (lambda xx: residual_jacobian(xx)[0])
+    if normal is None:
+        def normal(xx):
+            rr, jj = residual_jacobian(xx)
+            return normal_from_jacobian(rr, jj, n_motion, perm)
+    resid = residual or (lambda xx: normal(xx).r)
+    prox_m, prox_t = prox_w[perm], prox_w[n_motion:][keep]
 
     def objective(r, xx):
         return 0.5 * float(r @ r) + 0.5 * float(np.sum(prox_w * (xx - anchor) ** 2))
@@ -165,34 +258,29 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
         xx = x + step * dx
         return objective(resid(xx), xx)
 
-    r, jac = residual_jacobian(x)
-    obj = objective(r, x)
+    ne = normal(x)
+    obj = objective(ne.r, x)
     lam, history, status, dec = 0.0, [], "max_iter", np.inf
     prev_dec, rho = None, 0.0
     it, step = 0, 0.0
     for it in range(1, max_iter + 1):
-        g = jac.T @ r + prox_w * (x - anchor)
+        g = ne.g + prox_w * (x - anchor)
         g_m, g_t = g[perm], g[n_motion:][keep]
-        h_mm, h_mt, h_tt = split_hessian(jac[:, cols], prox_w[cols], n_motion, perm)
-        d_m, d_t = h_mm.diagonal(), np.diag(h_tt).copy()
-        band0 = BandedBlock(h_mm)
-        y0 = band0.solve(np.column_stack([h_mt, g_m]))
-        schur0 = h_tt - h_mt.T @ y0[:, :-1]
-        g_red = g_t - h_mt.T @ y0[:, -1]                  # reduced gradient (GN1)
+        band = ne.band.copy()
+        band[0] += prox_m
+        h_mt = ne.h_mt if len(keep) == ne.h_mt.shape[1] else ne.h_mt[:, keep]
+        h_tt = ne.h_tt[np.ix_(keep, keep)] + np.diag(prox_t)
+        d_m, d_t = band[0].copy(), np.diag(h_tt).copy()
+        system0 = _reduced_system(band, h_mt, h_tt, g_m, g_t)      # (GN1), undamped
         accepted, converged = False, False
         while not accepted:
             if lam:
-                band = BandedBlock(h_mm + sp.diags(lam * d_m))
-                y = band.solve(np.column_stack([h_mt, g_m]))
-                schur = h_tt + np.diag(lam * d_t) - h_mt.T @ y[:, :-1]
-                rhs = g_t - h_mt.T @ y[:, -1]
+                band_l = band.copy()
+                band_l[0] += lam * d_m
+                reduced = _reduced_system(band_l, h_mt, h_tt + np.diag(lam * d_t), g_m, g_t)
             else:
-                y, schur, rhs = y0, schur0, g_red
-            schur = 0.5 * (schur + schur.T)
-            dt = np.zeros(0)
-            if len(keep):
-                dt = -np.linalg.solve(schur, rhs)
-            dm = -(y[:, -1] + y[:, :-1] @ dt)
+                reduced = system0
+            dm, dt = _reduced_step(*reduced)
             dx = np.zeros(n)
             dx[perm] = dm
             dx[n_motion + keep] = dt
@@ -219,8 +307,8 @@ def solve_structured(residual_jacobian, x0, n_motion: int, n_coef: int, prox_w, 
             status = "converged"
             break
         x = x + step * dx
-        r, jac = residual_jacobian(x)
-        obj = objective(r, x)
+        ne = normal(x)
+        obj = objective(ne.r, x)
         prev_dec = dec if lam == 0.0 else None
         lam = lam / 10.0 if lam > 1e-8 else 0.0
         if progress is not None:

@@ -9,9 +9,12 @@ import dataclasses
 import numpy as np
 
 from calibration import CalibrationConfig, calibrate_known_motion
-from calibration.joint import JointConfig, calibrate_joint_detailed, reference_noise
+from calibration.joint import (JointConfig, _problem_data, _Window, calibrate_joint_detailed,
+                               reference_noise)
 from calibration.motion import REFERENCE_GRADES
+from calibration import joint_nlp
 from calibration.joint_nlp import JointData, JointProblem
+from calibration.joint_solver import motion_permutation, normal_from_jacobian
 from calibration.joint_spline import UniformSpline
 from calibration.parameters import SensorParameters
 from calibration.uncertainty import normalised_errors
@@ -44,17 +47,29 @@ def test_spline_refuses_times_outside_its_domain():
         raise AssertionError("a time outside the domain was accepted")
 
 
-def test_sparse_jacobian_matches_finite_differences():
-    n, s = 30, 2
-    rng = np.random.default_rng(0)
-    data = JointData(n + 4, np.arange(n), rng.normal(size=(n, 12)),
+def _random_problem(n=30, s=2, n_bias=1, seed=0, per_interval=1, with_ipopt=True,
+                    compile_c=False):
+    """A JointProblem on random numbers: ``n`` samples, ``per_interval`` to a knot interval."""
+    rng = np.random.default_rng(seed)
+    k_acc = np.arange(n) // per_interval
+    n_coef = int(k_acc[-1]) + 4
+    data = JointData(n_coef, k_acc, rng.normal(size=(n, 12)),
                      rng.normal(size=(n, 3)) * 1e-2, rng.normal(size=(n, s)), np.ones((n, s)),
-                     np.zeros(n, int), np.arange(n), rng.normal(size=(n, 4)),
-                     rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), 3.0, 2.0)
-    centres = [SensorParameters(rng.normal(size=3), rng.normal(size=3)) for _ in range(s)]
-    prob = JointProblem(data, centres, 1, threads=1)
+                     np.arange(n) * n_bias // n, np.arange(n_coef - 3),
+                     rng.normal(size=(n_coef - 3, 4)), rng.normal(size=(n_coef - 3, 3)),
+                     rng.normal(size=(n_coef - 3, 3)), 3.0, 2.0,
+                     np.full(s, 4.0) if n_bias > 1 else None)
+    centres = [SensorParameters(rng.normal(size=3), rng.normal(size=3), 1.0, np.zeros(n_bias))
+               for _ in range(s)]
+    prob = JointProblem(data, centres, n_bias, threads=1, with_ipopt=with_ipopt,
+                        compile_c=compile_c)
     x = rng.normal(size=prob.n_x) * 0.3
     x[-1] = 0.01
+    return prob, x
+
+
+def test_sparse_jacobian_matches_finite_differences():
+    prob, x = _random_problem()
     r, jac = prob.residual_jacobian(x)
     eps = 1e-6
     num = np.empty(jac.shape)
@@ -64,6 +79,46 @@ def test_sparse_jacobian_matches_finite_differences():
         num[:, c] = (prob.residual_jacobian(xp)[0] - r) / eps
     err = np.abs(jac.toarray() - num).max()
     assert err < JAC_REL_TOL * np.abs(num).max(), err
+    np.testing.assert_array_equal(prob.residuals(x), r)
+
+
+NORMAL_REL_TOL = 1e-12     # assembled normal equations against J^T J (rounding)
+
+
+def test_normal_equations_are_those_of_the_sparse_jacobian():
+    # several samples per knot interval, bias segments with their random walk, three sensors
+    prob, x = _random_problem(n=700, s=3, n_bias=2, seed=1, per_interval=3, with_ipopt=False)
+    ne = prob.normal_equations(x)
+    r, jac = prob.residual_jacobian(x)
+    ref = normal_from_jacobian(r, jac, prob.n_motion, motion_permutation(prob.data.n_coef))
+    np.testing.assert_array_equal(ne.r, r)
+    band = np.zeros_like(ne.band)
+    band[:ref.band.shape[0]] = ref.band
+    for got, want in ((ne.g, ref.g), (ne.band, band), (ne.h_mt, ref.h_mt),
+                      (ne.h_tt, ref.h_tt)):
+        assert np.abs(got - want).max() <= NORMAL_REL_TOL * np.abs(want).max()
+
+
+def test_compiled_residuals_are_those_of_the_virtual_machine():
+    prob_vm, x = _random_problem(n=600, s=2, n_bias=2, seed=2, with_ipopt=False)
+    prob_c, _ = _random_problem(n=600, s=2, n_bias=2, seed=2, with_ipopt=False, compile_c=True)
+    r_vm, jac_vm = prob_vm.residual_jacobian(x)
+    r_c, jac_c = prob_c.residual_jacobian(x)
+    np.testing.assert_allclose(r_c, r_vm, rtol=NORMAL_REL_TOL, atol=0)
+    np.testing.assert_allclose(jac_c.data, jac_vm.data, rtol=NORMAL_REL_TOL, atol=0)
+    np.testing.assert_allclose(prob_c.residuals(x), r_vm, rtol=NORMAL_REL_TOL, atol=0)
+
+
+def test_without_a_compiler_the_virtual_machine_evaluates(monkeypatch, caplog):
+    def no_compiler(function):
+        raise RuntimeError("no C compiler found")
+
+    monkeypatch.setattr(joint_nlp, "compiled", no_compiler)
+    fun = joint_nlp.sensor_residual_only(2, 1)
+    with caplog.at_level("WARNING", logger="calibration.joint_nlp"):
+        mapped = joint_nlp.chunk_map.__wrapped__(fun, 1, True)     # past the cache
+    assert "virtual machine" in caplog.text
+    assert mapped.size_in(0) == (fun.size_in(0)[0], joint_nlp.CHUNK)
 
 
 # --- the solver and the formulation end to end -------------------------------------------------
@@ -149,6 +204,28 @@ def test_bad_solver_name_is_refused():
 
 
 
+def _window(n=500, rate=100.0, seed=4):
+    rng = np.random.default_rng(seed)
+    t_ref = np.arange(n + 40) / rate
+    return _Window(t_ref[20:20 + n] + 0.003, rng.normal(size=(n, 2)), np.ones((n, 2), bool),
+                   np.zeros(n, int), np.ones(2), t_ref, rng.normal(size=(len(t_ref), 3)),
+                   rng.normal(size=(len(t_ref), 3)), np.zeros((len(t_ref), 3)), np.zeros(3),
+                   1.0, 1.0, 1.0 / rate)
+
+
+def test_a_relinearisation_keeps_the_knot_grid_while_it_holds_every_sample():
+    win = _window()
+    spline, data, _ = _problem_data(win, 0.0)
+    # a step well inside the domain's margin: the same grid, so the solution is the warm start
+    kept, data_kept, _ = _problem_data(win, -0.01, spline)
+    assert kept == spline and data_kept.n_coef == data.n_coef
+    fresh, _, _ = _problem_data(win, -0.01)
+    assert fresh != spline                       # a new grid would have moved by a knot
+    # a step past the margin: a new grid that holds the samples
+    moved, _, _ = _problem_data(win, 0.2, spline)
+    assert moved != spline and moved.t_end >= win.t[-1] + 0.2
+
+
 OFFSET_TRUE_S = 0.125
 OFFSET_TOL_S = 5e-4        # the joint's offset against the truth, s (known-motion's sigma ~4e-4)
 
@@ -160,4 +237,8 @@ def test_joint_refines_the_time_offset():
     assert res.success, res.message
     steps = res.stats["offset_steps_s"]
     assert len(steps) >= 1
+    # one solve per linearisation, each with its own offset step
+    solves = res.stats["offset_solves"]
+    assert [row["offset_step_s"] for row in solves[:len(steps)]] == steps
+    assert all(row["iterations"] >= 1 for row in solves)
     assert abs(res.time_offset_s - OFFSET_TRUE_S) < OFFSET_TOL_S, res.time_offset_s
