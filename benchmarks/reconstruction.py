@@ -236,6 +236,9 @@ def main():
     RESULTS.mkdir(exist_ok=True)
     partial = RESULTS / f"{out}.jsonl"
     if args.summarise:
+        if not partial.exists():
+            ap.error(f"{partial}: no rows to summarise (run without --summarise first, or "
+                     "give its --out)")
         rows = [json.loads(x) for x in partial.read_text().splitlines() if x.strip()]
         args.runs = len({r["seed"] for r in rows})
         result = {"protocol": vars(args), "targets": TARGETS, "rows": rows,
