@@ -151,11 +151,13 @@ def summary(rows) -> dict:
     bound = {r["seed"]: r for r in rows if r["method"] == "bound"}
     for method in ("bound",) + METHODS:
         sel = [r for r in rows if r["method"] == method and not failed(r)]
-        if not sel:
-            continue
         entry = {"runs": len(sel),
                  "failed_seeds": [r["seed"] for r in rows if r["method"] == method
                                   and failed(r)]}
+        if not sel:
+            if entry["failed_seeds"]:
+                out[method] = entry          # every run failed: listed, nothing scored
+            continue
         for q in metrics.QUANTITIES + ("wall_s",):
             entry[q] = _stat([r[q] for r in sel])
         if method != "bound" and bound:
@@ -186,7 +188,8 @@ def markdown(summ: dict, protocol: dict) -> str:
              "outage. `bound`: the posterior Cramer-Rao bound of the same realisations (expected "
              "max error of an efficient estimator). Ratio: estimator mean / bound mean.", "",
              "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
-    for method, e in summ.items():
+    scored = {m: e for m, e in summ.items() if e["runs"]}
+    for method, e in scored.items():
         lines.append(f"| {method} ({e['runs']}) | " + " | ".join(
             f"{e[q]['mean']:.4g} +- {e[q]['std']:.2g}" for q in qs) + " |")
     lines.append("| target | " + " | ".join(f"{TARGETS[q]:.4g}" if q in TARGETS else "-"
@@ -199,12 +202,12 @@ def markdown(summ: dict, protocol: dict) -> str:
             lines.append(f"\n{method}: not converged (left out) on seeds {e['failed_seeds']}")
     lines += ["", "Ratio to the bound (goal <= 1.5):", "",
               "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
-    for method, e in summ.items():
+    for method, e in scored.items():
         if "ratio_to_bound" in e:
             lines.append(f"| {method} | " + " | ".join(f"{e['ratio_to_bound'][q]:.2f}"
                                                       for q in qs) + " |")
     lines += ["", "Normalised errors RMS, outage | overall (goal 0.7-1.5):", ""]
-    for method, e in summ.items():
+    for method, e in scored.items():
         if "nees_rms" in e:
             lines.append(f"- {method}: " + " ".join(f"{k} {v:.2f}" for k, v in
                                                     e["nees_rms_outage"].items())
