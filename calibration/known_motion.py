@@ -605,11 +605,14 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
             infl = correlation_inflation(res, lag)
             log.debug("sensor %s: residual correlation inflation %.2f", ids[i], infl)
             sig_hat[k] *= np.sqrt(infl)
-    # the bound's noise model: the class's, unless eq. (B3) (the reference's share removed)
-    # finds the sensor clearly noisier than its class yet kept by the noisy-sensor test
-    sig_crb = [s if not sigma_class or (noise is not None
-                                        and s > NOISIER_THAN_CLASS * sigma_class)
-               else sigma_class for s in sig_own]
+    # the bound's noise model: the class's, unless the sensor is clearly noisier than its
+    # class yet kept by the noisy-sensor test, judged by the test's own figure (eq. (B3) or
+    # the whitened residual, the smaller: a misfit a constraint forces raises only the
+    # first); its level is then eq. (B3)'s
+    white = ([ws.test_rms(i, params[i], sig_w[i]) for i in active] if noise is not None
+             else [0.0] * len(active))
+    sig_crb = [s if sigma_class and w > NOISIER_THAN_CLASS * sigma_class
+               else (sigma_class or s) for w, s in zip(white, sig_own)]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
     # eq. (U1) on the eq.-(B2) statistics: the errors-in-variables information (the reference's
     # noise in the weights and the correction); the motion-known bound beside it
