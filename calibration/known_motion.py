@@ -611,8 +611,8 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     # first); its level is then eq. (B3)'s
     white = ([ws.test_rms(i, params[i], sig_w[i]) for i in active] if noise is not None
              else [0.0] * len(active))
-    sig_crb = [s if sigma_class and w > NOISIER_THAN_CLASS * sigma_class
-               else (sigma_class or s) for w, s in zip(white, sig_own)]
+    sig_crb = [own if sigma_class and w > NOISIER_THAN_CLASS * sigma_class
+               else (sigma_class or hat) for w, own, hat in zip(white, sig_own, sig_hat)]
     rw_act = None if rw_var is None else 1.0 / rw_var[active]
     # eq. (U1) on the eq.-(B2) statistics: the errors-in-variables information (the reference's
     # noise in the weights and the correction); the motion-known bound beside it
