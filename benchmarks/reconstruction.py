@@ -19,6 +19,8 @@ Estimators:
 
     python benchmarks/reconstruction.py --runs 10 --duration 600 --outage 150:300 --workers 2
     python benchmarks/reconstruction.py --scenario mountain --runs 4 --workers 2
+    python benchmarks/reconstruction.py --runs 50 --resume ...      # run the seeds it lacks
+    python benchmarks/reconstruction.py --summarise --out A --with B  # seeds of two runs as one
 
 Writes benchmarks/results/<--out>.json and .md (default ``reconstruction_<scenario>``). Speed
 is measured by ``benchmarks/reconstruction_speed.py``. The issue's targets (5-min outage, 50
@@ -133,9 +135,34 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
     return rows
 
 
+PROTOCOL_KEYS = ("scenario", "duration", "outage", "sensors", "accel", "mhe_solver", "samples",
+                 "no_baseline")
+
+
+def _lines(path: Path) -> list[dict]:
+    text = path.read_text()
+    lines = text.splitlines()
+    if lines and not text.endswith("\n"):
+        lines = lines[:-1]           # cut off by a stopped run
+    return [json.loads(x) for x in lines if x.strip()]
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows a run appended to ``path``, one JSON object a line (its protocol line left
+    out); a line cut off by a stopped run (the last, without its newline) is left out."""
+    return [r for r in _lines(path) if "protocol" not in r]
+
+
+def read_protocol(path: Path) -> dict | None:
+    """The protocol line a run wrote first to ``path`` (``PROTOCOL_KEYS``), None if none."""
+    head = [r["protocol"] for r in _lines(path)[:1] if "protocol" in r]
+    return head[0] if head else None
+
+
 def _stat(v) -> dict:
     v = np.asarray(v, float)
-    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0}
+    return {"mean": float(v.mean()), "std": float(v.std(ddof=1)) if v.size > 1 else 0.0,
+            "median": float(np.median(v))}
 
 
 def failed(row) -> bool:
@@ -200,6 +227,10 @@ def markdown(summ: dict, protocol: dict) -> str:
     for method, e in summ.items():
         if e["failed_seeds"]:
             lines.append(f"\n{method}: not converged (left out) on seeds {e['failed_seeds']}")
+    lines += ["", "Median over realisations (a run that diverged moves the mean, not this):",
+              "", "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
+    for method, e in scored.items():
+        lines.append(f"| {method} | " + " | ".join(f"{e[q]['median']:.4g}" for q in qs) + " |")
     lines += ["", "Ratio to the bound (goal <= 1.5):", "",
               "| output | " + " | ".join(qs) + " |", "|---|" + "---|" * len(qs)]
     for method, e in scored.items():
@@ -232,6 +263,11 @@ def main():
     ap.add_argument("--out", default=None)
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the rows a (running or stopped) run has written")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the rows <out>.jsonl holds and run only the seeds it lacks")
+    ap.add_argument("--with", dest="merge", nargs="+", default=[], metavar="OUT",
+                    help="with --summarise: also the rows of these runs' --out (the same "
+                         "protocol, other seeds), summarised as one")
     args = ap.parse_args()
     start, length = (float(v) for v in args.outage.split(":"))
     out = args.out or f"reconstruction_{args.scenario}"
@@ -239,10 +275,27 @@ def main():
     RESULTS.mkdir(exist_ok=True)
     partial = RESULTS / f"{out}.jsonl"
     if args.summarise:
-        if not partial.exists():
-            ap.error(f"{partial}: no rows to summarise (run without --summarise first, or "
-                     "give its --out)")
-        rows = [json.loads(x) for x in partial.read_text().splitlines() if x.strip()]
+        rows, protocol = [], None
+        for name in [out] + args.merge:
+            path = RESULTS / f"{name}.jsonl"
+            if not path.exists():
+                ap.error(f"{path}: no rows to summarise (run without --summarise first, or "
+                         "give its --out)")
+            theirs = read_protocol(path)
+            if theirs is not None and protocol is not None and theirs != protocol:
+                ap.error(f"{path}: another protocol than the first file's ("
+                         + ", ".join(f"{k} {theirs[k]} against {protocol[k]}"
+                                     for k in PROTOCOL_KEYS if theirs[k] != protocol[k])
+                         + ")")
+            if theirs is not None:
+                protocol = theirs
+                vars(args).update(theirs)
+            more = read_rows(path)
+            twice = sorted({r["seed"] for r in more} & {r["seed"] for r in rows})
+            if twice:
+                ap.error(f"{path}: seeds {twice} are already in an earlier file: the runs "
+                         "merged must be of other seeds")
+            rows += more
         args.runs = len({r["seed"] for r in rows})
         result = {"protocol": vars(args), "targets": TARGETS, "rows": rows,
                   "summary": summary(rows)}
@@ -251,16 +304,30 @@ def main():
         (RESULTS / f"{out}.json").write_text(json.dumps(result, indent=2, default=float))
         (RESULTS / f"{out}.md").write_text(table)
         return
-    partial.unlink(missing_ok=True)
+    if args.resume and partial.exists():
+        theirs, ours = read_protocol(partial), {k: vars(args)[k] for k in PROTOCOL_KEYS}
+        if theirs is not None and theirs != ours:
+            ap.error(f"{partial}: written with another protocol (" + ", ".join(
+                f"{k} {theirs[k]} against {ours[k]}" for k in PROTOCOL_KEYS
+                if theirs[k] != ours[k]) + "): resume with its options")
+        done = {r["seed"] for r in read_rows(partial) if r["method"] == "smoother"}
+        seeds = [s for s in seeds if s not in done]
+        print(f"resuming {partial}: {len(done)} realisations there, {len(seeds)} to run",
+              flush=True)
+    else:
+        partial.write_text(json.dumps({"protocol": {k: vars(args)[k] for k in PROTOCOL_KEYS}})
+                           + "\n")
     job = (lambda s: (s, args.scenario, args.duration, (start, length), args.sensors,
                       args.accel, args.mhe_solver, args.samples, str(partial),
                       not args.no_baseline))
     if args.workers > 1:
         from joblib import Parallel, delayed
-        per = Parallel(n_jobs=args.workers)(delayed(run_one)(*job(s)) for s in seeds)
+        Parallel(n_jobs=args.workers)(delayed(run_one)(*job(s)) for s in seeds)
     else:
-        per = [run_one(*job(s)) for s in seeds]
-    rows = [r for p in per for r in p]
+        for s in seeds:
+            run_one(*job(s))
+    rows = read_rows(partial)
+    args.runs = len({r["seed"] for r in rows})
     result = {"protocol": vars(args), "targets": TARGETS, "rows": rows,
               "summary": summary(rows)}
     table = markdown(result["summary"], vars(args))
