@@ -2,7 +2,7 @@
 iteration of the full-horizon NLP whose linear solve is that pass.
 
 The stage model is :func:`mhe.window.stage_linearisation` compiled to C
-(:func:`models.compiled.compiled`) with its outputs packed into one vector, so that one call
+(:func:`models.compiled.build`) with its outputs packed into one vector, so that one call
 per stage (the EKF) or one mapped call for every stage of a record (a fixed linearisation)
 gives every Jacobian. Stage ``k`` has measurement residuals ``e(x_k, ws_k)`` (normalised) and
 the transition ``x_{k+1} = f(x_k, ws_k)``, ``ws_k ~ N(0, I)`` the held process noise
@@ -36,7 +36,7 @@ from threadpoolctl import ThreadpoolController
 
 from mhe.arrival import PSEUDO_SIGMA
 from mhe.stages import Bundle
-from models.compiled import compiled
+from models.compiled import build
 
 
 @dataclass
@@ -121,7 +121,9 @@ class StageModel:
         packed = ca.vertcat(*(ca.vec(ca.densify(o).T) for o in outs))
         fn = ca.Function("stage_packed", [ins[0], ins[1], ins[2], ins[3], const], [packed])
         self._sizes = [int(np.prod(o.shape)) for o in outs]
-        self.fn = compiled(fn) if compile_ else fn
+        self.library = build(fn) if compile_ else None     # what the C EKF pass calls
+        self.fn = ca.external(fn.name(), str(self.library)) if compile_ else fn
+        self.work_sizes = (fn.sz_arg(), fn.sz_res(), fn.sz_iw(), fn.sz_w())
         self._mapped = {}
 
     def const(self, bundle: Bundle) -> np.ndarray:
@@ -317,12 +319,15 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
                         smooth: bool = True, progress=None, k0: int = 0,
                         n: int | None = None, cov_at: int | None = None,
                         smooth_cov: bool = True) -> Pass | None:
-    """The pass about a fixed linearisation in C (:mod:`mhe.kalman_c`); None where it does
-    not apply (the EKF, a stage whose measurements depend on the held noise, no compiler, a
-    matrix that is not numerically positive definite): the numpy recursion then runs."""
+    """The pass in C (:mod:`mhe.kalman_c`): about a fixed linearisation, or the EKF
+    (``x_lin=None``, :func:`_ekf_c`); None where it does not apply (a stage whose measurements
+    depend on the held noise, no compiler, a matrix that is not numerically positive definite):
+    the numpy recursion then runs."""
     from mhe import kalman_c
-    if x_lin is None or not kalman_c.available():
+    if not kalman_c.available():
         return None
+    if x_lin is None:
+        return _ekf_c(model, bundle, x0, p0, smooth, progress, k0, n, cov_at, smooth_cov)
     k_total = bundle.n_stages - k0 if n is None else n
     nx, nw = model.nx, model.nw
     m = np.array(x0, float)
@@ -368,6 +373,57 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
     if not smooth_cov:
         vs[:] = np.nan
     if kalman_c.backward(fw_all, stores, m, p, back, smooth_cov) != 0:
+        return None
+    xs[k_total], vs[k_total] = x_last, np.diag(p_last)
+    if progress is not None:
+        progress(2 * k_total, 2 * k_total)
+    return Pass(xf, vf, xs, vs, wss, out["nis"], n_meas, p_last, at)
+
+
+def _ekf_c(model: StageModel, bundle: Bundle, x0, p0, smooth, progress, k0, n, cov_at,
+           smooth_cov) -> Pass | None:
+    """The EKF pass in C: each stage linearised at the filter's own prediction (one compiled
+    call), then its update and prediction by :func:`mhe.kalman_c.forward`; the RTS pass by
+    :func:`mhe.kalman_c.backward`. None where the C pass does not apply."""
+    from mhe import kalman_c
+    k_total = bundle.n_stages - k0 if n is None else n
+    nx, nw = model.nx, model.nw
+    m, p = np.array(x0, float), np.array(p0, float)
+    out = dict(x_filt=np.empty((k_total + 1, nx)), var_filt=np.empty((k_total + 1, nx)),
+               nis=np.empty(k_total), n_meas=np.empty(k_total, np.int32),
+               m_at=np.empty(nx), p_at=np.empty((nx, nx)))
+    stores = ([np.empty((k_total, nx)), np.empty((k_total, nx, nx)),
+               np.empty((k_total, nx, nx)), np.empty((k_total, nx)),
+               np.empty((k_total, nx, nx))] if smooth else None)
+    fw_all = np.empty((k_total, nx, nw)) if smooth else None
+    at = (m.copy(), p.copy()) if cov_at == 0 else None
+    if model.library is None:
+        return None
+    for s in range(0, k_total, LIN_BLOCK):          # in blocks, for the progress
+        nb = min(LIN_BLOCK, k_total - s)
+        part = {key: out[key][s:s + nb] for key in ("x_filt", "var_filt", "nis", "n_meas")}
+        part.update(m_at=out["m_at"], p_at=out["p_at"])
+        if kalman_c.ekf_forward(model, bundle, k0 + s, nb, m, p,
+                                None if cov_at is None else cov_at - s, part,
+                                None if stores is None else [a[s:s + nb] for a in stores],
+                                None if fw_all is None else fw_all[s:s + nb]) != 0:
+            return None
+        if progress is not None:
+            progress(s + nb, 2 * k_total if smooth else k_total)
+    if cov_at is not None and 1 <= cov_at <= k_total:
+        at = (out["m_at"].copy(), out["p_at"].copy())
+    xf, vf = out["x_filt"], out["var_filt"]
+    xf[k_total], vf[k_total] = m, np.diag(p)
+    n_meas = out["n_meas"].astype(int)
+    if not smooth:
+        return Pass(xf, vf, None, None, None, out["nis"], n_meas, p, at)
+    xs, vs = np.empty((k_total + 1, nx)), np.empty((k_total + 1, nx))
+    wss = np.empty((k_total, nw))
+    x_last, p_last = m.copy(), p.copy()
+    if not smooth_cov:
+        vs[:] = np.nan
+    if kalman_c.backward(fw_all, stores, m, p, dict(x_s=xs, var_s=vs, ws_s=wss),
+                         smooth_cov) != 0:
         return None
     xs[k_total], vs[k_total] = x_last, np.diag(p_last)
     if progress is not None:
@@ -486,7 +542,8 @@ def lower_step(res, x: np.ndarray, scale: np.ndarray) -> float:
 
 def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: float,
                  max_iter: int, k0: int = 0, n: int | None = None, cov_at: int | None = None,
-                 progress=None, acceptable: float | None = None, skip_first_cov: bool = True):
+                 progress=None, acceptable: float | None = None, skip_first_cov: bool = True,
+                 give_up: tuple[int, float] | None = None):
     """Gauss-Newton on the least squares of stages ``k0 .. k0+n-1`` (prior ``m``, ``p`` on the
     first node) from ``x`` (n+1, nx), ``ws`` (n, nw): each iteration one forward and one RTS
     pass about the iterate, the step damped by :func:`damped`, converged when the step is below
@@ -504,6 +561,10 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
     arm: a curved valley) makes the iteration wander by a fraction of a sigma without settling;
     such a window is solved to that fraction, not failed. ``skip_first_cov=False`` computes
     every pass's covariances (the same iteration, slower).
+
+    ``give_up`` ``(iterations, step)`` or None: stop, not converged, when the step after that
+    many iterations is still above ``step`` sigmas (a start the iteration is slow to leave,
+    where another start is at hand).
 
     Returns
     -------
@@ -541,6 +602,8 @@ def gauss_newton(model: StageModel, bundle: Bundle, m, p, x, ws, scale, tol: flo
         if (it + 1 == max_iter and acceptable is not None and len(steps) > 1
                 and step < acceptable):
             return True, steps, res, res.x_smooth, res.ws_smooth
+        if give_up is not None and it + 1 == give_up[0] and step > give_up[1]:
+            return False, steps, None, x, ws
         alpha = damped(alpha, step, steps[-2] if len(steps) > 1 else np.inf)
         x = x + alpha * (res.x_smooth - x)
         ws = ws + alpha * (res.ws_smooth - ws)

@@ -1,5 +1,6 @@
 """The forward Kalman and backward RTS recursions of :mod:`mhe.kalman` about a fixed
-linearisation, in C (built once with the system compiler, cached by content hash, loaded with
+linearisation, and the EKF's forward recursion (the compiled stage function called from C at
+each prediction), in C (built once with the system compiler, cached by content hash, loaded with
 ctypes).
 
 The same equations as :func:`mhe.kalman._update` (the case where no measurement depends on the
@@ -292,6 +293,54 @@ int kalman_backward(int K, int nx, int nw, const double* fw,
     }
     return 0;
 }
+/* The EKF forward pass: each stage's packed linearisation (the outputs of mhe.kalman's
+   StageModel, one row of `stride`) evaluated by the compiled stage function `fn` at the running
+   prediction m with zero held noise, then kalman_forward over that one stage (its linearisation
+   point m, so the innovation is -e(m) and the prediction f(m_post)). fw_all (K x nx x nw) keeps
+   each stage's noise Jacobian for the RTS pass. Returns 0, 1 + the stage whose S was not
+   positive definite, -(1 + k) where stage k has a measurement that depends on the held noise or
+   the stage function failed (the numpy recursion handles those). */
+typedef int (*stage_fn_t)(const double** arg, double** res, long long* iw, double* w, int mem);
+
+int kalman_ekf_forward(int K, int nx, int nw, int ne, int nd, void* fn, const double** arg,
+                       double** res, long long* iw, double* fwork,
+                       const double* dt, const double* data, const double* cst,
+                       double* row, int stride, int o_e, int o_jx, int o_jw, int o_ew,
+                       int o_xn, int o_fx, int o_fw, double* xlin, const double* wzero,
+                       double* m, double* p, int cov_at, double* m_at, double* p_at,
+                       double* x_filt, double* var_filt, double* nis, int* n_meas,
+                       double* st_mpost, double* st_ppost, double* st_fp, double* st_mnext,
+                       double* st_pnext, double* fw_all, const int* f_ptr, const int* f_idx,
+                       const int* g_ptr, const int* g_idx, double* work) {
+    stage_fn_t stage = (stage_fn_t)fn;
+    int kept = st_mpost != 0;
+    size_t n2 = (size_t)nx * nx;
+    for (int k = 0; k < K; ++k) {
+        memcpy(xlin, m, sizeof(double) * nx);
+        arg[0] = xlin;
+        arg[1] = wzero;
+        arg[2] = dt + k;
+        arg[3] = data + (size_t)k * nd;
+        arg[4] = cst;
+        res[0] = row;
+        if (stage(arg, res, iw, fwork, 0)) return -(1 + k);
+        for (int i = 0; i < ne * nw; ++i)
+            if (row[o_jw + i] != 0.0) return -(1 + k);
+        int rel = cov_at == k + 1 ? 1 : -1;
+        int st = kalman_forward(1, nx, nw, ne, row, stride, o_e, o_jx, o_ew, o_xn, o_fx, o_fw,
+                                xlin, wzero, m, p, rel, m_at, p_at,
+                                x_filt + (size_t)k * nx, var_filt + (size_t)k * nx, nis + k,
+                                n_meas + k,
+                                kept ? st_mpost + (size_t)k * nx : 0,
+                                kept ? st_ppost + k * n2 : 0, kept ? st_fp + k * n2 : 0,
+                                kept ? st_mnext + (size_t)k * nx : 0,
+                                kept ? st_pnext + k * n2 : 0,
+                                f_ptr, f_idx, g_ptr, g_idx, work);
+        if (st) return k + st;
+        if (fw_all) memcpy(fw_all + (size_t)k * nx * nw, row + o_fw, sizeof(double) * nx * nw);
+    }
+    return 0;
+}
 """
 
 FLAGS = ("-O3", "-march=native", "-fPIC", "-shared")
@@ -339,6 +388,7 @@ def library():
         lib = ctypes.CDLL(str(path))
         lib.kalman_forward.restype = ctypes.c_int
         lib.kalman_backward.restype = ctypes.c_int
+        lib.kalman_ekf_forward.restype = ctypes.c_int
         lib.kalman_set_blas.restype = None
         lib.kalman_set_blas(*(ctypes.c_void_p(a) for a in _blas_pointers()))
         _LIB = lib
@@ -407,3 +457,38 @@ def backward(fw, stores, xs, ps, out, with_cov: bool = True):
                                *(_ptr(s) for s in stores), _ptr(xs), _ptr(ps),
                                _ptr(out["x_s"]), _ptr(out["var_s"]), _ptr(out["ws_s"]),
                                ctypes.c_int(1 if with_cov else 0), _ptr(work))
+
+
+def ekf_forward(model, bundle, k0, k_total, m, p, cov_at, out, stores, fw_all) -> int:
+    """The EKF forward pass over stages ``k0 .. k0+k_total-1`` of a bundle in C
+    (``kalman_ekf_forward``): the stage function of ``model`` (a compiled
+    :class:`mhe.kalman.StageModel`) called from C at each prediction. ``m``, ``p`` updated in
+    place; results into ``out``, ``stores`` (None: not kept) and ``fw_all`` from stage 0.
+    Returns the C status (0 ok, > 0 a stage's S not positive definite, < 0 a stage the C pass
+    does not cover)."""
+    lib = library()
+    fn = ctypes.cast(ctypes.CDLL(str(model.library))[model.fn.name()], ctypes.c_void_p)
+    nx, nw, ne, nd = model.nx, model.nw, model.ne, model.nd
+    sz_arg, sz_res, sz_iw, sz_w = model.work_sizes
+    arg = (ctypes.c_void_p * max(sz_arg, 5))()
+    res = (ctypes.c_void_p * max(sz_res, 1))()
+    iw = np.zeros(max(sz_iw, 1), np.int64)
+    fwork = np.zeros(max(sz_w, 1))
+    dt = np.ascontiguousarray(bundle.dt[k0:k0 + k_total], float)
+    data = np.ascontiguousarray(bundle.data[:, k0:k0 + k_total].T, float)
+    cst = np.ascontiguousarray(model.const(bundle), float)
+    o = model.offsets
+    row = np.zeros(int(o[-1]))
+    xlin, wzero = np.zeros(nx), np.zeros(nw)
+    work = np.empty(4 * nx * nx + nw * nx + 3 * ne * nx + 2 * ne * ne + 4 * nx + 3 * ne + 8)
+    st = [None] * 5 if stores is None else stores
+    (f_ptr, f_idx), (g_ptr, g_idx) = model.patterns
+    ci = ctypes.c_int
+    return lib.kalman_ekf_forward(
+        ci(k_total), ci(nx), ci(nw), ci(ne), ci(nd), fn, arg, res, _ptr(iw), _ptr(fwork),
+        _ptr(dt), _ptr(data), _ptr(cst), _ptr(row), ci(row.size),
+        *(ci(int(o[i])) for i in (0, 1, 2, 3, 4, 5, 6)), _ptr(xlin), _ptr(wzero),
+        _ptr(m), _ptr(p), ci(-1 if cov_at is None else cov_at), _ptr(out["m_at"]),
+        _ptr(out["p_at"]), _ptr(out["x_filt"]), _ptr(out["var_filt"]), _ptr(out["nis"]),
+        _ptr(out["n_meas"]), *(_ptr(s) for s in st), _ptr(fw_all), _ptr(f_ptr), _ptr(f_idx),
+        _ptr(g_ptr), _ptr(g_idx), _ptr(work))

@@ -151,13 +151,21 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
     return reinitialise
 
 
+GIVE_UP = (4, 1.0)      # a start not the last: given up when its 4th step is still > 1 sigma
+
+
 def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
                 ) -> Estimate:
     """The full-horizon smoother from the first of ``starts`` it converges from.
 
     A filter pass that went astray (windows recovered by prediction through a long outage, a
     yaw flipped where the estimated speed crossed zero) can be a start the Gauss-Newton
-    iteration does not leave; another, independent pass is then tried.
+    iteration does not leave, or leaves slowly; another, independent pass is then tried. A
+    start that is not the last is given up after :data:`GIVE_UP` (iterations, step in sigmas):
+    from a usable start the step is below 0.3 sigma by the third iteration (Table I runs:
+    steps of 400-1500, 1-100, under 0.3, converged), and an iteration still moving by sigmas
+    at the fourth has taken up to 8 to converge, or 12 without converging, where the next start
+    converged in 3.
 
     Parameters
     ----------
@@ -173,10 +181,12 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
     from mhe.smoother import smooth_full
     failed = []
     for i, (name, make) in enumerate(starts):
-        est = smooth_full(problem, bundle, x0, p0, make(), progress=progress)
+        last = i == len(starts) - 1
+        est = smooth_full(problem, bundle, x0, p0, make(), progress=progress,
+                          give_up=None if last else GIVE_UP)
         est.info["start"] = name
         est.info["failed_starts"] = list(failed)
-        if est.info["status"] == "ok" or i == len(starts) - 1:
+        if est.info["status"] == "ok" or last:
             return est
         log.warning("the smoother from the %s pass did not converge (%s); trying the next "
                     "start", name, est.info["status"])

@@ -62,7 +62,8 @@ def bound_violations(problem, bundle: Bundle, x: np.ndarray) -> dict:
 
 def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=None,
                 max_iter: int = SMOOTHER_MAX_ITER, tol: float = SMOOTHER_TOL,
-                ws0: np.ndarray | None = None) -> Estimate:
+                ws0: np.ndarray | None = None, give_up: tuple[int, float] | None = None
+                ) -> Estimate:
     """Solve the full-horizon NLP by Gauss-Newton from an initial estimate (a filter pass).
 
     Parameters
@@ -72,6 +73,8 @@ def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=Non
     progress : callable(done, total) or None, per iteration
     max_iter : int;  tol : float, in posterior sigmas
     ws0 : (K, nw) or None, starting process noise (default zero)
+    give_up : ``(iterations, step)`` or None, stop (not converged) when the step after that
+        many iterations is still above ``step`` sigmas (:func:`mhe.kalman.gauss_newton`)
 
     Returns
     -------
@@ -86,7 +89,8 @@ def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=Non
     ws = np.zeros((bundle.n_stages, model.nw)) if ws0 is None else np.asarray(ws0, float)
     tic = time.perf_counter()
     converged, steps, res, x, ws = gauss_newton(model, bundle, x0, p0, x, ws, scale, tol,
-                                                max_iter, progress=progress)
+                                                max_iter, progress=progress,
+                                                give_up=give_up)
     elapsed = time.perf_counter() - tic
     status = "ok" if converged else (f"not converged: step {steps[-1]:.3g} after {len(steps)} "
                                      "iterations" if steps else "not converged: non-finite step")

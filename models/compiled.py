@@ -60,6 +60,14 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> c
         Same name, inputs and outputs; loaded from the cache when the generated source and the
         flags have been built before.
     """
+    return ca.external(function.name(), str(build(function, flags)))
+
+
+def build(function: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> Path:
+    """The shared library of ``function``'s generated C (built once, cached by content hash):
+    what :func:`compiled` loads, and what C code that calls the function directly
+    (``int name(const double** arg, double** res, long long* iw, double* w, int mem)``)
+    loads itself."""
     source = generate(function)
     key = hashlib.sha256((source + " ".join(flags)).encode()).hexdigest()[:16]
     folder = cache_dir()
@@ -76,4 +84,4 @@ def compiled(function: ca.Function, flags: tuple[str, ...] = DEFAULT_FLAGS) -> c
             if proc.returncode != 0:
                 raise RuntimeError(f"compiling {function.name()} failed:\n{proc.stderr[-2000:]}")
             os.replace(built, library)          # atomic: a half-built library is never loaded
-    return ca.external(function.name(), str(library))
+    return library

@@ -147,3 +147,50 @@ def test_c_pass_over_blocks_equals_numpy_pass(setup, monkeypatch):
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
         C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.var_smooth / ref.var_smooth - 1)) < C_VS_NUMPY_REL
+
+
+def test_c_ekf_equals_numpy_ekf(setup, monkeypatch):
+    """The EKF (each stage linearised at its own prediction, the stage function called from
+    C) equals the numpy EKF, over several blocks and with the prior of a node inside one."""
+    if not kalman_c.available():
+        pytest.skip("no C compiler")
+    model, bundle, x0, p0, ekf = setup
+    monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
+    k0, n = 300, 600
+    with threadpool_limits(1):
+        ref = kalman._forward_backward(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n,
+                                       cov_at=260)
+        fast = kalman._forward_backward_c(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n,
+                                          cov_at=260)
+    assert fast is not None
+    assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.var_filt / ref.var_filt - 1)) < C_VS_NUMPY_REL
+    assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
+        C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.var_smooth / ref.var_smooth - 1)) < C_VS_NUMPY_REL
+    assert np.max(np.abs(fast.ws_smooth - ref.ws_smooth)) < C_VS_NUMPY_SIGMA
+    assert np.allclose(fast.nis, ref.nis, rtol=1e-7, atol=1e-9)
+    assert np.array_equal(fast.n_meas, ref.n_meas)
+    assert np.max(np.abs(fast.at[0] - ref.at[0]) / np.sqrt(np.diag(ref.at[1]))) < \
+        C_VS_NUMPY_SIGMA
+    assert np.max(np.abs(fast.at[1] - ref.at[1])) < C_VS_NUMPY_REL * np.max(np.abs(ref.at[1]))
+
+
+def test_gauss_newton_gives_up_a_start_still_moving_by_sigmas(setup):
+    """``give_up=(n, step)`` stops after n iterations when the step is still above ``step``
+    sigmas (the smoother then tries its next start), and changes nothing otherwise."""
+    from mhe.problem import state_scale
+    model, bundle, x0, p0, ekf = setup
+    problem = vehicle_problem_of(setup)
+    scale = state_scale(problem.model)
+    x = ekf.x_filt.copy()           # the filter's pass: the first steps are many sigmas
+    ws = np.zeros((bundle.n_stages, model.nw))
+    free = kalman.gauss_newton(model, bundle, x0, p0, x, ws, scale, 0.01, 12)
+    assert free[0] and free[1][1] > 0.01
+    given_up = kalman.gauss_newton(model, bundle, x0, p0, x, ws, scale, 0.01, 12,
+                                   give_up=(2, 0.5 * free[1][1]))
+    assert not given_up[0] and given_up[2] is None and len(given_up[1]) == 2
+    kept = kalman.gauss_newton(model, bundle, x0, p0, x, ws, scale, 0.01, 12,
+                               give_up=(2, 2.0 * free[1][1]))
+    assert kept[0] and kept[1] == free[1]
+    assert np.array_equal(kept[3], free[3])

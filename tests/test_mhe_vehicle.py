@@ -176,6 +176,24 @@ def test_smoother_tries_the_next_start_when_the_first_does_not_converge(drive):
     assert np.all(np.abs(de) < 4 * sd)
 
 
+def test_smoother_gives_up_early_on_a_start_only_where_another_follows(monkeypatch):
+    """Every start but the last gets the early give-up (mhe.reconstruct.GIVE_UP); the last
+    is iterated to the full limit, and its result is returned even when not converged."""
+    from mhe import reconstruct, smoother
+    seen = []
+
+    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None):
+        seen.append((initial, give_up))
+        return type("E", (), {"info": {"status": "not converged: step 9 after 4 iterations"}})()
+
+    monkeypatch.setattr(smoother, "smooth_full", fake)
+    est = reconstruct.smooth_from(None, None, None, None,
+                                  [("mhe", lambda: "a"), ("ekf+rts", lambda: "b")])
+    assert seen == [("a", reconstruct.GIVE_UP), ("b", None)]
+    assert est.info["start"] == "ekf+rts"
+    assert est.info["failed_starts"] == [("mhe", "not converged: step 9 after 4 iterations")]
+
+
 def test_gps_reinitialiser_acts_only_on_a_prior_the_fixes_contradict(sim_drive, ekf_rec):
     """The callback gives a fresh prior (position at the fix, biases kept) when the fix is many
     sigmas from the failed window's prior, and None when it agrees."""
