@@ -51,7 +51,16 @@ from swarmnav import metrics
 TARGETS = {"planimetric_m": 0.32, "altimetric_m": 0.033, "pitch_deg": 0.0067,
            "roll_deg": 0.0034}
 RESULTS = Path(__file__).parent / "results"
-METHODS = ("smoother", "mhe", "rts", "ekf")
+METHODS = ("smoother", "mhe", "mhe_strict", "rts", "ekf")
+
+
+def method_of(row) -> str:
+    """A row's method; ``mhe_strict`` for the MHE run with near-converged windows failed and
+    predicted (``FilterConfig.gn_acceptable=None``, the default before 0.25; rows of that time
+    carry no ``gn_acceptable``)."""
+    if row["method"] == "mhe" and row.get("gn_acceptable") is None:
+        return "mhe_strict"
+    return row["method"]
 
 
 def _row(seed, est, drive, outage, wall, duration, extra=None):
@@ -106,8 +115,8 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
     win = (window_solver(problem) if mhe_solver == "ipopt"
            else SpecOnly(problem.spec(config.window_stages)))
     tic = time.perf_counter()
-    mhe = SlidingWindow(win, FilterConfig(shift=config.shift, solver=mhe_solver),
-                        stage_model(problem)).run(
+    fc = FilterConfig(shift=config.shift, solver=mhe_solver)
+    mhe = SlidingWindow(win, fc, stage_model(problem)).run(
         bundle, x0, p0, reinitialise=gps_reinitialiser(problem, drive, bundle, keep,
                                                        InitialisationConfig()))
     wall = time.perf_counter() - tic
@@ -118,7 +127,8 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
                       "reinitialised": sum(r.recovered == "re-initialised"
                                            for r in mhe.windows),
                       "iterations_mean": info["iterations_mean"],
-                      "iterations_max": info["iterations_max"], "solver": mhe_solver}))
+                      "iterations_max": info["iterations_max"], "solver": mhe_solver,
+                      "gn_acceptable": fc.gn_acceptable}))
     tic = time.perf_counter()
     sm = smooth_from(problem, bundle, x0, p0, [("mhe", lambda: mhe), ("ekf+rts", rts)])
     wall = time.perf_counter() - tic
@@ -177,9 +187,9 @@ def summary(rows) -> dict:
     out = {}
     bound = {r["seed"]: r for r in rows if r["method"] == "bound"}
     for method in ("bound",) + METHODS:
-        sel = [r for r in rows if r["method"] == method and not failed(r)]
+        sel = [r for r in rows if method_of(r) == method and not failed(r)]
         entry = {"runs": len(sel),
-                 "failed_seeds": [r["seed"] for r in rows if r["method"] == method
+                 "failed_seeds": [r["seed"] for r in rows if method_of(r) == method
                                   and failed(r)]}
         if not sel:
             if entry["failed_seeds"]:

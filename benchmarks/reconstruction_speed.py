@@ -10,7 +10,8 @@ averages are recorded).
 
 * ``mhe``: the Gauss-Newton MHE over a whole drive (``--mhe-duration``), standstill start
   included; real-time factor = drive duration / solve time; also with
-  ``FilterConfig.gn_acceptable`` (the standstill's windows not failed, no retries).
+  ``FilterConfig.gn_acceptable=None`` (``strict``: near-converged windows failed, retried and
+  predicted).
 * ``ipopt``: the IPOPT window (the Function the C export takes) over the last 15 s of a 30-s
   drive, while moving (``--no-ipopt`` skips it).
 * ``window_length``: the Gauss-Newton MHE with windows of 50, 100 and 200 stages (shift half
@@ -56,7 +57,7 @@ from models.sim import SimConfig, simulate  # noqa: E402
 
 TARGETS = {"mhe_realtime_factor_min": 20.0, "smoother_600s_max_s": 10.0}
 SEED = 1
-ACCEPTABLE = 0.25       # posterior sigmas, FilterConfig.gn_acceptable of the optional MHE run
+STRICT = None   # FilterConfig.gn_acceptable of the second MHE run: near-converged windows fail
 
 
 def _setup(duration: float, seed: int = SEED, config: ProblemConfig = ProblemConfig()):
@@ -78,12 +79,12 @@ def _timed(fn):
     return out, time.perf_counter() - w, time.process_time() - c
 
 
-def _mhe(problem, bundle, x0, p0, n=None, shift=None, solver="gauss-newton", acceptable=None):
+def _mhe(problem, bundle, x0, p0, n=None, shift=None, solver="gauss-newton", acceptable=...):
     n = problem.config.window_stages if n is None else n
     shift = problem.config.shift if shift is None else shift
     win = window_solver(problem, n) if solver == "ipopt" else SpecOnly(problem.spec(n))
-    sw = SlidingWindow(win, FilterConfig(shift=shift, solver=solver, gn_acceptable=acceptable),
-                       stage_model(problem))
+    kw = {} if acceptable is ... else {"gn_acceptable": acceptable}   # ...: the default
+    sw = SlidingWindow(win, FilterConfig(shift=shift, solver=solver, **kw), stage_model(problem))
     return sw.run(bundle, x0, p0)
 
 
@@ -106,11 +107,11 @@ def mhe_speed(duration: float) -> dict:
     est, wall, cpu = _timed(lambda: _mhe(problem, bundle, x0, p0))
     row = _mhe_row(est, float(bundle.t_nodes[-1] - bundle.t_nodes[0]), wall, cpu)
     print("mhe", json.dumps(row), flush=True)
-    # the standstill's windows solved to an acceptable level instead of failed (an option)
-    est, wall, cpu = _timed(lambda: _mhe(problem, bundle, x0, p0, acceptable=ACCEPTABLE))
-    row["with_gn_acceptable"] = _mhe_row(est, row["duration_s"], wall, cpu)
-    row["with_gn_acceptable"]["gn_acceptable"] = ACCEPTABLE
-    print("mhe gn_acceptable", json.dumps(row["with_gn_acceptable"]), flush=True)
+    # near-converged windows failed and predicted instead (gn_acceptable=None, an option)
+    est, wall, cpu = _timed(lambda: _mhe(problem, bundle, x0, p0, acceptable=STRICT))
+    row["strict"] = _mhe_row(est, row["duration_s"], wall, cpu)
+    row["strict"]["gn_acceptable"] = STRICT
+    print("mhe strict", json.dumps(row["strict"]), flush=True)
     return row
 
 

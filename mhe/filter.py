@@ -14,14 +14,21 @@ The variances of the nodes handed out are the marginals of the window's Gauss-Ne
 information at its solution, from the same pass (the arrival prior included), and the arrival
 update is that pass's forward part over the dropped stages.
 
-With ``gn_acceptable`` set, a Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its
-last step below that many posterior sigmas is solved to an acceptable level, a success: at a
-standstill the yaw is seen only through the GPS lever arm, and the iteration wanders along that
-curved flat valley by a fraction of a sigma without settling. Off by default: on 60-s plain
-drives it removed the standstill failures (seed 1: 2 -> 0, seed 2: 6 -> 1) and the MHE's
-overall max yaw error (13.7 -> 5.3 deg, 67 -> 5.9 deg), but on seed 2 the MHE's max
-planimetric error through the outage grew 0.24 -> 1.27 m (the smoother's result is the same to
-2e-4 sigma either way); the failed windows' inflated priors are then the safer default.
+A Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its last step below
+``gn_acceptable`` posterior sigmas (default 0.25) is solved to an acceptable level, a success:
+its solution is within a fraction of its own uncertainty of the optimum, which the fallback (the
+EKF through the window and an inflated prior) is not. At a standstill the yaw is seen only
+through the GPS lever arm and the iteration wanders along that curved flat valley by a fraction
+of a sigma without settling; through a long outage the same happens wherever the heading is
+weakly observed. Failing such windows (``gn_acceptable=None``) lost the track on Table I's
+5-minute outage (420-s plain drives, 12 x ADXL355, ``benchmarks/reconstruction.py``): seed 8,
+43 failed windows, max planimetric error 743 km (0.25: no failed window, 613 m, the EKF's 613
+m); seed 11, 25 failed windows, 194 km (0.25: 565 m, EKF 494 m); seed 5, 4 failed, 71.6 m
+(0.25: 123 m, EKF 142 m); mountain seed 2, the same either way (17.8 m). On 60-s plain drives
+it removed the standstill failures (seed 1: 2 -> 0, seed 2: 6 -> 1) and the MHE's overall max
+yaw error (13.7 -> 5.3 deg, 67 -> 5.9 deg), though on seed 2 the max planimetric error through
+its 60-s outage grew 0.24 -> 1.27 m (the smoother's result is the same to 2e-4 sigma either
+way).
 
 A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasibility above
 ``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
@@ -77,10 +84,9 @@ class FilterConfig:
         of its own posterior sigma (:func:`normalised_step`)
     gn_acceptable : float or None, posterior sigmas: a window whose last step at
         ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
-        ``"Solved_To_Acceptable_Level"``, a success) rather than failed: at a standstill the yaw
-        is seen only through the GPS lever arm and the iteration wanders by a fraction of a
-        sigma along that flat direction (None, the default: fail such windows; see the module
-        notes)
+        ``"Solved_To_Acceptable_Level"``, a success) rather than failed (None: fail such
+        windows, the prediction then stands in; see the module notes for the measurements
+        behind the default)
     """
 
     shift: int = 50
@@ -89,7 +95,7 @@ class FilterConfig:
     solver: str = "gauss-newton"
     gn_max_iter: int = 10
     gn_tol: float = 0.02
-    gn_acceptable: float | None = None
+    gn_acceptable: float | None = 0.25
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
