@@ -320,14 +320,12 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
                         n: int | None = None, cov_at: int | None = None,
                         smooth_cov: bool = True) -> Pass | None:
     """The pass in C (:mod:`mhe.kalman_c`): about a fixed linearisation, or the EKF
-    (``x_lin=None``, :func:`_ekf_c`); None where it does not apply (a stage whose measurements
-    depend on the held noise, no compiler, a matrix that is not numerically positive definite):
-    the numpy recursion then runs."""
+    (``x_lin=None``: the compiled stage function called from C at each prediction); None where
+    it does not apply (a stage whose measurements depend on the held noise, no compiler, a
+    matrix that is not numerically positive definite): the numpy recursion then runs."""
     from mhe import kalman_c
-    if not kalman_c.available():
+    if not kalman_c.available() or (x_lin is None and model.library is None):
         return None
-    if x_lin is None:
-        return _ekf_c(model, bundle, x0, p0, smooth, progress, k0, n, cov_at, smooth_cov)
     k_total = bundle.n_stages - k0 if n is None else n
     nx, nw = model.nx, model.nw
     m = np.array(x0, float)
@@ -340,25 +338,12 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
                np.empty((k_total, nx, nx))] if smooth else None)
     fw_all = np.empty((k_total, nx, nw)) if smooth else None
     at = (m.copy(), p.copy()) if cov_at == 0 else None
-    for k in range(0, k_total, LIN_BLOCK):
-        nb = min(LIN_BLOCK, k_total - k)
-        if nb < LIN_BLOCK < k_total:
-            # the short last block: the full-size mapped call over the last LIN_BLOCK stages
-            # and its tail rows (mapping a new size costs more than the extra stages)
-            s = k_total - LIN_BLOCK
-            lin = model.all(bundle, x_lin[s:k_total], ws_lin[s:k_total], k0 + s, LIN_BLOCK,
-                            copy=False).tail(k - s)
-        else:
-            lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb, copy=False)
-        if lin.noise_rows.any():
-            return None
-        if kalman_c.forward(lin, x_lin[k:k + nb], ws_lin[k:k + nb], m, p, cov_at, out,
-                            stores, k) != 0:
-            return None
-        if smooth:
-            fw_all[k:k + nb] = lin.fw
-        if progress is not None:
-            progress(k + nb, 2 * k_total if smooth else k_total)
+    report = None if progress is None else (
+        lambda done: progress(done, 2 * k_total if smooth else k_total))
+    forward = _fixed_forward_c if x_lin is not None else _ekf_forward_c
+    if not forward(model, bundle, x_lin, ws_lin, k0, k_total, m, p, cov_at, out, stores,
+                   fw_all, report):
+        return None
     if cov_at is not None and 1 <= cov_at <= k_total:
         at = (out["m_at"].copy(), out["p_at"].copy())
     xf, vf = out["x_filt"], out["var_filt"]
@@ -380,26 +365,40 @@ def _forward_backward_c(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, w
     return Pass(xf, vf, xs, vs, wss, out["nis"], n_meas, p_last, at)
 
 
-def _ekf_c(model: StageModel, bundle: Bundle, x0, p0, smooth, progress, k0, n, cov_at,
-           smooth_cov) -> Pass | None:
-    """The EKF pass in C: each stage linearised at the filter's own prediction (one compiled
-    call), then its update and prediction by :func:`mhe.kalman_c.forward`; the RTS pass by
-    :func:`mhe.kalman_c.backward`. None where the C pass does not apply."""
+def _fixed_forward_c(model, bundle, x_lin, ws_lin, k0, k_total, m, p, cov_at, out, stores,
+                     fw_all, report) -> bool:
+    """The C forward pass about ``(x_lin, ws_lin)``, linearised in blocks of ``LIN_BLOCK``
+    stages (one mapped call each); False where it does not apply."""
     from mhe import kalman_c
-    k_total = bundle.n_stages - k0 if n is None else n
-    nx, nw = model.nx, model.nw
-    m, p = np.array(x0, float), np.array(p0, float)
-    out = dict(x_filt=np.empty((k_total + 1, nx)), var_filt=np.empty((k_total + 1, nx)),
-               nis=np.empty(k_total), n_meas=np.empty(k_total, np.int32),
-               m_at=np.empty(nx), p_at=np.empty((nx, nx)))
-    stores = ([np.empty((k_total, nx)), np.empty((k_total, nx, nx)),
-               np.empty((k_total, nx, nx)), np.empty((k_total, nx)),
-               np.empty((k_total, nx, nx))] if smooth else None)
-    fw_all = np.empty((k_total, nx, nw)) if smooth else None
-    at = (m.copy(), p.copy()) if cov_at == 0 else None
-    if model.library is None:
-        return None
-    for s in range(0, k_total, LIN_BLOCK):          # in blocks, for the progress
+    for k in range(0, k_total, LIN_BLOCK):
+        nb = min(LIN_BLOCK, k_total - k)
+        if nb < LIN_BLOCK < k_total:
+            # the short last block: the full-size mapped call over the last LIN_BLOCK stages
+            # and its tail rows (mapping a new size costs more than the extra stages)
+            s = k_total - LIN_BLOCK
+            lin = model.all(bundle, x_lin[s:k_total], ws_lin[s:k_total], k0 + s, LIN_BLOCK,
+                            copy=False).tail(k - s)
+        else:
+            lin = model.all(bundle, x_lin[k:k + nb], ws_lin[k:k + nb], k0 + k, nb, copy=False)
+        if lin.noise_rows.any():
+            return False
+        if kalman_c.forward(lin, x_lin[k:k + nb], ws_lin[k:k + nb], m, p, cov_at, out,
+                            stores, k) != 0:
+            return False
+        if fw_all is not None:
+            fw_all[k:k + nb] = lin.fw
+        if report is not None:
+            report(k + nb)
+    return True
+
+
+def _ekf_forward_c(model, bundle, x_lin, ws_lin, k0, k_total, m, p, cov_at, out, stores,
+                   fw_all, report) -> bool:
+    """The EKF's C forward pass (:func:`mhe.kalman_c.ekf_forward`: each stage linearised at
+    the filter's own prediction by the compiled stage function, called from C), in blocks of
+    ``LIN_BLOCK`` stages for the progress; False where it does not apply."""
+    from mhe import kalman_c
+    for s in range(0, k_total, LIN_BLOCK):
         nb = min(LIN_BLOCK, k_total - s)
         part = {key: out[key][s:s + nb] for key in ("x_filt", "var_filt", "nis", "n_meas")}
         part.update(m_at=out["m_at"], p_at=out["p_at"])
@@ -407,28 +406,10 @@ def _ekf_c(model: StageModel, bundle: Bundle, x0, p0, smooth, progress, k0, n, c
                                 None if cov_at is None else cov_at - s, part,
                                 None if stores is None else [a[s:s + nb] for a in stores],
                                 None if fw_all is None else fw_all[s:s + nb]) != 0:
-            return None
-        if progress is not None:
-            progress(s + nb, 2 * k_total if smooth else k_total)
-    if cov_at is not None and 1 <= cov_at <= k_total:
-        at = (out["m_at"].copy(), out["p_at"].copy())
-    xf, vf = out["x_filt"], out["var_filt"]
-    xf[k_total], vf[k_total] = m, np.diag(p)
-    n_meas = out["n_meas"].astype(int)
-    if not smooth:
-        return Pass(xf, vf, None, None, None, out["nis"], n_meas, p, at)
-    xs, vs = np.empty((k_total + 1, nx)), np.empty((k_total + 1, nx))
-    wss = np.empty((k_total, nw))
-    x_last, p_last = m.copy(), p.copy()
-    if not smooth_cov:
-        vs[:] = np.nan
-    if kalman_c.backward(fw_all, stores, m, p, dict(x_s=xs, var_s=vs, ws_s=wss),
-                         smooth_cov) != 0:
-        return None
-    xs[k_total], vs[k_total] = x_last, np.diag(p_last)
-    if progress is not None:
-        progress(2 * k_total, 2 * k_total)
-    return Pass(xf, vf, xs, vs, wss, out["nis"], n_meas, p_last, at)
+            return False
+        if report is not None:
+            report(s + nb)
+    return True
 
 
 def _forward_backward(model: StageModel, bundle: Bundle, x0, p0, x_lin=None, ws_lin=None,

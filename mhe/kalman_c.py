@@ -415,6 +415,11 @@ def _pattern(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return ptr, np.nonzero(nz)[1].astype(np.int32)
 
 
+def _forward_work(nx: int, nw: int, ne: int) -> np.ndarray:
+    """The scratch ``kalman_forward`` needs."""
+    return np.empty(4 * nx * nx + nw * nx + 3 * ne * nx + 2 * ne * ne + 4 * nx + 3 * ne + 8)
+
+
 def forward(lin, x_lin, ws_lin, m, p, cov_at, out, stores, k_off):
     """Forward pass over one block of stages (``lin`` a :class:`mhe.kalman.Linearisation`),
     continuing from ``m``, ``p`` (updated in place); results written into ``out`` and
@@ -431,7 +436,7 @@ def forward(lin, x_lin, ws_lin, m, p, cov_at, out, stores, k_off):
     c = np.ascontiguousarray
     x_lin, ws_lin = c(x_lin[:k]), c(ws_lin[:k])
     m_at, p_at = out["m_at"], out["p_at"]
-    work = np.empty(4 * nx * nx + nw * nx + 3 * ne * nx + 2 * ne * ne + 4 * nx + 3 * ne + 8)
+    work = _forward_work(nx, nw, ne)
     sl = slice(k_off, k_off + k)
     views = [out["x_filt"][sl], out["var_filt"][sl], out["nis"][sl], out["n_meas"][sl]]
     st = [None] * 5 if stores is None else [s[sl] for s in stores]
@@ -480,7 +485,7 @@ def ekf_forward(model, bundle, k0, k_total, m, p, cov_at, out, stores, fw_all) -
     o = model.offsets
     row = np.zeros(int(o[-1]))
     xlin, wzero = np.zeros(nx), np.zeros(nw)
-    work = np.empty(4 * nx * nx + nw * nx + 3 * ne * nx + 2 * ne * ne + 4 * nx + 3 * ne + 8)
+    work = _forward_work(nx, nw, ne)
     st = [None] * 5 if stores is None else stores
     (f_ptr, f_idx), (g_ptr, g_idx) = model.patterns
     ci = ctypes.c_int
