@@ -34,17 +34,10 @@ def vehicle_problem_of(setup):
 
 
 def test_c_pass_equals_numpy_pass(setup):
-    if not kalman_c.available():
-        pytest.skip("no C compiler")
     model, bundle, x0, p0, ekf = setup
     k0, n = 300, 600
-    with threadpool_limits(1):
-        ref = kalman._forward_backward(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
-                                       ekf.ws_smooth[k0:], k0=k0, n=n, cov_at=40)
-        fast = kalman._forward_backward_c(model, bundle, ekf.x_smooth[k0], p0,
-                                          ekf.x_smooth[k0:], ekf.ws_smooth[k0:], k0=k0, n=n,
-                                          cov_at=40)
-    assert fast is not None
+    ref, fast = _both_passes(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
+                             ekf.ws_smooth[k0:], k0=k0, n=n, cov_at=40)
     sig = np.sqrt(ref.var_smooth)
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / sig) < C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
@@ -131,19 +124,24 @@ def test_lower_step_bounds_the_normalised_step(setup):
     assert 0 < lower <= step * (1 + kalman.BOUND_MARGIN)
 
 
-def test_c_pass_over_blocks_equals_numpy_pass(setup, monkeypatch):
-    """Several linearisation blocks, the last one short (read from a full-size call)."""
+def _both_passes(model, bundle, *args, **kwargs):
+    """``(numpy pass, C pass)`` with the same arguments, BLAS on one thread."""
     if not kalman_c.available():
         pytest.skip("no C compiler")
+    with threadpool_limits(1):
+        ref = kalman._forward_backward(model, bundle, *args, **kwargs)
+        fast = kalman._forward_backward_c(model, bundle, *args, **kwargs)
+    assert fast is not None
+    return ref, fast
+
+
+def test_c_pass_over_blocks_equals_numpy_pass(setup, monkeypatch):
+    """Several linearisation blocks, the last one short (read from a full-size call)."""
     model, bundle, x0, p0, ekf = setup
     monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
     k0, n = 300, 600
-    with threadpool_limits(1):
-        ref = kalman._forward_backward(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
-                                       ekf.ws_smooth[k0:], k0=k0, n=n)
-        fast = kalman._forward_backward_c(model, bundle, ekf.x_smooth[k0], p0,
-                                          ekf.x_smooth[k0:], ekf.ws_smooth[k0:], k0=k0, n=n)
-    assert fast is not None
+    ref, fast = _both_passes(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
+                             ekf.ws_smooth[k0:], k0=k0, n=n)
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
         C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.var_smooth / ref.var_smooth - 1)) < C_VS_NUMPY_REL
@@ -152,17 +150,10 @@ def test_c_pass_over_blocks_equals_numpy_pass(setup, monkeypatch):
 def test_c_ekf_equals_numpy_ekf(setup, monkeypatch):
     """The EKF (each stage linearised at its own prediction, the stage function called from
     C) equals the numpy EKF, over several blocks and with the prior of a node inside one."""
-    if not kalman_c.available():
-        pytest.skip("no C compiler")
     model, bundle, x0, p0, ekf = setup
     monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
     k0, n = 300, 600
-    with threadpool_limits(1):
-        ref = kalman._forward_backward(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n,
-                                       cov_at=260)
-        fast = kalman._forward_backward_c(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n,
-                                          cov_at=260)
-    assert fast is not None
+    ref, fast = _both_passes(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n, cov_at=260)
     assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.var_filt / ref.var_filt - 1)) < C_VS_NUMPY_REL
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
