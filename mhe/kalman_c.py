@@ -15,6 +15,7 @@ measurements depend on the held noise.
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import logging
 import os
@@ -464,6 +465,13 @@ def backward(fw, stores, xs, ps, out, with_cov: bool = True):
                                ctypes.c_int(1 if with_cov else 0), _ptr(work))
 
 
+@functools.lru_cache(maxsize=None)
+def _stage_pointer(path: str, name: str) -> ctypes.c_void_p:
+    """The address of the compiled stage function ``name`` in the library ``path`` (loaded
+    once)."""
+    return ctypes.cast(ctypes.CDLL(path)[name], ctypes.c_void_p)
+
+
 def ekf_forward(model, bundle, k0, k_total, m, p, cov_at, out, stores, fw_all) -> int:
     """The EKF forward pass over stages ``k0 .. k0+k_total-1`` of a bundle in C
     (``kalman_ekf_forward``): the stage function of ``model`` (a compiled
@@ -472,7 +480,7 @@ def ekf_forward(model, bundle, k0, k_total, m, p, cov_at, out, stores, fw_all) -
     Returns the C status (0 ok, > 0 a stage's S not positive definite, < 0 a stage the C pass
     does not cover)."""
     lib = library()
-    fn = ctypes.cast(ctypes.CDLL(str(model.library))[model.fn.name()], ctypes.c_void_p)
+    fn = _stage_pointer(str(model.library), model.fn.name())
     nx, nw, ne, nd = model.nx, model.nw, model.ne, model.nd
     sz_arg, sz_res, sz_iw, sz_w = model.work_sizes
     arg = (ctypes.c_void_p * max(sz_arg, 5))()
