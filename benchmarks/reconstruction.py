@@ -149,12 +149,24 @@ PROTOCOL_KEYS = ("scenario", "duration", "outage", "sensors", "accel", "mhe_solv
                  "no_baseline")
 
 
+class RowsError(ValueError):
+    """A rows file that cannot be read (its path, line and column in the message)."""
+
+
 def _lines(path: Path) -> list[dict]:
     text = path.read_text()
     lines = text.splitlines()
     if lines and not text.endswith("\n"):
         lines = lines[:-1]           # cut off by a stopped run
-    return [json.loads(x) for x in lines if x.strip()]
+    rows = []
+    for i, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError as err:
+            raise RowsError(f"{path}:{i}:{err.colno}: not a JSON row ({err.msg})") from None
+    return rows
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -279,6 +291,13 @@ def main():
                     help="with --summarise: also the rows of these runs' --out (the same "
                          "protocol, other seeds), summarised as one")
     args = ap.parse_args()
+    try:
+        run(ap, args)
+    except RowsError as err:
+        ap.error(str(err))
+
+
+def run(ap, args):
     start, length = (float(v) for v in args.outage.split(":"))
     out = args.out or f"reconstruction_{args.scenario}"
     seeds = range(args.seed, args.seed + args.runs)
