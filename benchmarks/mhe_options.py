@@ -32,6 +32,8 @@ from mhe.reconstruct import SpecOnly, gps_reinitialiser, outage_mask
 from mhe.result import to_trajectory
 from models.sim import SimConfig, simulate
 from swarmnav import metrics
+from swarmnav.commands.simulate import parse_outage
+from swarmnav.errors import UsageError
 
 RESULTS = Path(__file__).parent / "results"
 FILTER_KEYS = {"shift": int, "gn_acceptable": float, "gn_tol": float, "gn_max_iter": int,
@@ -122,7 +124,10 @@ def main():
         except ValueError as err:
             ap.error(str(err))
     logging.basicConfig(level=logging.ERROR)
-    start, length = (float(v) for v in args.outage.split(":"))
+    try:
+        start, length = parse_outage(args.outage)
+    except UsageError as err:
+        ap.error(str(err))
     rows = [r for s in args.seeds for r in run_seed(s, args.scenario, args.duration,
                                                      (start, length), args.options,
                                                      not args.no_ekf, args.warm_up)]

@@ -47,6 +47,8 @@ from mhe.reconstruct import (SpecOnly, gps_reinitialiser, outage_mask, smooth_fr
 from mhe.result import to_trajectory
 from models.sim import SimConfig, simulate
 from swarmnav import metrics
+from swarmnav.commands.simulate import parse_outage
+from swarmnav.errors import UsageError
 
 TARGETS = {"planimetric_m": 0.32, "altimetric_m": 0.033, "pitch_deg": 0.0067,
            "roll_deg": 0.0034}
@@ -298,7 +300,10 @@ def main():
 
 
 def run(ap, args):
-    start, length = (float(v) for v in args.outage.split(":"))
+    try:
+        start, length = parse_outage(args.outage)
+    except UsageError as err:
+        ap.error(str(err))
     out = args.out or f"reconstruction_{args.scenario}"
     seeds = range(args.seed, args.seed + args.runs)
     RESULTS.mkdir(exist_ok=True)

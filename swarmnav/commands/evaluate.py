@@ -7,7 +7,7 @@ from pathlib import Path
 from swarmnav import metrics
 from swarmnav.errors import InputError
 from swarmnav.io import read_drive, read_trajectory, write_json
-from swarmnav.commands.reconstruct import _outage
+from swarmnav.commands.simulate import parse_outage
 
 
 def add_parser(subparsers):
@@ -31,7 +31,7 @@ def run(args) -> int:
     if truth is None:
         raise InputError(Path(args.truth), "has neither truth.csv nor reference.csv to evaluate "
                                            "against")
-    outages = [_outage(o) for o in args.outage] or None
+    outages = [parse_outage(o) for o in args.outage] or None
     m = metrics.evaluate(traj, truth, outages)
     if args.out:
         write_json(m, args.out)

@@ -13,20 +13,11 @@ from mhe.problem import ProblemConfig
 from mhe.reconstruct import METHODS, reconstruct
 from mhe.result import to_trajectory
 from mhe.stages import stage_index
+from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import InputError, UsageError
 from swarmnav.io import read_drive, read_swarm, write_trajectory
 
 log = logging.getLogger(__name__)
-
-
-def _outage(text: str) -> tuple[float, float]:
-    try:
-        start, length = (float(v) for v in text.split(":"))
-    except ValueError:
-        raise UsageError(f"--outage {text!r}: expected START:LEN in seconds, e.g. 120:300") from None
-    if not (np.isfinite(start) and np.isfinite(length)) or length <= 0:
-        raise UsageError(f"--outage {text!r}: LEN must be a positive number of seconds")
-    return start, length
 
 
 def add_parser(subparsers):
@@ -72,7 +63,7 @@ def gps_gaps(t_fix: np.ndarray, t0: float, t1: float) -> list[tuple[float, float
 
 
 def run(args) -> int:
-    outages = [_outage(o) for o in args.outage]
+    outages = [parse_outage(o) for o in args.outage]
     drive_path = Path(args.drive)
     drive = read_drive(drive_path)
     if drive.gps is None or len(drive.gps) == 0:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import logging
+import math
 from pathlib import Path
 
 from swarmnav.errors import InputError, UsageError
@@ -59,12 +60,14 @@ def add_parser(subparsers):
 
 
 def parse_outage(text: str) -> tuple[float, float]:
-    """``"START:LEN"`` -> ``(start_s, length_s)``; raises UsageError."""
+    """``"START:LEN"`` -> ``(start_s, length_s)``, finite, ``LEN > 0``; raises UsageError."""
     try:
         start, length = (float(x) for x in text.split(":"))
     except ValueError:
         raise UsageError(f"--outage expects START:LEN in seconds (e.g. 200:300), got {text!r}") \
             from None
+    if not (math.isfinite(start) and math.isfinite(length)) or length <= 0:
+        raise UsageError(f"--outage {text!r}: LEN must be a positive number of seconds")
     return start, length
 
 
