@@ -134,7 +134,8 @@ def program_run(ex, built, drive_dir, swarm, solver):
     windows, c_wall, c_solve = int(m.group(1)), float(m.group(2)), float(m.group(3))
     rtf_wall, rtf = float(m.group(4)), float(m.group(5))
     drive = read_drive(drive_dir)
-    problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False, window_stages=VEH_N,
+    problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False, accel_average_hz=None,
+                                                          window_stages=VEH_N,
                                                           shift=VEH_SHIFT))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))

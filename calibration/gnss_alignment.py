@@ -176,6 +176,18 @@ def align_to_gnss(drive: Drive, swarm: Swarm, gps_keep=None,
         return _align(drive, swarm, gps_keep, config)
 
 
+GCV_FIXES = 3000    # most fixes a spline is fitted to (scipy's cross-validation costs ~1 ms a fix)
+
+
+def smoothing_spline(t: np.ndarray, y: np.ndarray, w: np.ndarray):
+    """The cubic smoothing spline through ``y(t)`` with weights ``w`` (mean 1), its smoothing
+    parameter chosen by generalised cross-validation (scipy's ``make_smoothing_spline``), on
+    every fix up to :data:`GCV_FIXES` and on evenly taken ones beyond (an hour of 10-Hz fixes
+    at 0.8 Hz, still above twice the fit's 0.5-Hz band)."""
+    k = int(np.ceil(t.size / GCV_FIXES))
+    return make_smoothing_spline(t[::k], y[::k], w=w[::k])
+
+
 def _align(drive: Drive, swarm: Swarm, gps_keep=None,
            config: AlignmentConfig = AlignmentConfig()) -> AlignmentResult:
     """Fit the swarm's mounting, biases, time offset and noise to the drive's GNSS fixes.
@@ -234,22 +246,29 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
                                   for c in xi.T])
         stretches.append((tt, _lowpass(xi, cfg.bandwidth_hz, rate), inner))
     step = max(1, int(round(rate / cfg.fit_rate_hz)))
-    splines = [make_smoothing_spline(t_fix, p_fix[:, k], w=w[:, k] / w[:, k].mean())
-               for k in range(3)]
+    splines = [smoothing_spline(t_fix, p_fix[:, k], w[:, k] / w[:, k].mean()) for k in range(3)]
     lat0 = np.radians(drive.origin_deg[0])
     omega_n = EARTH_RATE * np.array([0.0, np.cos(lat0), np.sin(lat0)])
     gammas = [gravity_n_np(np.column_stack([s(tt) for s in splines]), drive.origin_deg)
               for tt, _, _ in stretches]      # metres of offset move it by nothing that counts
 
+    cache = {}
+
     def predicted(dt):
-        """Low-passed, decimated (f_b, xi, speed) over all stretches at offset ``dt``."""
+        """Low-passed, decimated (f_b, xi, speed) over all stretches at offset ``dt`` (kept per
+        offset: the fit's finite differences in the other parameters reuse it)."""
+        if float(dt) in cache:
+            return cache[float(dt)]
+        if len(cache) > 8:
+            cache.clear()
         fs, xs, vs = [], [], []
         for (tt, xi_lp, inner), gamma in zip(stretches, gammas):
             f_b, speed = _gnss_specific_force(tt + dt, splines, gamma, omega_n)
             f_lp = _lowpass(f_b, cfg.bandwidth_hz, rate)
             sel = np.flatnonzero(inner)[::step]
             fs.append(f_lp[sel]), xs.append(xi_lp[sel]), vs.append(speed[sel])
-        return np.vstack(fs), np.vstack(xs), np.concatenate(vs)
+        cache[float(dt)] = np.vstack(fs), np.vstack(xs), np.concatenate(vs)
+        return cache[float(dt)]
 
     def fail(message):
         return AlignmentResult(np.zeros(3), np.full(3, np.inf), np.eye(3), sensors.biases(),

@@ -38,7 +38,7 @@ from models.aiding import odometer_sigma, odometer_times
 from models.records import Drive, OdometrySamples, Swarm
 from models.vehicle import VehicleConfig, VehicleParameters, VehicleModel, vehicle_model
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, high_band_sigma
-from mhe.stages import Bundle, ChannelSamples, count_slots, place
+from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place
 from mhe.window import Channel, WindowSpec
 
 log = logging.getLogger(__name__)
@@ -177,6 +177,14 @@ class ProblemConfig:
     node_rate_hz : float or None, nodes of the multiple shooting; None (the default): a node
         at every accelerometer time stamp (the swarm sees the angular acceleration almost
         instantly, so the model must let it vary at the sample rate)
+    accel_average_hz : float or None, the node rate the accelerometer samples are averaged
+        to (default 20 Hz): consecutive blocks of ``n = round(rate / accel_average_hz)``
+        samples, each block's mean a measurement at a node at its mean time, with the
+        sample's sigma over ``sqrt(n)`` (:func:`mhe.stages.block_means`). A node's state is
+        then the block's mean motion: vibration within a block (the simulator's wheel hop,
+        +-0.2 m/s^2 at 10 Hz) is averaged into it, which moves the position by micrometres,
+        and the stages are ``1/n`` as many. None: a node at every sample. Not used with
+        ``node_rate_hz``
     window_stages : int, stages of an MHE window (default 100, 1 s at 100 Hz)
     shift : int, stages per MHE solve (default 50)
     noise : NoiseIntensities
@@ -214,6 +222,7 @@ class ProblemConfig:
     attitude: str = "suspension"
     earth_rotation: bool = True
     node_rate_hz: float | None = None
+    accel_average_hz: float | None = 20.0
     window_stages: int = 100
     shift: int = 50
     noise: NoiseIntensities = field(default_factory=NoiseIntensities)
@@ -243,6 +252,15 @@ class ProblemConfig:
             raise ValueError(f"odometry_sigma_ms must be positive, got {self.odometry_sigma_ms}")
         if self.node_rate_hz is not None and not self.node_rate_hz > 0:
             raise ValueError(f"node_rate_hz must be positive, got {self.node_rate_hz}")
+        if self.accel_average_hz is not None and not self.accel_average_hz > 0:
+            raise ValueError(f"accel_average_hz must be positive, got {self.accel_average_hz}")
+
+    def accel_block(self, accel_rate_hz: float) -> int:
+        """Accelerometer samples averaged per node (1: a node at every sample, or the
+        uniform grid of ``node_rate_hz``)."""
+        if self.node_rate_hz is not None or self.accel_average_hz is None:
+            return 1
+        return max(1, int(round(float(accel_rate_hz) / self.accel_average_hz)))
         if self.window_stages < 1 or not 1 <= self.shift <= self.window_stages:
             raise ValueError(f"need 1 <= shift <= window_stages, got shift={self.shift}, "
                              f"window_stages={self.window_stages}")
@@ -281,8 +299,12 @@ def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None,
     axes = ca.reshape(c[3 + 3 * s:3 + 6 * s], 3, s)
     scale = c[3 + 6 * s:]
     accel = ca.Function("swarm_channel", [x, c], [model.accel(x, origin, positions, axes, scale)])
-    ant = ca.SX.sym("antenna_b", 3)
-    gps = ca.Function("gps_channel", [x, ant], [model.gps(x, ant)])
+    # the fix at tau after the node: the noise-free step there (against the simulator's true
+    # motion within 2 mm over a 50-ms stage, a tenth of an RTK fix's sigma; the held noise
+    # would enter every fix's rows); c = [theta; antenna_b]
+    cg, tau = ca.SX.sym("c", len(VehicleParameters.names()) + 3), ca.SX.sym("tau")
+    x_tau = model.step(x, ca.SX.zeros(model.nw), tau, cg[:-3])
+    gps = ca.Function("gps_channel", [x, cg, tau], [model.gps(x_tau, cg[-3:])])
     nh = model.nonholonomic(x)
     hard = ca.Function("nonholonomic_hard", [x], [nh[0]])       # v_by - v_eq
     soft = ca.Function("nonholonomic_soft", [x], [nh[:2]])
@@ -370,6 +392,7 @@ class VehicleProblem:
     #                                          unknown, the drive's class is used)
     gyro: GyroAiding | None = None
     odometer: OdometerAiding | None = None
+    accel_block: int = 1        # accelerometer samples averaged per node
 
     @property
     def gps_tau_s(self) -> float | None:
@@ -388,7 +411,7 @@ class VehicleProblem:
         accel, gps, _, _ = _channel_functions(self.vehicle, self.gps_tau_s,
                                               self.config.slip_gradient)
         out = (Channel("swarm", accel, self.accel_slots, robust=False),
-               Channel("gps", gps, self.gps_slots, robust=True))
+               Channel("gps", gps, self.gps_slots, robust=True, own_offset=True))
         if self.gyro is None and self.odometer is None:
             return out
         gyro, odo = _aiding_channel_functions(self.vehicle, self.gps_tau_s,
@@ -398,6 +421,15 @@ class VehicleProblem:
         if self.odometer is not None:
             out += (Channel("odometry", odo, self.odometer.slots, own_offset=True),)
         return out
+
+    def antenna_at(self, x_nodes: np.ndarray, tau: np.ndarray, antenna_b) -> np.ndarray:
+        """The GPS channel's antenna positions (n, 3) m: ``tau`` (n,) s after nodes ``x_nodes``
+        (n, nx), as the estimator models a fix there (the noise-free step)."""
+        gps = self.channels()[1].fn
+        n = len(tau)
+        c = np.concatenate([self.config.parameters.vector(), np.asarray(antenna_b, float)])
+        return np.array(gps.map(n)(np.asarray(x_nodes, float).T, np.tile(c[:, None], (1, n)),
+                                   np.asarray(tau, float)[None, :])).T
 
     def spec(self, n_stages: int, n_report: int | None = None, max_iter: int | None = None,
              name: str = "mhe_window", compile_: bool | None = None, expand: bool = False,
@@ -419,8 +451,8 @@ class VehicleProblem:
                           with_covariance=with_covariance, name=name)
 
     def node_grid(self, drive: Drive, gps_t: np.ndarray) -> np.ndarray:
-        """Uniform node times (K+1,) s: see :func:`node_grid`."""
-        return node_grid(drive, gps_t, self.config.node_rate_hz)
+        """Node times (K+1,) s: see :func:`node_grid`."""
+        return node_grid(drive, gps_t, self.config.node_rate_hz, self.accel_block)
 
     def accel_sigma(self, drive: Drive) -> np.ndarray:
         """Per-sample sigma (S,) m/s^2 of each sensor: the config's, else the sensor's own
@@ -459,8 +491,9 @@ class VehicleProblem:
         gps = drive.gps
         keep = np.ones(len(gps), bool) if gps_keep is None else np.asarray(gps_keep, bool)
         t_nodes = self.node_grid(drive, gps.t) if t_nodes is None else t_nodes
-        a_samples = ChannelSamples(drive.accel_t, accel,
-                                   np.broadcast_to(1.0 / sig, accel.shape).copy())
+        a_samples = block_means(ChannelSamples(drive.accel_t, accel,
+                                               np.broadcast_to(1.0 / sig, accel.shape).copy()),
+                                self.accel_block)
         white = np.sqrt(1 - self.config.gps_error.correlated_fraction ** 2)
         sw = np.column_stack([1 / gps.sigma_h, 1 / gps.sigma_h, 1 / gps.sigma_v]) / white
         g_samples = ChannelSamples(gps.t[keep], gps.p_n[keep], sw[keep])
@@ -470,6 +503,7 @@ class VehicleProblem:
                            drive.origin_deg[2]])
         cpar = np.concatenate([origin, self.positions.T.ravel(order="F"),
                                self.axes.T.ravel(order="F"), self.scales,
+                               self.config.parameters.vector(),
                                np.asarray(drive.antenna_b, float)])
         cfg, model = self.config, self.model
         sqrt_q = np.concatenate([cfg.noise.vector(self.vehicle), self.gps_noise(drive)])
@@ -526,17 +560,21 @@ class VehicleProblem:
         return cpar
 
 
-def node_grid(drive: Drive, gps_t: np.ndarray, rate_hz: float | None) -> np.ndarray:
+def node_grid(drive: Drive, gps_t: np.ndarray, rate_hz: float | None, block: int = 1
+              ) -> np.ndarray:
     """Node times (K+1,) s over the span covered by the accelerometers, from the first GPS fix
     (the initialisation needs one) or the first sample.
 
-    ``rate_hz=None``: the accelerometer time stamps themselves (every sample then sits at its
-    stage's start, ``tau = 0``; non-uniform stamps give non-uniform stages). Otherwise a
-    uniform grid at ``rate_hz``.
+    ``rate_hz=None``: the accelerometer time stamps themselves, or with ``block > 1`` the mean
+    times of consecutive blocks of that many stamps (:func:`mhe.stages.block_means`; every
+    sample or block mean then sits at its stage's start, ``tau = 0``; non-uniform stamps give
+    non-uniform stages). Otherwise a uniform grid at ``rate_hz``.
     """
     t0 = max(drive.accel_t[0], gps_t[0]) if gps_t.size else drive.accel_t[0]
     if rate_hz is None:
         t = np.asarray(drive.accel_t, float)
+        if block > 1:
+            t = t[:(t.size // block) * block].reshape(-1, block).mean(axis=1)
         t = t[t >= t0 - 1e-9]
         t = t[np.concatenate([[True], np.diff(t) > 1e-9])]
         if t.size < 2:
@@ -663,7 +701,8 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
             config.parameters, bank_reversion_hz=float(config.co_located_bank_hz)))
     if drive.gps is None or len(drive.gps) == 0:
         raise ValueError("the drive has no GPS fixes; reconstruction needs gps.csv")
-    t_grid = node_grid(drive, drive.gps.t, config.node_rate_hz)
+    block = config.accel_block(drive.accel_rate_hz)
+    t_grid = node_grid(drive, drive.gps.t, config.node_rate_hz, block)
     gyro = gyro_aiding(drive, swarm, config, t_grid) if "gyro" in config.aiding else None
     odometer = (odometer_aiding(drive, swarm, config, t_grid) if "odometry" in config.aiding
                 else None)
@@ -688,9 +727,10 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
                  np.array2string(floor, precision=3))
     return VehicleProblem(config, vc, model, tuple(usable.ids), usable.positions(),
                           usable.axes(), usable.scales(), usable.biases(), np.array(sig),
-                          count_slots(t_grid, drive.accel_t),
+                          count_slots(t_grid, t_grid[:-1] if block > 1 else drive.accel_t),
                           count_slots(t_grid, drive.gps.t), noise_floor=floor,
-                          noise_density=density, gyro=gyro, odometer=odometer)
+                          noise_density=density, gyro=gyro, odometer=odometer,
+                          accel_block=block)
 
 
 def with_config(problem: VehicleProblem, **changes) -> VehicleProblem:

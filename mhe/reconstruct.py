@@ -3,8 +3,9 @@
 ``reconstruct(drive, swarm, method, outages)`` returns a :class:`Reconstruction` with the
 filtered (MHE or EKF) and, where asked, smoothed (full-horizon NLP or RTS) estimates, and the
 trajectories a user gets: each row from the best estimate that holds there, down the fallback
-chain of the method (:data:`CHAINS`, :mod:`mhe.fallback`) to GNSS alone. By default
-there is a node at every accelerometer sample (:func:`mhe.problem.node_grid`); the MHE's window
+chain of the method (:data:`CHAINS`, :mod:`mhe.fallback`) to GNSS alone. By default the
+accelerometer samples are averaged to nodes at 20 Hz (:attr:`mhe.problem.ProblemConfig.
+accel_average_hz`, :func:`mhe.problem.node_grid`); the MHE's window
 NLP is solved by IPOPT or Gauss-Newton (:class:`mhe.filter.FilterConfig`), the full-horizon NLP
 by Gauss-Newton with Kalman-pass linear solves (:mod:`mhe.smoother`).
 """
@@ -12,7 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -76,12 +77,13 @@ class Reconstruction:
 
     Attributes
     ----------
-    method : str;  filtered : Estimate (MHE or EKF);  smoothed : Estimate or None
+    method : str;  filtered : Estimate (MHE or EKF) or None (a smoother asked without it)
+    smoothed : Estimate or None
     problem : VehicleProblem;  bundle : Bundle;  gps_keep : (M,) bool, fixes used
     timing : dict, seconds per phase
     output : Trajectory, the method's rows down its fallback chain (statuses
         :data:`mhe.fallback.STATUSES`), finite everywhere
-    filtered_output : Trajectory, the same for the filter (MHE or EKF)
+    filtered_output : Trajectory or None, the same for the filter (MHE or EKF)
     fallback : dict, ``{"output": ..., "filtered_output": ...}``: per stage what
         :func:`mhe.fallback.compose` reports, and ``gnss_q`` (m^2/s^3), the GNSS spline's
         intensity
@@ -139,8 +141,8 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
         sel = np.flatnonzero((t_fix >= t0) & (t_fix <= t1))[::REINIT_FIX_STRIDE]
         if sel.size == 0:
             return False
-        k = np.clip(np.searchsorted(bundle.t_nodes, t_fix[sel]) - k0, 0, len(x_nodes) - 1)
-        ant = np.array(problem.model.gps.map(sel.size)(x_nodes[k].T, antenna)).T
+        k = np.clip(stage_index(bundle.t_nodes, t_fix[sel]) - k0, 0, len(x_nodes) - 1)
+        ant = problem.antenna_at(x_nodes[k], t_fix[sel] - bundle.t_nodes[k0 + k], antenna)
         r = (p_fix[sel] - ant) / np.column_stack([sig_h[sel], sig_h[sel], sig_v[sel]])
         return float(np.median(np.sum(r ** 2, axis=1))) > REINIT_NIS
 
@@ -151,8 +153,9 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
             return None
         if x_nodes is not None:
             return fresh(t, m, p) if lost(k0, x_nodes) else None
-        d = p_fix[j] - np.array(problem.model.gps(m, antenna)).ravel()   # the antenna's
-        # position from the prior, against the fix (its sigma: the position's, roughly)
+        d = p_fix[j] - problem.antenna_at(m[None, :], [t_fix[j] - t], antenna)[0]
+        # the antenna's position from the prior, against the fix (its sigma: the position's,
+        # roughly)
         s = p[np.ix_(ipos, ipos)] + np.diag([sig_h[j], sig_h[j], sig_v[j]]) ** 2
         contradicted = float(d @ np.linalg.solve(s, d)) > REINIT_NIS
         if not contradicted and p[iyaw, iyaw] < REINIT_YAW_SIGMA_RAD ** 2:
@@ -217,18 +220,22 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
 def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
                 config: ProblemConfig = ProblemConfig(),
                 init: InitialisationConfig = InitialisationConfig(),
-                filter_config: FilterConfig | None = None, progress=None) -> Reconstruction:
+                filter_config: FilterConfig | None = None, progress=None,
+                filtered: bool = True) -> Reconstruction:
     """Reconstruct a drive.
 
     Parameters
     ----------
     drive : Drive, with GPS;  swarm : Swarm (rejected sensors are left out)
     method : {"mhe", "smoother", "ekf"}
-        ``mhe``: the sliding-window MHE; ``smoother``: MHE then the full-horizon NLP from it
-        (from the EKF+RTS pass where it does not converge from the MHE's, :func:`smooth_from`);
-        ``ekf``: the EKF with its RTS smoother.
+        ``mhe``: the sliding-window MHE; ``smoother``: the full-horizon NLP from the EKF+RTS
+        pass (one Kalman pass), or from the MHE's where it does not converge from that
+        (:func:`smooth_from`); ``ekf``: the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
     progress : callable(phase: str, done: int, total: int) or None
+    filtered : bool, with ``smoother``: also the filtered estimate (the MHE) and its output;
+        without it the MHE runs only where the smoother needs it as a start, and
+        ``filtered`` / ``filtered_output`` are None where it did not
 
     Returns
     -------
@@ -261,33 +268,46 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
             timing["ekf_s"] = time.perf_counter() - tic
         return passes["ekf"], passes["rts"]
 
+    def mhe_pass() -> Estimate:
+        """The sliding-window MHE, run once and only where needed."""
+        if "mhe" not in passes:
+            fc = filter_config or FilterConfig(shift=problem.config.shift)
+            n = min(problem.config.window_stages, bundle.n_stages)   # a record shorter than
+            if n < problem.config.window_stages:                     # a window is one window
+                log.info("the record has %d stages: one MHE window of them", n)
+                fc = replace(fc, shift=min(fc.shift, n))
+            win = window_solver(problem, n) if fc.solver == "ipopt" else SpecOnly(problem.spec(n))
+            tic = time.perf_counter()
+            est = SlidingWindow(win, fc, stage_model(problem)).run(
+                bundle, x0, p0, progress=phase("mhe"),
+                reinitialise=gps_reinitialiser(problem, drive, bundle, keep, init))
+            est.state_names = names
+            passes["mhe"] = est
+            timing["mhe_s"] = time.perf_counter() - tic
+        return passes["mhe"]
+
     filt = smooth = None
     if method == "ekf":
         filt, smooth = ekf_pass()
+    elif method == "mhe":
+        filt = mhe_pass()
     else:
-        fc = filter_config or FilterConfig(shift=problem.config.shift)
-        win = (window_solver(problem) if fc.solver == "ipopt"
-               else SpecOnly(problem.spec(problem.config.window_stages)))
         tic = time.perf_counter()
-        filt = SlidingWindow(win, fc, stage_model(problem)).run(
-            bundle, x0, p0, progress=phase("mhe"),
-            reinitialise=gps_reinitialiser(problem, drive, bundle, keep, init))
-        filt.state_names = names
-        timing["mhe_s"] = time.perf_counter() - tic
-        if method == "smoother":
-            tic = time.perf_counter()
-            smooth = smooth_from(problem, bundle, x0, p0, [
-                ("mhe", lambda: filt), ("ekf+rts", lambda: ekf_pass()[1])],
-                progress=phase("smoother"))
-            timing["smoother_s"] = time.perf_counter() - tic - timing.get("ekf_s", 0.0)
+        smooth = smooth_from(problem, bundle, x0, p0, [
+            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)], progress=phase("smoother"))
+        timing["smoother_s"] = (time.perf_counter() - tic - timing.get("ekf_s", 0.0)
+                                - timing.get("mhe_s", 0.0))
+        filt = mhe_pass() if filtered else passes.get("mhe")
     rec = Reconstruction(method, filt, smooth, problem, bundle, keep, timing)
-    tic, ekf_before = time.perf_counter(), timing.get("ekf_s", 0.0)
-    estimates = {"smoother": lambda: smooth, "mhe": lambda: filt,
+    tic = time.perf_counter()
+    before = timing.get("ekf_s", 0.0) + timing.get("mhe_s", 0.0)
+    estimates = {"smoother": lambda: smooth, "mhe": mhe_pass,
                  "ekf": lambda: ekf_pass()[0], "rts": lambda: ekf_pass()[1]}
+    chains = CHAINS[method] if filt is not None else CHAINS[method][:1]
     rec.output, rec.filtered_output, rec.fallback = with_fallbacks(
-        drive, bundle, keep, CHAINS[method], estimates)
+        drive, bundle, keep, chains, estimates)
     timing["fallback_s"] = (time.perf_counter() - tic
-                            - (timing.get("ekf_s", 0.0) - ekf_before))
+                            - (timing.get("ekf_s", 0.0) + timing.get("mhe_s", 0.0) - before))
     return rec
 
 
@@ -305,7 +325,8 @@ def with_fallbacks(drive: Drive, bundle: Bundle, keep: np.ndarray, chains, estim
 
     Parameters
     ----------
-    chains : (output stages, filtered stages), names of ``estimates``
+    chains : (output stages, filtered stages), names of ``estimates`` (without the second, the
+        filtered output is None)
     estimates : dict of name -> callable() -> Estimate, each called only when needed
 
     Returns
@@ -328,9 +349,8 @@ def with_fallbacks(drive: Drive, bundle: Bundle, keep: np.ndarray, chains, estim
         return Stage(name, make)
 
     info = {"gnss_q": q, "gnss_q_windows": windows}
-    out = []
-    for key, chain in zip(("output", "filtered_output"), chains):
-        traj, info[key] = compose([stage(n) for n in chain], gnss, drive.antenna_b, fixes.t,
-                                  used)
-        out.append(traj)
+    out = [None, None]
+    for i, (key, chain) in enumerate(zip(("output", "filtered_output"), chains)):
+        out[i], info[key] = compose([stage(n) for n in chain], gnss, drive.antenna_b, fixes.t,
+                                    used)
     return out[0], out[1], info

@@ -82,6 +82,30 @@ def stage_index(t_nodes: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.where((k < 0) | (k > t_nodes.size - 2), -1, k)
 
 
+def block_means(samples: ChannelSamples, n: int) -> ChannelSamples:
+    """Means of consecutive blocks of ``n`` samples at the blocks' mean times (a last, partial
+    block is dropped): each value the mean of the block's samples with weight, its ``1/sigma``
+    that of the mean (``m / sqrt(sum sigma^2)`` over the ``m`` of them), 0 where none has one.
+
+    A node at the block's mean time then carries the block's mean motion (the mean of a
+    smooth signal equals its value at the mean time to second order; faster content, such as
+    a car's vibration, is averaged into the node's state), and the held noise does not enter
+    the mean's model.
+    """
+    if n <= 1:
+        return samples
+    m = (samples.t.size // n) * n
+    t = samples.t[:m].reshape(-1, n).mean(axis=1)
+    y = samples.y[:m].reshape(-1, n, samples.y.shape[1])
+    sw = samples.sw[:m].reshape(y.shape)
+    has = sw > 0
+    count = has.sum(axis=1)
+    var = np.where(has, 1.0 / np.where(has, sw, 1.0) ** 2, 0.0).sum(axis=1)
+    mean = np.where(has, y, 0.0).sum(axis=1) / np.maximum(count, 1)
+    w = np.where(count > 0, count / np.sqrt(np.where(count > 0, var, 1.0)), 0.0)
+    return ChannelSamples(t, mean, w)
+
+
 def count_slots(t_nodes: np.ndarray, t: np.ndarray) -> int:
     """Most samples any stage owns (at least 1)."""
     k = stage_index(t_nodes, np.asarray(t, float))

@@ -22,6 +22,8 @@ from models.records import Drive, Swarm
 
 ALIGN_MODES = ("auto", "gnss", "none")
 REJECT_P = 1e-3
+CHECK_S = 120.0     # s of fixes the agreement of an uncalibrated swarm is tested on (the fit
+#                     costs ~10 ms a second of 10-Hz fixes, mostly its spline's cross-validation)
 
 
 @dataclass
@@ -61,13 +63,23 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto") 
             drive = shifted(drive, swarm.time_offset_s)
             why += f"; its clock offset {swarm.time_offset_s * 1e3:+.0f} ms applied"
         return Aligned(drive, swarm, None, f"not aligned to GNSS ({why})")
-    result = align_to_gnss(drive, swarm, gps_keep)
+    check = mode == "auto" and not swarm.nominal
+    t = np.asarray(drive.gps.t, float)
+    early = np.asarray(gps_keep, bool) & (t < t[0] + CHECK_S)
+    tested = check and early.sum() < np.sum(gps_keep)
+    # an uncalibrated swarm is tested on the first CHECK_S of fixes, aligned on all of them
+    result = align_to_gnss(drive, swarm, early if tested else gps_keep)
     if not result.success:
         return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     p = agreement_p_value(swarm, result)
-    if mode == "auto" and p >= REJECT_P and not swarm.nominal:
+    if check and p >= REJECT_P:
         return Aligned(drive, swarm, result,
-                       f"not aligned to GNSS: the swarm agrees with it (p = {p:.2g})")
+                       f"not aligned to GNSS: the swarm agrees with it (p = {p:.2g}"
+                       + (f", on its first {CHECK_S:.0f} s of fixes)" if tested else ")"))
+    if tested:
+        result = align_to_gnss(drive, swarm, gps_keep)
+        if not result.success:
+            return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     why = ("asked" if mode == "gnss" else "a nominal placement" if swarm.nominal
            else f"the swarm disagrees with GNSS, p = {p:.2g}")
     return Aligned(shifted(drive, result.time_offset_s), result.swarm, result,

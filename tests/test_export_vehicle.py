@@ -62,7 +62,8 @@ ONE_S = 0.09     # its first 0.09 s: 10 stages, one window; the sqp variant (slo
 @pytest.fixture(scope="module")
 def drive_problem():
     drive = simulate(SimConfig(scenario="plain", duration_s=20, n_sensors=3, seed=1))
-    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    problem = vehicle_problem(drive, drive.swarm_truth,
+                              ProblemConfig(compile=False, accel_average_hz=None))
     return drive, problem, problem.bundle(drive)
 
 
@@ -213,7 +214,8 @@ def _python_mhe(drives, drive_problem, name):
     the NLP the export was generated from), written as trajectory.csv and read back."""
     drive = read_drive(drives / name)
     problem = vehicle_problem(drive, drive_problem[0].swarm_truth,
-                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT))
+                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT,
+                                            accel_average_hz=None))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
     est = SlidingWindow(export_window(problem, N_STAGES), FilterConfig(shift=SHIFT,

@@ -133,13 +133,16 @@ def test_each_odometer_sample_sits_at_its_own_delayed_time(runs):
     drive, problem, bundle = run["drive"], run[AIDED]["problem"], run[AIDED]["bundle"]
     delay = drive.swarm_truth.odometry["delay_s"]
     assert problem.odometer.delay_s == delay
-    rows = bundle.data[-3 * problem.odometer.slots:]          # tau, y, sw of the one slot
-    k = 1000 + int(np.argmax(rows[2, 1000:] > 0))               # a stage with a sample
-    assert rows[2, k] > 0 and rows[0, k] > 0
-    t_sample = bundle.t_nodes[k] + rows[0, k]
-    j = int(np.argmin(np.abs(drive.odometry.t - delay - t_sample)))
-    assert abs(drive.odometry.t[j] - delay - t_sample) < 1e-9
-    assert rows[1, k] == drive.odometry.speed[j]
+    s = problem.odometer.slots
+    tau, y, sw = bundle.data[-3 * s:].reshape(3, s, -1)       # per slot (the channel's layout)
+    k0 = bundle.n_stages // 2
+    k = k0 + int(np.argmax(sw[0, k0:] > 0))                     # a stage with a sample
+    assert sw[0, k] > 0 and tau[0, k] > 0
+    for i in np.flatnonzero(sw[:, k] > 0):
+        t_sample = bundle.t_nodes[k] + tau[i, k]
+        j = int(np.argmin(np.abs(drive.odometry.t - delay - t_sample)))
+        assert abs(drive.odometry.t[j] - delay - t_sample) < 1e-9
+        assert y[i, k] == drive.odometry.speed[j]
 
 
 def test_bad_aiding_input_is_refused(runs):

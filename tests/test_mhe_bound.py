@@ -102,7 +102,10 @@ def test_bad_inputs_are_named(linear):
 
 @pytest.fixture(scope="module")
 def vehicle():
-    sim = SimConfig(scenario="plain", duration_s=8.0, n_sensors=3, seed=4)
+    # 10 s: the van leaves its standstill by more than InitialisationConfig.depart_m within
+    # the drive, so the start knows its heading (with sigma pi, the EKF start of a 3-sensor
+    # swarm can end at the mirrored solution: reversing, yaw + pi, pitch -19 deg)
+    sim = SimConfig(scenario="plain", duration_s=10.0, n_sensors=3, seed=4)
     drive = simulate(sim)
     return sim, drive, vehicle_problem(drive, drive.swarm_truth, ProblemConfig())
 

@@ -17,7 +17,7 @@ C_VS_NUMPY_REL = 1e-7       # ... and of the variances, relative
 
 @pytest.fixture(scope="module")
 def setup():
-    drive = simulate(SimConfig(scenario="plain", duration_s=12.0, n_sensors=3, seed=6))
+    drive = simulate(SimConfig(scenario="plain", duration_s=16.0, n_sensors=3, seed=6))
     problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
@@ -34,11 +34,21 @@ def vehicle_problem_of(setup):
     return _PROBLEMS[id(setup[0])]
 
 
+def node_at(bundle, t_s: float) -> int:
+    """The node at ``t_s`` seconds into the drive (the grid's rate is the problem's)."""
+    return int(np.searchsorted(bundle.t_nodes, bundle.t_nodes[0] + t_s))
+
+
+def stages_in(bundle, s: float) -> int:
+    """Stages spanning ``s`` seconds."""
+    return int(round(s / np.median(bundle.dt)))
+
+
 def test_c_pass_equals_numpy_pass(c_compiler, setup):
     model, bundle, x0, p0, ekf = setup
-    k0, n = 300, 600
+    k0, n = node_at(bundle, 3.0), stages_in(bundle, 6.0)
     ref, fast = _both_passes(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
-                             ekf.ws_smooth[k0:], k0=k0, n=n, cov_at=40)
+                             ekf.ws_smooth[k0:], k0=k0, n=n, cov_at=stages_in(bundle, 0.4))
     sig = np.sqrt(ref.var_smooth)
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / sig) < C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
@@ -75,7 +85,7 @@ def test_window_kkt_covariance_equals_the_kalman_marginal(setup):
     from mhe.window import build_window
     model, bundle, x0, p0, ekf = setup
     problem = vehicle_problem_of(setup)
-    n, k0 = 20, 800
+    n, k0 = 20, node_at(bundle, 8.0)
     start = kalman.forward_backward(model, bundle, x0, p0, n=k0, smooth=False)
     m, p = start.x_filt[-1], start.p_last
     win = build_window(problem.spec(n, n_report=1, with_covariance=True))
@@ -108,7 +118,7 @@ def test_skipping_the_first_covariances_keeps_the_iteration(setup):
     from mhe.problem import state_scale
     model, bundle = setup[0], setup[1]
     scale = state_scale(vehicle_problem_of(setup).model)
-    k0, n = 700, 100
+    k0, n = node_at(bundle, 7.0), 100
     m, p, x, ws = _window_start(setup, k0, n)
     runs = [kalman.gauss_newton(model, bundle, m, p, x, ws, scale, 0.02, 10, k0=k0, n=n,
                                 cov_at=50, skip_first_cov=skip) for skip in (False, True)]
@@ -125,7 +135,7 @@ def test_lower_step_bounds_the_normalised_step(setup):
     model, bundle = setup[0], setup[1]
     from mhe.problem import state_scale
     scale = state_scale(vehicle_problem_of(setup).model)
-    k0, n = 700, 100
+    k0, n = node_at(bundle, 7.0), 100
     m, p, x, ws = _window_start(setup, k0, n)
     res = kalman.forward_backward(model, bundle, m, p, x, ws, k0=k0, n=n)
     lower, step = kalman.lower_step(res, x, scale), kalman.normalised_step(res, x, scale)
@@ -146,8 +156,8 @@ def _both_passes(model, bundle, *args, **kwargs):
 def test_c_pass_over_blocks_equals_numpy_pass(c_compiler, setup, monkeypatch):
     """Several linearisation blocks, the last one short (read from a full-size call)."""
     model, bundle, x0, p0, ekf = setup
-    monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
-    k0, n = 300, 600
+    monkeypatch.setattr(kalman, "LIN_BLOCK", 50)
+    k0, n = node_at(bundle, 3.0), stages_in(bundle, 6.0)
     ref, fast = _both_passes(model, bundle, ekf.x_smooth[k0], p0, ekf.x_smooth[k0:],
                              ekf.ws_smooth[k0:], k0=k0, n=n)
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \
@@ -159,9 +169,9 @@ def test_c_ekf_equals_numpy_ekf(c_compiler, setup, monkeypatch):
     """The EKF (each stage linearised at its own prediction, the stage function called from
     C) equals the numpy EKF, over several blocks and with the prior of a node inside one."""
     model, bundle, x0, p0, ekf = setup
-    monkeypatch.setattr(kalman, "LIN_BLOCK", 250)
-    k0, n = 300, 600
-    ref, fast = _both_passes(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n, cov_at=260)
+    monkeypatch.setattr(kalman, "LIN_BLOCK", 50)
+    k0, n = node_at(bundle, 3.0), stages_in(bundle, 6.0)
+    ref, fast = _both_passes(model, bundle, ekf.x_filt[k0], p0, k0=k0, n=n, cov_at=52)
     assert np.max(np.abs(fast.x_filt - ref.x_filt) / np.sqrt(ref.var_filt)) < C_VS_NUMPY_SIGMA
     assert np.max(np.abs(fast.var_filt / ref.var_filt - 1)) < C_VS_NUMPY_REL
     assert np.max(np.abs(fast.x_smooth - ref.x_smooth) / np.sqrt(ref.var_smooth)) < \

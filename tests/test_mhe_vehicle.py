@@ -86,13 +86,14 @@ def test_ekf_is_within_its_uncertainty(sim_drives, ekf_recs):
 
 
 def test_gauss_newton_smoother_is_the_full_horizon_nlp_solution():
-    """On 1.5 s of a drive (150 stages, 3 sensors) IPOPT on the window NLP with N = K and the
+    """On 1.5 s of a drive (3 sensors) IPOPT on the window NLP with N = K and the
     Gauss-Newton smoother find the same optimum."""
     drive = simulate(SimConfig(scenario="plain", duration_s=8.0, n_sensors=3, seed=4))
     cfg = ProblemConfig(compile=False)
     rec = reconstruct(drive, drive.swarm_truth, "ekf", [], cfg)
     problem, bundle = rec.problem, rec.bundle
-    k0, n = 500, 150                              # the drive is moving from ~6 s
+    k0 = int(np.searchsorted(bundle.t_nodes, 5.0))   # the drive is moving from ~6 s
+    n = int(round(1.5 / np.median(bundle.dt)))
     sub = _sub_bundle(bundle, k0, n)
     x0 = rec.filtered.x[k0]
     p0 = np.diag(np.maximum(rec.filtered.var[k0], 1e-12)) * 4.0
@@ -129,7 +130,8 @@ def drive():
 def _normalised(drive, est):
     """error/sigma (N, 6) of :data:`STATES` at the nodes of a synthetic drive's estimate."""
     idx = [est.state_names.index(name) for name in STATES]
-    truth = drive.truth_states[:est.t.size - 1, idx]
+    t = est.t[:-1]
+    truth = np.column_stack([np.interp(t, drive.accel_t, drive.truth_states[:, i]) for i in idx])
     return (est.x[:-1, idx] - truth) / np.sqrt(est.var[:-1, idx])
 
 
@@ -163,10 +165,10 @@ def test_gauss_newton_mhe_is_within_its_uncertainty():
         assert sum(not w.success for w in rec.filtered.windows) <= MHE_FAILED_MAX
 
 
-@pytest.mark.xfail(strict=True, reason="the MHE's roll and yaw sigmas after the outage of "
-                   "seed 3's 60-s drive: error/sigma RMS 14.1 (roll) and 7.5 (yaw), measured")
 def test_gauss_newton_mhe_is_within_its_uncertainty_after_a_lost_track(sim_drives):
-    """Seed 3's drive: the window after the outage loses the track and is re-initialised."""
+    """Seed 3's drive, whose window after the outage lost the track with a node at every
+    sample (error/sigma RMS 14.1 in roll, 7.5 in yaw): within its uncertainty on the
+    averaged nodes' 5-s windows."""
     drive = sim_drives[SEEDS.index(3)]
     rec = reconstruct(drive, drive.swarm_truth, "mhe", [OUTAGE])
     _within(_nees([rec.filtered], [drive]), NEES_RMS_MIN, NEES_RMS_MAX)

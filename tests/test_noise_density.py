@@ -96,7 +96,9 @@ def test_reconstruction_weighs_each_sensor_by_its_own_density(adxl345):
     sa, ns = problem.accel_slots, len(swarm.sensors)
     w = bundle.data[sa + sa * ns:sa + 2 * sa * ns].reshape(sa, ns, -1)[0]
     used = w.any(axis=0)
-    np.testing.assert_allclose(w[:, used], np.broadcast_to(1 / sig[:, None], w[:, used].shape),
+    # a node's sample is the mean of accel_block samples: its sigma is theirs over sqrt(n)
+    want_w = np.sqrt(problem.accel_block) / sig[:, None]
+    np.testing.assert_allclose(w[:, used], np.broadcast_to(want_w, w[:, used].shape),
                                rtol=WEIGHT_RTOL)
     z = np.arange(ns) % 3 == 2
     assert (1 / sig[z]).max() < (1 / sig[1:][~z[1:]]).min()     # the z chips weigh less

@@ -128,6 +128,9 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     if n_stages < 1 or not 1 <= shift <= n_stages or n_stages % shift:
         raise ValueError(f"need 1 <= shift <= window and window % shift == 0, got window "
                          f"{n_stages}, shift {shift}")
+    if drive is not None and problem.accel_block != 1:
+        raise ValueError("the program places every accelerometer sample at a node of its own: "
+                         "export a problem with ProblemConfig(accel_average_hz=None)")
     sec = {}
     tic = time.perf_counter()
     win = export_window(problem, n_stages)

@@ -69,8 +69,9 @@ def run(args) -> int:
                                      f"accel.csv (it has {', '.join(drive.sensor_ids)})")
     if not swarm.usable().sensors:
         raise InputError(args.swarm, "every sensor is rejected; nothing to export")
+    # the exported program has a node at every accelerometer sample (no block means)
     config = ProblemConfig(nonholonomic=args.nonholonomic, window_stages=args.window,
-                           shift=args.shift, compile=False)
+                           shift=args.shift, compile=False, accel_average_hz=None)
     try:
         problem = vehicle_problem(drive, swarm, config)
         bundle = problem.bundle(drive)

@@ -150,7 +150,8 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
             if aligned.result is not None and aligned.result.success:
                 report(aligned.result.summary())
         rec = reconstruct(aligned.drive, aligned.swarm, method, outages, config,
-                          filter_config=filter_config, progress=progress)
+                          filter_config=filter_config, progress=progress,
+                          filtered=method != "smoother" or bool(filtered_out))
     except ValueError as err:
         raise InputError(drive_path, str(err)) from None
     write_trajectory(rec.output, out, drive.origin_deg)
@@ -190,7 +191,7 @@ def run(args) -> int:
     if args.filtered_out and rec.smoothed is not None:
         written.append(("filtered_output", rec.filtered_output, args.filtered_out))
     best = rec.output
-    info = rec.filtered.info
+    info = rec.filtered.info if rec.filtered is not None else {}
     gaps = gps_gaps(drive.gps.t[rec.gps_keep], t0, t1)
     longest = f", longest {max(g[1] for g in gaps):.1f} s" if gaps else ""
     lines = [f"reconstructed {best.t[-1] - best.t[0]:.1f} s of {drive_path} with {args.method} "
