@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from mhe.bound import truth_states
-from mhe.ekf import stage_model
 from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import reconstruct
 from mhe.stages import ChannelSamples, block_means
