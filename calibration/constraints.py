@@ -13,7 +13,13 @@ reader of a constraints file maps it back to the file and line; calibration know
 :class:`AxisInPlane`   the axis lies in the plane of a known normal (a sensor glued to a face)
 :class:`AxisInCone`    the axis within ``half_angle_rad`` of a nominal direction
 :class:`Common`        one scale and/or one bias shared by sensors of one part number
+:class:`Odometer`      the odometer's scale and delay: each a value or a range
 =====================  ========================================================================
+
+Gyro axes are sensors too, named by their ids: every constraint but a position (a fix or a box)
+applies to them, a gyro's bias in rad/s (``bias_rads``, where an accelerometer's is
+``bias_ms2``); on a board a gyro's offset is not used (a gyro has no lever arm), its axis is.
+``ALL`` stands for every accelerometer (a range in m/s^2 cannot bound a gyro).
 
 :func:`check` refuses, with a :class:`ConstraintError` naming the constraint, an unknown sensor
 id, malformed values and sets that contradict themselves (a fixed position outside its own box,
@@ -79,7 +85,7 @@ class Fix:
 
     position_m : (3,) m with None for a free component (e.g. ``(None, None, 0.45)``), or None
     axis : (3,) direction or None;  scale : float or None;  bias_ms2 : float or None (every
-    segment of a segmented bias)
+    segment of a segmented bias);  bias_rads : float or None, a gyro's bias
     """
 
     name: str
@@ -88,6 +94,7 @@ class Fix:
     axis: tuple | None = None
     scale: float | None = None
     bias_ms2: float | None = None
+    bias_rads: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "sensors", _sensors(self.sensors, self.name))
@@ -97,18 +104,28 @@ class Fix:
             object.__setattr__(self, "axis", _unit(self.axis, "axis", self.name))
         if self.scale is not None and not (np.isfinite(self.scale) and self.scale > 0):
             raise ConstraintError(self.name, f"scale must be positive, got {self.scale!r}")
-        if self.bias_ms2 is not None and not np.isfinite(self.bias_ms2):
-            raise ConstraintError(self.name, f"bias_ms2 must be finite, got {self.bias_ms2!r}")
+        for key in ("bias_ms2", "bias_rads"):
+            value = getattr(self, key)
+            if value is not None and not np.isfinite(value):
+                raise ConstraintError(self.name, f"{key} must be finite, got {value!r}")
+        if self.bias_ms2 is not None and self.bias_rads is not None:
+            raise ConstraintError(self.name, "give bias_ms2 (accelerometers) or bias_rads "
+                                  "(gyros), not both")
         if (self.position_m is None or all(v is None for v in self.position_m)) and \
-                self.axis is None and self.scale is None and self.bias_ms2 is None:
-            raise ConstraintError(self.name, "fixes nothing (give position_m, axis, scale or "
-                                  "bias_ms2)")
+                self.axis is None and self.scale is None and self.bias is None:
+            raise ConstraintError(self.name, "fixes nothing (give position_m, axis, scale, "
+                                  "bias_ms2 or bias_rads)")
+
+    @property
+    def bias(self) -> float | None:
+        """The fixed bias, whichever sensor kind's key gave it."""
+        return self.bias_ms2 if self.bias_ms2 is not None else self.bias_rads
 
 
 @dataclass(frozen=True)
 class Bounds:
     """Boxes: ``position_min_m``/``position_max_m`` (3,) m (None entries: unbounded),
-    ``bias_ms2`` (lo, hi) m/s^2, ``scale`` (lo, hi)."""
+    ``bias_ms2`` (lo, hi) m/s^2 (a gyro's: ``bias_rads``, rad/s), ``scale`` (lo, hi)."""
 
     name: str
     sensors: tuple
@@ -116,13 +133,22 @@ class Bounds:
     position_max_m: tuple | None = None
     bias_ms2: tuple | None = None
     scale: tuple | None = None
+    bias_rads: tuple | None = None
+
+    @property
+    def bias(self) -> tuple | None:
+        """The bias range, whichever sensor kind's key gave it."""
+        return self.bias_ms2 if self.bias_ms2 is not None else self.bias_rads
 
     def __post_init__(self):
         object.__setattr__(self, "sensors", _sensors(self.sensors, self.name))
         for key in ("position_min_m", "position_max_m"):
             object.__setattr__(self, key, _vec(getattr(self, key), key, self.name,
                                                allow_none=True))
-        for key in ("bias_ms2", "scale"):
+        if self.bias_ms2 is not None and self.bias_rads is not None:
+            raise ConstraintError(self.name, "give bias_ms2 (accelerometers) or bias_rads "
+                                  "(gyros), not both")
+        for key in ("bias_ms2", "bias_rads", "scale"):
             value = getattr(self, key)
             if value is not None:
                 lo, hi = _vec(value, key, self.name, 2)
@@ -137,8 +163,11 @@ class Bounds:
                                           f"{'xyz'[k]} ({lo[k]} > {hi[k]} m)")
         if self.scale is not None and self.scale[0] <= 0:
             raise ConstraintError(self.name, "scale range must be positive")
-        if lo is None and hi is None and self.bias_ms2 is None and self.scale is None:
+        if lo is None and hi is None and self.bias is None and self.scale is None:
             raise ConstraintError(self.name, "bounds nothing")
+
+    def bounds_position(self) -> bool:
+        return self.position_min_m is not None or self.position_max_m is not None
 
     def position_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) (3,) m with +-inf for unbounded components."""
@@ -232,8 +261,43 @@ class Common:
             raise ConstraintError(self.name, "shares nothing (set scale and/or bias)")
 
 
+def _range(value, key: str, owner: str, positive: bool = False):
+    """A value (fixed: ``(v, v)``) or a ``(lo, hi)`` range, checked."""
+    values = np.atleast_1d(np.asarray(value, float)).ravel()
+    if len(values) == 1:
+        values = np.repeat(values, 2)
+    if len(values) != 2 or not np.all(np.isfinite(values)):
+        raise ConstraintError(owner, f"{key} must be a number or [low, high], got {value!r}")
+    lo, hi = float(values[0]), float(values[1])
+    if lo > hi:
+        raise ConstraintError(owner, f"{key} range is empty ({lo} > {hi})")
+    if positive and lo <= 0:
+        raise ConstraintError(owner, f"{key} must be positive, got {value!r}")
+    return lo, hi
+
+
+@dataclass(frozen=True)
+class Odometer:
+    """The odometer's scale and delay (s): each None, a value (fixed) or a ``(lo, hi)`` range;
+    stored as ranges (a fixed value: ``lo == hi``). It names no sensor."""
+
+    name: str
+    scale: tuple | None = None
+    delay_s: tuple | None = None
+    sensors: tuple = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "sensors", ())
+        if self.scale is None and self.delay_s is None:
+            raise ConstraintError(self.name, "constrains nothing (give scale and/or delay_s)")
+        if self.scale is not None:
+            object.__setattr__(self, "scale", _range(self.scale, "scale", self.name, True))
+        if self.delay_s is not None:
+            object.__setattr__(self, "delay_s", _range(self.delay_s, "delay_s", self.name))
+
+
 KINDS = {Fix: "fix", Bounds: "bounds", RigidBoard: "board", Orthogonal: "orthogonal",
-         AxisInPlane: "plane", AxisInCone: "cone", Common: "common"}
+         AxisInPlane: "plane", AxisInCone: "cone", Common: "common", Odometer: "odometer"}
 
 
 @dataclass(frozen=True)
@@ -259,14 +323,23 @@ class ConstraintSet:
                 return c
         raise KeyError(name)
 
-    def resolved(self, sensor_ids) -> "ConstraintSet":
-        """The set with ``ALL`` expanded and constraints restricted to ``sensor_ids`` (the
-        usable sensors: a rejected sensor leaves its board and triad); constraints left with
-        too few sensors to mean anything are dropped."""
+    def odometer(self) -> "Odometer | None":
+        """The odometer's constraint, or None."""
+        return next((c for c in self.constraints if isinstance(c, Odometer)), None)
+
+    def resolved(self, sensor_ids, every=None) -> "ConstraintSet":
+        """The set with ``ALL`` expanded (to ``every``, default ``sensor_ids``: the
+        accelerometers) and constraints restricted to ``sensor_ids`` (the usable sensors: a
+        rejected sensor leaves its board and triad); constraints left with too few sensors to
+        mean anything are dropped, the odometer's kept."""
         ids = list(sensor_ids)
+        every = ids if every is None else list(every)
         out = []
         for c in self.constraints:
-            sens = tuple(ids) if c.sensors == (ALL,) else c.sensors
+            if isinstance(c, Odometer):
+                out.append(c)
+                continue
+            sens = tuple(every) if c.sensors == (ALL,) else c.sensors
             keep = [k for k, s in enumerate(sens) if s in ids]
             if not keep:
                 continue
@@ -294,8 +367,8 @@ def _fixed(cs: ConstraintSet, sensor: str):
             items.append(("axis", c.axis))
         if c.scale is not None:
             items.append(("scale", c.scale))
-        if c.bias_ms2 is not None:
-            items.append(("bias", c.bias_ms2))
+        if c.bias is not None:
+            items.append(("bias", c.bias))
         for key, v in items:
             if key in out and not np.allclose(out[key][0], v, atol=GEOMETRY_TOL):
                 raise ConstraintError(c.name, f"fixes {sensor} {key} to {v}, but "
@@ -304,9 +377,40 @@ def _fixed(cs: ConstraintSet, sensor: str):
     return out
 
 
-def check(cs: ConstraintSet, sensor_ids) -> None:
-    """Refuse unknown sensors and self-contradicting sets (raises :class:`ConstraintError`)."""
-    ids = list(sensor_ids)
+def _check_kinds(c, gyros: set) -> None:
+    """Refuse an accelerometer's key on a gyro and the other way round."""
+    named = [s for s in c.sensors if s != ALL]
+    on_gyro = [s for s in named if s in gyros]
+    on_accel = [s for s in named if s not in gyros] or (list(c.sensors) if ALL in c.sensors
+                                                         else [])
+    if on_gyro and isinstance(c, (Fix, Bounds)):
+        if c.bias_ms2 is not None:
+            raise ConstraintError(c.name, f"gyro {on_gyro[0]}'s bias is in rad/s: give "
+                                  "bias_rads, not bias_ms2")
+        has_position = (c.bounds_position() if isinstance(c, Bounds) else
+                        c.position_m is not None and any(v is not None for v in c.position_m))
+        if has_position:
+            raise ConstraintError(c.name, f"gyro {on_gyro[0]} has no position in its model (a "
+                                  "rigid body turns at one rate everywhere)")
+    if on_accel and isinstance(c, (Fix, Bounds)) and c.bias_rads is not None:
+        raise ConstraintError(c.name, f"bias_rads is a gyro's; {on_accel[0]} is an "
+                              "accelerometer (bias_ms2)")
+
+
+def check(cs: ConstraintSet, sensor_ids, gyro_ids=(), odometer: bool = False) -> None:
+    """Refuse unknown sensors and self-contradicting sets (raises :class:`ConstraintError`).
+
+    ``sensor_ids``: the accelerometers (what ``ALL`` stands for); ``gyro_ids``: the gyro axes;
+    ``odometer``: whether the drive has an odometer."""
+    accel = list(sensor_ids)
+    gyros = list(gyro_ids)
+    ids = accel + gyros
+    odometers = [c for c in cs.constraints if isinstance(c, Odometer)]
+    if odometers and not odometer:
+        raise ConstraintError(odometers[0].name, "the drive has no odometer (odometry.csv)")
+    if len(odometers) > 1:
+        raise ConstraintError(odometers[1].name, f"a second odometer constraint (the first "
+                              f"is {odometers[0].name!r})")
     for c in cs.constraints:
         unknown = [s for s in c.sensors if s != ALL and s not in ids]
         if unknown:
@@ -316,7 +420,8 @@ def check(cs: ConstraintSet, sensor_ids) -> None:
             raise ConstraintError(c.name, f"{ALL!r} must stand alone")
         if isinstance(c, RigidBoard) and c.sensors == (ALL,):
             raise ConstraintError(c.name, "a board must list its sensors")
-    full = cs.resolved(ids)
+        _check_kinds(c, set(gyros))
+    full = cs.resolved(ids, accel)
     boards: dict = {}
     for c in full.constraints:
         if isinstance(c, RigidBoard):
@@ -339,7 +444,7 @@ def check(cs: ConstraintSet, sensor_ids) -> None:
                         raise ConstraintError(fixed[key][1], f"fixes {s} {key} = "
                                               f"{fixed[key][0]} m, outside the box "
                                               f"[{lo[k]}, {hi[k]}] of {c.name!r}")
-                for key, rng in (("bias", c.bias_ms2), ("scale", c.scale)):
+                for key, rng in (("bias", c.bias), ("scale", c.scale)):
                     if rng is not None and key in fixed and not \
                             rng[0] - GEOMETRY_TOL <= fixed[key][0] <= rng[1] + GEOMETRY_TOL:
                         raise ConstraintError(fixed[key][1], f"fixes {s} {key} = "

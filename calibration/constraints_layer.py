@@ -78,21 +78,25 @@ def cayley(r):
     return np.eye(3) + 2.0 / (1.0 + r @ r) * (k + k @ k)
 
 
-def fit_board_pose(positions, axes, offsets, board_axes, length_m: float = 0.1) -> BoardPose:
+def fit_board_pose(positions, axes, offsets, board_axes, length_m: float = 0.1,
+                   located=None) -> BoardPose:
     """Least-squares board pose (Wahba's problem by SVD) from the sensors' current positions
     (n, 3) and axes (n, 3) and their known board offsets and axes. The rotation comes from the
     axes alone when they span at least two directions (the axes are identified by any drive,
     positions not always: a p_z metres off must not tilt the board); otherwise position
-    differences weigh in as axes over ``length_m``."""
+    differences weigh in as axes over ``length_m``. ``located`` (n,) bool: the sensors whose
+    position counts (a gyro's does not; default all; none: the board at the origin)."""
     p, a = np.asarray(positions, float), np.asarray(axes, float)
     o, b = np.asarray(offsets, float), np.asarray(board_axes, float)
-    pc, oc = p - p.mean(axis=0), o - o.mean(axis=0)
+    loc = np.ones(len(p), bool) if located is None else np.asarray(located, bool)
     m = a.T @ b
-    if np.linalg.matrix_rank(b, tol=1e-3) < 2:
+    if loc.any() and np.linalg.matrix_rank(b, tol=1e-3) < 2:
+        pc, oc = p[loc] - p[loc].mean(axis=0), o[loc] - o[loc].mean(axis=0)
         m = m + pc.T @ oc / length_m ** 2
     u, _, vt = np.linalg.svd(m)
     rot = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-    return BoardPose(np.median(p - o @ rot.T, axis=0), rot)
+    centre = np.median(p[loc] - o[loc] @ rot.T, axis=0) if loc.any() else np.zeros(3)
+    return BoardPose(centre, rot)
 
 
 class ConstraintLayer:
@@ -101,15 +105,17 @@ class ConstraintLayer:
     Attributes
     ----------
     constraints : ConstraintSet (resolved: no ``ALL``, only these sensors)
-    ids : list of S sensor ids, the order of ``theta``
+    ids : list of S sensor ids, the order of ``theta``;  positionless : set of the ids whose
+        position is in no model (gyros: a board's start ignores it)
     layout : SensorLayout;  n_theta : int (per sensor)
     boards : list of RigidBoard;  n_extra : int, ``6 len(boards)``;  n_pose_param : int
     rows : list of str, the constraint each row of ``g`` belongs to;  lbg, ubg : (m,)
     """
 
-    def __init__(self, constraints: ConstraintSet, ids, n_bias: int = 1):
+    def __init__(self, constraints: ConstraintSet, ids, n_bias: int = 1, positionless=()):
         self.constraints = constraints
         self.ids = list(ids)
+        self.positionless = set(positionless)     # sensors with no position (gyros)
         self.layout = SensorLayout(n_bias)
         self.n_theta = self.layout.size
         self.boards = [c for c in constraints.constraints if isinstance(c, RigidBoard)]
@@ -237,9 +243,9 @@ class ConstraintLayer:
                     plo, phi = c.position_box()
                     lb[o:o + 3] = np.maximum(lb[o:o + 3], plo)
                     ub[o:o + 3] = np.minimum(ub[o:o + 3], phi)
-                    if c.bias_ms2 is not None:
-                        lb[o + 6:o + n] = np.maximum(lb[o + 6:o + n], c.bias_ms2[0])
-                        ub[o + 6:o + n] = np.minimum(ub[o + 6:o + n], c.bias_ms2[1])
+                    if c.bias is not None:
+                        lb[o + 6:o + n] = np.maximum(lb[o + 6:o + n], c.bias[0])
+                        ub[o + 6:o + n] = np.minimum(ub[o + 6:o + n], c.bias[1])
                     if c.scale is not None:
                         lb[o + 5] = max(lb[o + 5], c.scale[0])
                         ub[o + 5] = min(ub[o + 5], c.scale[1])
@@ -268,7 +274,8 @@ class ConstraintLayer:
         for c in self.boards:
             ii = [idx[s] for s in c.sensors]
             pose = fit_board_pose([out[i].position for i in ii], [out[i].axis for i in ii],
-                                  c.offsets_m, c.axes)
+                                  c.offsets_m, c.axes,
+                                  located=[s not in self.positionless for s in c.sensors])
             poses.append(pose)
             for k, i in enumerate(ii):
                 out[i].position = pose.position + pose.rotation @ np.asarray(c.offsets_m[k])

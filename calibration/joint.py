@@ -13,6 +13,8 @@ with ``alpha = omega'`` exactly; the reference enters through its own residuals 
 noise, every accelerometer sample through eq. (7) at its own time (:mod:`calibration.joint_nlp`,
 eq. (J1)). The swarm, a dozen accelerometers spread over metres, measures ``alpha`` far better
 than the derivative of a gyro, which is where the gain comes from.
+The drive's own gyro axes and odometer, where present, keep their known-motion estimates (they
+are fitted against the reference's rate and velocity, which the joint does not refine).
 
 Steps:
 
@@ -297,7 +299,7 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
     ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
     windows = split_windows(drive, ref, config)
     ids = list(drive.sensor_ids)
-    active = [i for i, s in enumerate(known.sensors) if s.ok]
+    active = [i for i, s in enumerate(known.sensors) if s.ok and s.kind == "accel"]
     x_all = np.asarray(drive.accel, float)[windows.ident][:, active]
     mask = np.isfinite(x_all)
     for k in range(len(active)):
@@ -490,7 +492,8 @@ def calibrate_joint_detailed(drive: Drive, config: CalibrationConfig = Calibrati
         True, sol.status, f"calibrated {len(active)} of {len(ids)} sensors jointly with the "
         f"motion" + (f" ({n_rej} rejected)" if n_rej else ""), "joint", sensors, dt, dt_std,
         dt_crb, flags, known.identification_span_s, known.validation_span_s,
-        known.iterations + sol.iterations, time.perf_counter() - t_start, timing)
+        known.iterations + sol.iterations, time.perf_counter() - t_start, timing,
+        odometer=known.odometer)
     report(1.0, "done")
     return result, JointMotion(spline, sol.coef_omega, sol.coef_f, info)
 

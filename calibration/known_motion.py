@@ -42,6 +42,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from calibration import checks, outliers
+from calibration.aiding import AidingSensors
 from calibration.config import CalibrationConfig
 from calibration.constraints import check as check_constraints
 from calibration.constraints_layer import ConstraintLayer
@@ -238,10 +239,11 @@ def _alternating_step(single, stats, params, active, rms, rw_var, bound):
 
 
 def manifold_covariance(info: np.ndarray, layer: ConstraintLayer, params, poses,
-                        with_offset: bool) -> np.ndarray:
-    """Eq. (U2) for ``info`` over ``[theta_1 .. theta_S, (dt)]`` (eq. U1): the board variables
-    (no information of their own) appended, the covariance on the manifold of the layer's
-    active constraints, and the ``[theta, dt]`` block returned."""
+                        with_offset: bool, extra_rows=None) -> np.ndarray:
+    """Eq. (U2) for ``info`` over ``[theta_1 .. theta_S, (odometer), (dt)]`` (eq. U1): the
+    board variables (no information of their own) appended, the covariance on the manifold of
+    the layer's active constraints (and of ``extra_rows`` (m, n) over ``info``'s own columns,
+    the odometer's), and the ``[theta, (odometer), dt]`` block returned."""
     n = info.shape[0]
     full = np.zeros((n + layer.n_extra, n + layer.n_extra))
     full[:n, :n] = info
@@ -250,31 +252,55 @@ def manifold_covariance(info: np.ndarray, layer: ConstraintLayer, params, poses,
     a = np.zeros((len(jac), n + layer.n_extra))
     a[:, :n_theta] = jac[:, :n_theta]
     a[:, n:] = jac[:, n_theta:]
+    if extra_rows is not None and len(extra_rows):
+        more = np.zeros((len(extra_rows), n + layer.n_extra))
+        more[:, :n] = extra_rows
+        a = np.vstack([a, more])
     return constrained_covariance(full, a)[:n, :n]
 
 
-def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids):
+def _rw_with(rw_var, active, aid):
+    """The bias-step variances of the ``active`` accelerometers, then of the gyros (or None)."""
+    if rw_var is None:
+        return None
+    return np.concatenate([rw_var[active], aid.rw_variance() if aid is not None else []])
+
+
+def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids,
+                        aid=None):
     """The common solve under ``config.constraints`` over the ``active`` sensors: the offset
     re-linearised as in the unconstrained loop (or held, without offset estimation). Updates
     ``stats``, ``params`` and ``rms`` in place (``restat(dt)`` gives the
     :class:`WindowStatistics` at an offset, ``restat.sigma`` the weighting noise and
     ``restat.n_bias`` the bias segments); returns ``(dt, layer, poses, status, iterations,
     ipopt_iterations)`` or a failed :class:`CalibrationResult` (an infeasible set names the
-    constraints it leaves violated)."""
+    constraints it leaves violated). ``aid`` (:class:`calibration.aiding.AidingSensors`):
+    the gyros, after the accelerometers in the layer, and the odometer join the solve."""
     rate_terms = config.estimate_time_offset
     act_ids = [ids[i] for i in active]
-    layer = ConstraintLayer(config.constraints.resolved(act_ids), act_ids, restat.n_bias)
-    nlp = build_constrained_nlp(layer, rate_terms, config.ipopt_max_iter, config.ipopt_tol)
-    start, poses = layer.start([params[i] for i in active])
+    n_g = aid.n_gyros if aid is not None else 0
+    odometer = aid is not None and aid.has_odometer
+    all_ids = act_ids + (aid.gyro_ids if aid is not None else [])
+    layer = ConstraintLayer(config.constraints.resolved(all_ids, act_ids), all_ids,
+                            restat.n_bias, aid.gyro_ids if aid is not None else ())
+    nlp = build_constrained_nlp(layer, rate_terms, config.ipopt_max_iter, config.ipopt_tol,
+                                odometer)
+    start, poses = layer.start([params[i] for i in active] + (aid.params if n_g else []))
     for i, pa in zip(active, start):
         params[i] = pa
+    if n_g:
+        aid.params = start[len(active):]
     iterations = ipopt_iters = 0
     status = "Solve_Succeeded"
-    for _ in range(config.max_outer if rate_terms else 1):
+    for _ in range(config.max_outer if rate_terms or odometer else 1):
         sig = [max(rms[i], 1e-9) for i in active]
         use = [stats[i] if rate_terms else stats[i].without_rate() for i in active]
-        sol = nlp.solve(use, [params[i] for i in active], poses, sig,
-                        None if rw_var is None else rw_var[active], config.max_time_offset_s)
+        if n_g:
+            sig += aid.sigmas
+            use += [st if rate_terms else st.without_rate() for st in aid.gyro_stats]
+        sol = nlp.solve(use, [params[i] for i in active] + (aid.params if n_g else []), poses,
+                        sig, _rw_with(rw_var, active, aid), config.max_time_offset_s,
+                        aid.odometer_term() if odometer else None)
         iterations += 1
         ipopt_iters += sol.iterations
         status = sol.status
@@ -290,9 +316,15 @@ def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, 
             return fail
         for i, pa in zip(active, sol.params):
             params[i] = pa
+        if aid is not None:
+            aid.take(sol.params[len(active):], sol.odometer)
         poses = sol.poses
         if not rate_terms:
-            break
+            if aid is None or abs(aid.delay_step) < config.offset_tolerance_s:
+                break
+            aid.restat(dt)
+            aid.update_sigmas()
+            continue
         dt += sol.dt_step
         if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
             return _failure("offset_out_of_bounds", f"the time offset left its bound "
@@ -301,7 +333,11 @@ def _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, 
         for i in active:
             stats[i] = ws.sensor(i, params[i], restat.sigma[i])
             rms[i] = ws.residual_rms(i, params[i], restat.sigma[i])
-        if abs(sol.dt_step) < config.offset_tolerance_s:
+        if aid is not None:
+            aid.restat(dt)
+            aid.update_sigmas()
+        if abs(sol.dt_step) < config.offset_tolerance_s and (
+                aid is None or abs(aid.delay_step) < config.offset_tolerance_s):
             break
     if not rate_terms:
         ws = restat(dt)
@@ -388,7 +424,8 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     ids = list(drive.sensor_ids)
     constraints = config.constraints
     if constraints:
-        check_constraints(constraints, ids)
+        check_constraints(constraints, ids, drive.gyro.sensor_ids if drive.gyro else (),
+                          drive.odometry is not None)
     n_s = len(ids)
     ref = ReferenceMotion(drive.reference, drive.origin_deg, config.motion)
     win = split_windows(drive, ref, config)
@@ -494,6 +531,16 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         if r is not None:
             log.info("sensor %s rejected: %s", ids[i], r)
 
+    # the gyros and the odometer (eqs. (G1), (O1) of calibration.aiding): linear starts at
+    # this offset; they join the common solve
+    aid = None
+    if drive.gyro is not None or drive.odometry is not None:
+        aid = AidingSensors(drive, ref, (float(t_id[0]), float(t_id[-1])), win.bias_times,
+                            rate_terms, noise, constraints.odometer() if constraints else None,
+                            margin_s=config.max_time_offset_s if rate_terms else 0.0)
+        aid.restat(dt)
+        aid.start(dt)
+
     # step 6: common time offset, re-linearised (with the constraints: one constrained NLP)
     def restat(at_dt):
         """The window's statistics at offset ``at_dt``: small steps from the last full
@@ -517,7 +564,8 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     layer = poses = None
     if constraints:
         report(0.4, "constrained common solve")
-        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids)
+        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids,
+                                  aid)
         if isinstance(out, CalibrationResult):
             out.solve_time_s = time.perf_counter() - t_start
             return out
@@ -526,19 +574,27 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         ipopt_iters += its
         motion = ref.at(t_id, dt)
     elif rate_terms:
-        joint = build_nlp(len(active), win.n_bias, True, config.ipopt_max_iter, config.ipopt_tol)
+        n_g = aid.n_gyros if aid is not None else 0
+        odometer = aid is not None and aid.has_odometer
+        joint = build_nlp(len(active) + n_g, win.n_bias, True, config.ipopt_max_iter,
+                          config.ipopt_tol, odometer)
+        aid_solved = aid is None
         for it in range(config.max_outer):
             report(0.4 + 0.4 * it / config.max_outer, f"common solve {it + 1}")
-            sig = [max(rms[i], 1e-9) for i in active]
-            sol = joint.solve([stats[i] for i in active], [params[i] for i in active], sig,
-                              None if rw_var is None else rw_var[active],
-                              config.max_time_offset_s)
+            sig = [max(rms[i], 1e-9) for i in active] + (aid.sigmas if n_g else [])
+            sol = joint.solve([stats[i] for i in active] + (aid.gyro_stats if n_g else []),
+                              [params[i] for i in active] + (aid.params if n_g else []), sig,
+                              _rw_with(rw_var, active, aid), config.max_time_offset_s,
+                              aid.odometer_term() if odometer else None)
             iterations += 1
             ipopt_iters += sol.iterations
             status, success = sol.status, sol.success
             if success:
                 for i, pa in zip(active, sol.params):
                     params[i] = pa
+                if aid is not None:
+                    aid.take(sol.params[len(active):], sol.odometer)
+                aid_solved = True
                 step = sol.dt_step
             else:
                 # fall back on alternating: per-sensor solves at fixed offset, then the
@@ -550,6 +606,7 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
                 if not success:
                     return _failure(status, f"IPOPT failed in the common solve ({status})",
                                     ids, t_start, iterations=iterations)
+                aid_solved = aid is None
             dt += step
             if abs(dt - config.time_offset_s) > config.max_time_offset_s + 1e-9:
                 return _failure("offset_out_of_bounds", f"the time offset left its bound "
@@ -560,8 +617,26 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
                 rms[i] = ws.residual_rms(i, params[i], sig_w[i])
                 if sigma_class is None and noise is not None:
                     sig_w[i] = max(rms[i], 1e-9)
-            if abs(step) < config.offset_tolerance_s:
+            if aid is not None:
+                aid.restat(dt)
+                aid.update_sigmas()
+            if abs(step) < config.offset_tolerance_s and (
+                    aid is None or abs(aid.delay_step) < config.offset_tolerance_s):
                 break
+        if not aid_solved:
+            # the last common solve fell back on alternating: the aiding sensors at its offset
+            ok, st_aid, its = aid.solve_alone(dt, config)
+            ipopt_iters += its
+            if not ok:
+                return _failure(st_aid, f"IPOPT failed on the gyros and odometer ({st_aid})",
+                                ids, t_start, iterations=iterations)
+    elif aid is not None:
+        # the offset held: the gyros' and the odometer's terms do not couple to the rest
+        ok, st_aid, its = aid.solve_alone(dt, config)
+        ipopt_iters += its
+        if not ok:
+            return _failure(st_aid, f"IPOPT failed on the gyros and odometer ({st_aid})", ids,
+                            t_start, iterations=iterations)
     # the residual test again at the final offset (a wrong early offset inflates every residual)
     ws_now = restat(dt)
     test = {i: ws_now.test_rms(i, params[i], sig_w[i]) for i in active}
@@ -578,7 +653,8 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         return _failure("no_usable_sensor", "every sensor was rejected", ids, t_start)
     if constraints and dropped:
         # the constraints over the remaining sensors (the offset re-estimated without them)
-        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids)
+        out = _constrained_common(config, restat, stats, params, active, rms, rw_var, dt, ids,
+                                  aid)
         if isinstance(out, CalibrationResult):
             out.solve_time_s = time.perf_counter() - t_start
             return out
@@ -647,14 +723,25 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
     info_refined = (swarm_information(ws.bands, active, act_params, sig_crb, noise, jacs,
                                       rate_terms, rw_act, correct=ws.correct)
                     if noise is not None else info_known)
+    n_acc = len(active) * dof
+    extra = None
+    if aid is not None:
+        # the gyros' and the odometer's information beside the accelerometers' (the
+        # motion-known and refined bounds take the gyros' and odometer's bound unchanged)
+        aid.restat(dt)
+        info_std = aid.extend(info_std, n_acc, rate_terms, crb=False)
+        info_crb, info_known, info_refined = (aid.extend(i, n_acc, rate_terms, crb=True)
+                                              for i in (info_crb, info_known, info_refined))
+        extra = aid.active_rows(n_acc, info_std.shape[0])
     if layer is None:
         cov_std, cov_crb, cov_known, cov_refined = (
             covariance(info_std), covariance(info_crb), covariance(info_known),
             covariance(info_refined))
     else:
         # eq. (U2): on the constraint manifold, the board variables appended
+        lay_params = act_params + (aid.params if aid is not None else [])
         cov_std, cov_crb, cov_known, cov_refined = (
-            manifold_covariance(info, layer, act_params, poses, rate_terms)
+            manifold_covariance(info, layer, lay_params, poses, rate_terms, extra)
             for info in (info_std, info_crb, info_known, info_refined))
 
     t_val = drive.accel_t[win.valid]
@@ -686,6 +773,11 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
             noise_density_ms2_rthz=density[k], noise_density_rel_std=rel_std[k],
             validation_rms_ms2=val_rms.get(i), n_identification=stats[i].count,
             n_validation=int(len(win.valid))))
+    odometer = None
+    if aid is not None:
+        cov_std, cov_crb = (aid.constant_errors(c, n_acc) for c in (cov_std, cov_crb))
+        gyros, odometer = aid.estimates(cov_std, cov_crb, n_acc, dt, win.bias_times)
+        sensors += gyros
     dt_std = dt_crb = None
     if rate_terms:
         dt_std, dt_crb = float(np.sqrt(cov_std[-1, -1])), float(np.sqrt(cov_crb[-1, -1]))
@@ -700,13 +792,13 @@ def _calibrate_known_motion(drive: Drive, config: CalibrationConfig, guess: Swar
         timing["constraints"] = config.constraints.name
         timing["boards"] = {c.name: {"position_m": p.position, "rotation": p.rotation}
                             for c, p in zip(layer.boards, poses)}
-        timing["violated_constraints"] = layer.violated(act_params, poses)
+        timing["violated_constraints"] = layer.violated(lay_params, poses)
     result = CalibrationResult(
         success, status, f"calibrated {len(active)} of {n_s} sensors"
         + (f" ({n_rej} rejected)" if n_rej else ""), "known", sensors, dt, dt_std, dt_crb,
         flags, (float(t_id[0]), float(t_id[-1])),
         (float(t_val[0]), float(t_val[-1])) if len(t_val) else None, iterations,
-        time.perf_counter() - t_start, timing)
+        time.perf_counter() - t_start, timing, odometer=odometer)
     report(1.0, "done")
     return result
 
@@ -748,7 +840,7 @@ def estimates_vs_data(drive: Drive, result: CalibrationResult,
     motion = ref.at(t_id, result.time_offset_s)
     edges = np.linspace(0, len(t_id), n_points + 1).astype(int)
     dur = np.array([t_id[e - 1] - t_id[0] for e in edges[1:]])
-    usable = result.usable()
+    usable = result.usable("accel")
     single = build_nlp(1, 1, False, config.ipopt_max_iter, config.ipopt_tol)
     shape = (n_points, len(usable))
     out = {k: np.full(shape + (3,), np.nan) for k in ("position", "position_std")}

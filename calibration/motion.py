@@ -66,6 +66,8 @@ class ReferenceNoise:
     accel_bias_ms2 : float, m/s^2, constant bias of the specific force (per axis; it is
         indistinguishable from the sensors' biases and bounds them)
     rate_hz : float or None, Hz, the rate the densities are sampled at (None: the reference's)
+    velocity_ms : float, m/s, the slowly varying error of its velocity (per axis; constant over
+        a calibration window, it scales into the odometer's scale, :mod:`calibration.aiding`)
 
     The reference's attitude noise does not enter: ``f_O`` is the reference's own specific
     force and the attitude only rotates the Earth's rate (1e-9 m/s^2 effects).
@@ -76,10 +78,11 @@ class ReferenceNoise:
     accel_density_ms2_rthz: float = 50 * UG
     accel_bias_ms2: float = 100 * UG
     rate_hz: float | None = None
+    velocity_ms: float = 0.005
 
     def __post_init__(self):
         for name in ("gyro_density_rads_rthz", "gyro_bias_rads", "accel_density_ms2_rthz",
-                     "accel_bias_ms2"):
+                     "accel_bias_ms2", "velocity_ms"):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"ReferenceNoise {name} must be finite and >= 0, got {v!r}")
@@ -90,11 +93,13 @@ class ReferenceNoise:
 REFERENCE_GRADES = {
     "navigation": ReferenceNoise(gyro_density_rads_rthz=0.002 * DEG / 60,
                                  gyro_bias_rads=0.01 * DEG / 3600,
-                                 accel_density_ms2_rthz=10 * UG, accel_bias_ms2=25 * UG),
+                                 accel_density_ms2_rthz=10 * UG, accel_bias_ms2=25 * UG,
+                                 velocity_ms=0.002),
     "tactical": ReferenceNoise(),
     "industrial": ReferenceNoise(gyro_density_rads_rthz=0.3 * DEG / 60,
                                  gyro_bias_rads=10.0 * DEG / 3600,
-                                 accel_density_ms2_rthz=100 * UG, accel_bias_ms2=1000 * UG),
+                                 accel_density_ms2_rthz=100 * UG, accel_bias_ms2=1000 * UG,
+                                 velocity_ms=0.02),
     "exact": None,
 }
 """Reference error models by grade (datasheet classes: navigation 0.002 deg/sqrt(h), 0.01 deg/h,
@@ -286,6 +291,37 @@ class ReferenceMotion:
         sub = np.unique(np.r_[np.arange(0, len(t), EARTH_STEP), len(t) - 1])
         mat_nb = frames.mat_nb_np(euler[sub, 0], euler[sub, 1], euler[sub, 2])
         self._earth_b = CubicSpline(t[sub], np.einsum("nji,j->ni", mat_nb, earth_n), axis=0)
+        self._reference, self._forward = reference, None
+
+    def body_rates(self, t, time_offset_s: float = 0.0):
+        """The inertial body rate ``omega_ib`` (N, 3) rad/s and its derivative ``alpha_ib``
+        (N, 3) rad/s^2 (the local cubic fits') at reference times ``t + time_offset_s``: what a
+        gyro axis reads (eq. (G) of :mod:`models.aiding`) and its time-offset term."""
+        tr = np.asarray(t, float) + float(time_offset_s)
+        v = self._spline(tr)
+        omega, alpha = v[:, 3:6], v[:, 15:18]
+        earth_b = self._earth_b(tr)
+        return omega + earth_b, alpha - np.cross(omega, earth_b)
+
+    def forward_speed(self, t, time_offset_s: float = 0.0, direction: bool = False):
+        """The forward speed ``v_bx`` (N,) m/s of ``O_B`` (the reference's velocity in body
+        axes) and its derivative (N,) m/s^2 (a local cubic fit over the widest smoothing
+        window) at reference times ``t + time_offset_s``: what the odometer reads (eq. (O));
+        with ``direction`` also the body's x axis in ENU (N, 3) (``d v_bx / d v_n``)."""
+        if self._forward is None:
+            ref = self._reference
+            t_ref = np.asarray(ref.t, float)
+            mat_nb = frames.mat_nb_np(ref.euler[:, 0], ref.euler[:, 1], ref.euler[:, 2])
+            vx = np.einsum("nj,nj->n", mat_nb[:, :, 0], np.asarray(ref.v_n, float))
+            tu, vals, h = _uniform(t_ref, vx[:, None])
+            wide = max(5, int(round(max(self.config.smoothing_s) / h)) | 1)
+            rate = savgol_filter(vals[:, 0], wide, 3, deriv=1, delta=h)
+            _, axis_x, _ = _uniform(t_ref, mat_nb[:, :, 0])
+            self._forward = CubicSpline(tu, np.column_stack([vals[:, 0], rate, axis_x]), axis=0)
+        v = self._forward(np.asarray(t, float) + float(time_offset_s))
+        if direction:
+            return v[:, 0], v[:, 1], v[:, 2:5]
+        return v[:, 0], v[:, 1]
 
     def noise(self) -> MotionNoise | None:
         """The per-sample error model of the motion terms (None without a reference noise

@@ -46,6 +46,9 @@ class SensorEstimate:
     residual_rms_ms2 : float or None, identification residual RMS
     validation_rms_ms2 : float or None, validation residual RMS
     n_identification, n_validation : int, samples used
+    kind : "accel" or "gyro"; a gyro's position is NaN (not in its model), its bias and noise
+        figures are in rad/s (the ``*_ms2`` fields), its ``std``/``crb`` keys ``axis_rad``,
+        ``bias_rads``, ``scale``
     """
 
     id: str
@@ -68,6 +71,7 @@ class SensorEstimate:
     validation_rms_ms2: float | None = None
     n_identification: int = 0
     n_validation: int = 0
+    kind: str = "accel"
 
     @property
     def ok(self) -> bool:
@@ -80,6 +84,10 @@ class SensorEstimate:
 
     def to_record(self) -> SensorCalibration:
         """The ``swarm.json`` row (:class:`models.records.SensorCalibration`)."""
+        if self.kind == "gyro":
+            return SensorCalibration(self.id, np.full(3, np.nan), self.axis.copy(),
+                                     self.bias_ms2, self.scale, std=self.std, crb=self.crb,
+                                     status=self.status, reason=self.reason, kind="gyro")
         if not self.ok:
             pos = self.position if np.all(np.isfinite(self.position)) else np.zeros(3)
             return SensorCalibration(self.id, pos.copy(), np.asarray(self.axis, float).copy(),
@@ -90,6 +98,33 @@ class SensorEstimate:
                                  self.scale, std=self.std, crb=self.crb,
                                  validation_rms_ms2=self.validation_rms_ms2, status=STATUS_OK,
                                  noise_density=self.noise_density_ms2_rthz)
+
+
+@dataclass
+class OdometerEstimate:
+    """The odometer's calibration (eq. (O) of :mod:`models.aiding`).
+
+    Attributes
+    ----------
+    scale : float;  delay_s : float, s
+    std, crb : dicts with ``scale`` and ``delay_s`` (both from the residual's noise: a CAN
+        speed has no class noise)
+    residual_rms_ms, validation_rms_ms : float or None, m/s
+    n_identification : int, samples used
+    """
+
+    scale: float
+    delay_s: float
+    std: dict
+    crb: dict
+    residual_rms_ms: float | None = None
+    validation_rms_ms: float | None = None
+    n_identification: int = 0
+
+    def to_record(self) -> dict:
+        """``swarm.json``'s ``odometry`` object."""
+        return {"scale": float(self.scale), "delay_s": float(self.delay_s),
+                "std": dict(self.std), "crb": dict(self.crb)}
 
 
 @dataclass
@@ -135,6 +170,9 @@ class CalibrationResult:
     iterations : int, outer re-linearisations;  solve_time_s : float, total wall time
     stats : dict, solver statistics (IPOPT iterations, per stage times)
     choice : :class:`calibration.auto.Choice` or None, why this formulation (``mode="auto"``)
+    odometer : OdometerEstimate or None (a drive with an odometer)
+
+    ``sensors`` lists the accelerometers, then the gyro axes (``kind="gyro"``).
     """
 
     success: bool
@@ -152,13 +190,18 @@ class CalibrationResult:
     solve_time_s: float = 0.0
     stats: dict = field(default_factory=dict)
     choice: object | None = None
+    odometer: OdometerEstimate | None = None
 
     @property
     def ids(self) -> list[str]:
         return [s.id for s in self.sensors]
 
-    def usable(self) -> list[SensorEstimate]:
-        return [s for s in self.sensors if s.ok]
+    def usable(self, kind: str | None = None) -> list[SensorEstimate]:
+        """The usable sensors (of one ``kind`` when given)."""
+        return [s for s in self.sensors if s.ok and (kind is None or s.kind == kind)]
+
+    def of_kind(self, kind: str) -> list[SensorEstimate]:
+        return [s for s in self.sensors if s.kind == kind]
 
     def rejected(self) -> list[SensorEstimate]:
         return [s for s in self.sensors if not s.ok]
@@ -171,7 +214,8 @@ class CalibrationResult:
 
     def to_swarm(self) -> Swarm:
         """The calibration as a :class:`models.records.Swarm` (for ``swarm.json``)."""
-        return Swarm([s.to_record() for s in self.sensors])
+        return Swarm([s.to_record() for s in self.sensors],
+                     None if self.odometer is None else self.odometer.to_record())
 
     def summary(self) -> str:
         """A few lines: status, offset, sensors, rejections, identifiability flags."""
@@ -182,7 +226,12 @@ class CalibrationResult:
                      + (f" +- {self.time_offset_std_s * 1e3:.2f}" if self.time_offset_std_s
                         else ""))
         for s in self.sensors:
-            if s.ok:
+            if s.ok and s.kind == "gyro":
+                val = (f", validation RMS {s.validation_rms_ms2:.3g} rad/s"
+                       if s.validation_rms_ms2 is not None else "")
+                lines.append(f"  {s.id} (gyro): axis = {np.array2string(s.axis, precision=4)}, "
+                             f"b = {s.bias_ms2:.3e} rad/s, s = {s.scale:.5f}{val}")
+            elif s.ok:
                 val = (f", validation RMS {s.validation_rms_ms2:.4g} m/s^2"
                        if s.validation_rms_ms2 is not None else "")
                 lines.append(f"  {s.id}: p = {np.array2string(s.position, precision=4)} m, "
@@ -190,6 +239,10 @@ class CalibrationResult:
                              f"b = {s.bias_ms2:.5f} m/s^2, s = {s.scale:.5f}{val}")
             else:
                 lines.append(f"  {s.id}: rejected ({s.reason})")
+        if self.odometer is not None:
+            o = self.odometer
+            lines.append(f"  odometer: scale = {o.scale:.5f} +- {o.std['scale']:.2g}, delay = "
+                         f"{o.delay_s * 1e3:.1f} +- {o.std['delay_s'] * 1e3:.2g} ms")
         for f in self.identifiability:
             lines.append(f"  not identified: {f.line()}")
         return "\n".join(lines)

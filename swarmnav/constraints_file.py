@@ -18,8 +18,11 @@ Layout (README, "Constrained calibration")::
     [[plane]]                        # sensors, normal
     [[cone]]                         # sensors, direction, half_angle_deg
     [[common]]                       # sensors, scale = true, bias = true
+    [[odometer]]                     # scale, delay_s: each a value (fixed) or [low, high]
 
-Semantic errors name the line of the table (or key) at fault, found by a text search of the
+Gyro axes are named by their ids like accelerometers (a gyro's bias is ``bias_rads``, rad/s,
+in ``[[fix]]`` and ``[[bounds]]``; it takes no position); ``"*"`` stands for the
+accelerometers. Semantic errors name the line of the table (or key) at fault, found by a text search of the
 file, as :mod:`swarmnav.io.jsonfile` does for JSON.
 """
 from __future__ import annotations
@@ -31,21 +34,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from calibration.constraints import (AxisInCone, AxisInPlane, Bounds, Common, ConstraintError,
-                                     ConstraintSet, Fix, Orthogonal, RigidBoard)
+                                     ConstraintSet, Fix, Odometer, Orthogonal, RigidBoard)
 from swarmnav.errors import InputError
 from swarmnav.io.text import read_text
 
 KEYS = {
     "fix": (Fix, {"name", "sensors", "position_m", "px_m", "py_m", "pz_m", "axis", "scale",
-                  "bias_ms2"}),
+                  "bias_ms2", "bias_rads"}),
     "bounds": (Bounds, {"name", "sensors", "position_min_m", "position_max_m", "bias_ms2",
-                        "scale"}),
+                        "bias_rads", "scale"}),
     "board": (RigidBoard, {"name", "sensors", "offsets_m", "axes"}),
     "orthogonal": (Orthogonal, {"name", "sensors"}),
     "plane": (AxisInPlane, {"name", "sensors", "normal"}),
     "cone": (AxisInCone, {"name", "sensors", "direction", "half_angle_deg"}),
     "common": (Common, {"name", "sensors", "scale", "bias"}),
+    "odometer": (Odometer, {"name", "scale", "delay_s"}),
 }
+NO_SENSORS = ("odometer",)       # kinds that name no sensor
 REQUIRED = {"board": ("sensors", "offsets_m", "axes"), "plane": ("sensors", "normal"),
             "cone": ("sensors", "direction", "half_angle_deg")}
 
@@ -125,8 +130,20 @@ def _build(kind: str, table: dict, name: str):
     return cls(name=name, **kw)
 
 
+def _number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
 def _check_types(kind: str, table: dict) -> str | None:
     """The first key whose TOML type is wrong, with what was expected (or None)."""
+    if kind == "odometer":
+        for key, value in table.items():
+            if key in ("scale", "delay_s") and not (_number(value) or (
+                    isinstance(value, list) and len(value) == 2 and all(map(_number, value)))):
+                return key, "must be a number (fixed) or [low, high]"
+            if key == "name" and not isinstance(value, str):
+                return key, "must be a string"
+        return None
     sens = table.get("sensors")
     if sens is not None and not (isinstance(sens, str) or (isinstance(sens, list) and all(
             isinstance(s, str) for s in sens))):
@@ -140,11 +157,12 @@ def _check_types(kind: str, table: dict) -> str | None:
                    "position_max_m") and not (isinstance(value, list) and len(value) == 3 and all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
             return key, "must be a list of 3 numbers"
-        if key in ("px_m", "py_m", "pz_m", "half_angle_deg", "bias_ms2", "scale") and \
+        if key in ("px_m", "py_m", "pz_m", "half_angle_deg", "bias_ms2", "bias_rads",
+                   "scale") and \
                 kind in ("fix", "cone") and (isinstance(value, bool)
                                             or not isinstance(value, (int, float))):
             return key, "must be a number"
-        if key in ("bias_ms2", "scale") and kind == "bounds" and not (
+        if key in ("bias_ms2", "bias_rads", "scale") and kind == "bounds" and not (
                 isinstance(value, list) and len(value) == 2 and all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
             return key, "must be [low, high]"
@@ -197,7 +215,8 @@ def read_constraints(path) -> ConstraintsFile:
                 raise InputError(path, f"constraint {name!r}: unknown key {unknown[0]!r} in "
                                  f"[[{kind}]] (expected {', '.join(sorted(KEYS[kind][1]))})",
                                  where.key(kind, k, unknown[0]))
-            for key in ("sensors",) + REQUIRED.get(kind, ()):
+            needed = () if kind in NO_SENSORS else ("sensors",)
+            for key in needed + REQUIRED.get(kind, ()):
                 if key not in table:
                     raise InputError(path, f"constraint {name!r}: [[{kind}]] needs {key!r}",
                                      line)

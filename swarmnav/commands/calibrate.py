@@ -2,7 +2,9 @@
 
 Reads the drive (``reference.csv`` and ``accel.csv`` are needed), identifies on the first
 ``--split`` of the overlap and validates on the rest, and writes ``swarm.json`` (FORMATS.md)
-with ``std``, ``crb``, ``validation_rms_ms2`` and ``status``/``reason`` per sensor. Bad input is
+with ``std``, ``crb``, ``validation_rms_ms2`` and ``status``/``reason`` per sensor; a drive's
+``gyro.csv`` and ``odometry.csv`` add its gyro axes (axis, bias, scale) and the odometer's
+scale and delay, from the same NLP. Bad input is
 one line and exit status 2 with nothing written; an IPOPT failure is reported with its status
 (exit 1) and never written as a calibration.
 """
@@ -155,7 +157,9 @@ def run(args) -> int:
             raise UsageError(f"--mode {args.mode} does not take constraints yet; use "
                              "--mode known")
         try:
-            check_constraints(cf.constraints, drive.sensor_ids)
+            check_constraints(cf.constraints, drive.sensor_ids,
+                              drive.gyro.sensor_ids if drive.gyro is not None else (),
+                              drive.odometry is not None)
         except ConstraintError as err:
             raise cf.error(err) from None
     if args.compare:
@@ -255,7 +259,7 @@ def comparison(results, names) -> list[dict]:
     sensor of validation residual RMS (m/s^2). Rejected sensors give None."""
     rows = []
     base = results[0]
-    for sid in base.ids:
+    for sid in [s.id for s in base.of_kind("accel")]:
         for label, key, comp, _, unit in PARAMETERS:
             row = {"sensor": sid, "parameter": label, "unit": unit, "estimate": [], "std": [],
                    "crb": []}

@@ -2,6 +2,8 @@
 validation residuals per sensor, and the placement with uncertainty ellipses."""
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import numpy as np
@@ -110,7 +112,8 @@ def placement_figure(result: CalibrationResult, truth: Swarm | None = None) -> F
 
 def plot_calibration(drive: Drive, result: CalibrationResult, out_dir,
                      config: CalibrationConfig = CalibrationConfig()) -> list[Path]:
-    """Draw the three figures into ``out_dir``; returns the PNG paths."""
+    """Draw the three figures into ``out_dir``; returns the PNG paths (the accelerometers')."""
+    result = dataclasses.replace(result, sensors=result.of_kind("accel"))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     history = estimates_vs_data(drive, result, config)
