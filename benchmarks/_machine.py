@@ -19,6 +19,21 @@ def machine() -> dict:
             "numpy": numpy.__version__, "casadi": casadi.__version__}
 
 
+def read_rows(path) -> list[dict]:
+    """The finished runs in the JSON-lines file ``path`` (none when it does not exist yet)."""
+    try:
+        with open(path) as fh:
+            return [json.loads(line) for line in fh if line.strip()]
+    except FileNotFoundError:
+        return []
+
+
+def append_row(path, row: dict) -> None:
+    """Append one finished run to the JSON-lines file ``path`` (a whole line at a time)."""
+    with open(path, "a") as fh:
+        fh.write(json.dumps(row, default=float) + "\n")
+
+
 def save(name: str, figures: dict) -> Path:
     """Write ``figures`` with the machine description to ``benchmarks/results/NAME.json``."""
     RESULTS.mkdir(exist_ok=True)

@@ -12,7 +12,10 @@ fixes, the outage, 60 s of fixes (a 300-s outage makes the 420-s drive of Table 
   ``CombinedImuFactor`` between consecutive keyframes (``PreintegratedCombinedMeasurements``,
   accelerometer and gyro bias as random walks), a ``GPSFactorArm`` per fix (the antenna's lever
   arm from the IMU), priors on the first keyframe, Levenberg-Marquardt over the whole drive.
-  No vehicle model and no nonholonomic factor: GTSAM sees what an INS sees.
+  No vehicle model: GTSAM sees what an INS sees; and again with a nonholonomic factor per
+  keyframe (a ``CustomFactor``: the lateral and vertical body velocity of ``O_B``, the rear
+  axle's centre, is zero within :data:`NHC_SIGMA_MS`), the one piece of swarmnav's vehicle
+  model that a GNSS/INS smoother commonly adds.
 
 GTSAM gets the same sensor knowledge as swarmnav: the readings turned into the IMU's specific
 force and inertial rate with the true axes and scales (:func:`imu_measurements`), the true
@@ -32,8 +35,8 @@ the fixes' noise level (:data:`CHECK_RMS_M`), else the benchmark stops, since a 
 would otherwise pass for a result.
 
 Reported per drive and as means: the max planimetric and altimetric error of ``O_B`` in the
-outage against the truth, for swarmnav gyro-free, swarmnav + gyro and GTSAM, and the wall
-time of each; ``benchmarks/results/gtsam_peer.json`` holds every row.
+outage against the truth, for swarmnav gyro-free, swarmnav + gyro, GTSAM and GTSAM + NHC, and
+the wall time of each; ``benchmarks/results/gtsam_peer.json`` holds every row.
 
     python benchmarks/gtsam_peer.py [--seeds 1 2] [--outages 30 300] [--gyro-class consumer]
 """
@@ -58,6 +61,8 @@ CHECK_S = 120.0         # s, the drive without outage that checks the GTSAM pipe
 CHECK_RMS_M = 0.05      # m, its largest allowed RMS planimetric / altimetric error (RTK: 2 cm)
 GRAVITY_TOL_MS2 = 1e-6  # m/s^2, normal gravity's change between passes that ends them
 MAX_PASSES = 4          # LM passes with gravity re-evaluated at the solution
+NHC_SIGMA_MS = (0.05, 0.1)  # m/s, the optional nonholonomic factor on O_B's lateral / vertical
+#                             body velocity (the simulator's plain road: max 0.035 / 0.14 m/s)
 
 
 # --- the drive as GTSAM sees it: numpy only (tests/test_gtsam_peer_frames.py) -------------------
@@ -180,9 +185,11 @@ def _gtsam():
 class GtsamSmoother:
     """GTSAM's batch IMU + GNSS smoother of one drive (module docstring)."""
 
-    def __init__(self, drive: Drive, cal: ImuCalibration, noise: ImuNoise, keep: np.ndarray):
+    def __init__(self, drive: Drive, cal: ImuCalibration, noise: ImuNoise, keep: np.ndarray,
+                 nonholonomic: bool = False):
         import gtsam
         self.g = gtsam
+        self.nonholonomic = nonholonomic
         self.drive, self.cal, self.noise = drive, cal, noise
         self.t, self.f_b, self.omega_b = imu_measurements(drive, cal)
         self.dt = 1.0 / float(drive.accel_rate_hz)
@@ -243,7 +250,28 @@ class GtsamSmoother:
                                 self.fixes.sigma_h[sel], self.fixes.sigma_v[sel]):
             graph.add(g.GPSFactorArm(X(int(k)), p, self.lever,
                                      g.noiseModel.Diagonal.Sigmas(np.array([sh, sh, sv]))))
+        if self.nonholonomic:
+            model = g.noiseModel.Diagonal.Sigmas(np.array(NHC_SIGMA_MS, float))
+            for k in range(first, last + 1):
+                graph.add(self.nonholonomic_factor(k, model))
         return graph
+
+    def nonholonomic_factor(self, k: int, model):
+        """A ``CustomFactor`` on keyframe ``k``: the lateral and vertical body velocity of
+        ``O_B``, ``S (R^T v_P - omega x p_imu)`` (the gyros' rate at the keyframe), is zero."""
+        g = self.g
+        X, V = g.symbol_shorthand.X, g.symbol_shorthand.V
+        offset = np.cross(self.omega_b[k * self.step], self.cal.position_b)
+
+        def error(factor, values, jacobians):
+            rot = values.atPose3(factor.keys()[0]).rotation().matrix()
+            u = rot.T @ values.atVector(factor.keys()[1])
+            if jacobians is not None:     # right perturbation: d(R^T v)/d theta = [R^T v]x
+                jacobians[0] = np.hstack([np.asarray(frames.skew(u), float),
+                                           np.zeros((3, 3))])[1:]
+                jacobians[1] = rot.T[1:]
+            return (u - offset)[1:]
+        return g.CustomFactor(model, [X(k), V(k)], error)
 
     def from_fixes(self, k: int, v_n, yaw: float):
         """A ``NavState`` at keyframe ``k`` with a fix: level, heading ``yaw``."""
@@ -375,12 +403,12 @@ def scored(traj: Trajectory, truth: NavTrack, window) -> dict:
             "yaw_max_deg": s["yaw_deg"]["max"]}
 
 
-def run_gtsam(drive, sim, outages) -> dict:
+def run_gtsam(drive, sim, outages, nonholonomic: bool = False) -> dict:
     from mhe.reconstruct import outage_mask
     cal = imu_calibration(drive.swarm_truth)
     keep = outage_mask(drive.gps.t, outages)
     tic = time.perf_counter()
-    sol = GtsamSmoother(drive, cal, imu_noise(sim, drive), keep).solve()
+    sol = GtsamSmoother(drive, cal, imu_noise(sim, drive), keep, nonholonomic).solve()
     wall = time.perf_counter() - tic
     traj = gtsam_trajectory(sol, cal, drive.gps.t[keep])
     return {"wall_s": wall, "info": sol["info"],
@@ -419,13 +447,14 @@ def run_one(seed: int, outage_s: float, accel: str, gyro_class: str) -> dict:
     row = {"seed": seed, "outage_s": outage_s, "accel": accel, "gyro_class": gyro_class,
            "duration_s": sim.duration_s}
     row["gtsam"] = run_gtsam(drive, sim, outages)
+    row["gtsam_nhc"] = run_gtsam(drive, sim, outages, nonholonomic=True)
     row["swarmnav"] = run_swarmnav(drive, outages, ())
     row["swarmnav_gyro"] = run_swarmnav(drive, outages, ("gyro",))
     return row
 
 
 METHODS = (("swarmnav", "swarmnav gyro-free"), ("swarmnav_gyro", "swarmnav + gyro"),
-           ("gtsam", "GTSAM IMU"))
+           ("gtsam", "GTSAM"), ("gtsam_nhc", "GTSAM + NHC"))
 
 
 def table(rows: list[dict]) -> str:
@@ -464,7 +493,7 @@ def main() -> int:
               "`pip install swarmnav[peers]`)", file=sys.stderr)
         return 2
     import logging
-    from _machine import RESULTS, save
+    from _machine import RESULTS, append_row, read_rows, save
     logging.basicConfig(level=logging.WARNING)
     RESULTS.mkdir(exist_ok=True)
     rows_path = args.rows or str(RESULTS / "gtsam_peer_rows.jsonl")
@@ -478,12 +507,7 @@ def main() -> int:
               f"{CHECK_RMS_M} m) on a drive without outage; not running the outages",
               file=sys.stderr)
         return 1
-    done = []
-    try:
-        with open(rows_path) as fh:
-            done = [json.loads(line) for line in fh if line.strip()]
-    except FileNotFoundError:
-        pass
+    done = read_rows(rows_path)
     have = {(r["seed"], r["outage_s"], r["accel"], r["gyro_class"]) for r in done}
     for out in args.outages:
         for seed in args.seeds:
@@ -493,8 +517,7 @@ def main() -> int:
             print(json.dumps({k: row[k] for k in ("seed", "outage_s")} | {
                 k: {q: round(v, 3) for q, v in row[k].items() if isinstance(v, float)}
                 for k, _ in METHODS}), flush=True)
-            with open(rows_path, "a") as fh:
-                fh.write(json.dumps(row, default=float) + "\n")
+            append_row(rows_path, row)
             done.append(row)
     rows = [r for r in done if r["accel"] == args.accel and r["gyro_class"] == args.gyro_class
             and r["seed"] in args.seeds and r["outage_s"] in args.outages]

@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from _machine import RESULTS, save
+from _machine import RESULTS, append_row, read_rows, save
 from mhe.bound import drive_bound
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
@@ -147,12 +147,7 @@ def main() -> None:
     logging.basicConfig(level=logging.WARNING)
     RESULTS.mkdir(exist_ok=True)
     rows_path = RESULTS / args.rows if "/" not in args.rows else args.rows
-    done = []
-    try:
-        with open(rows_path) as fh:
-            done = [json.loads(line) for line in fh if line.strip()]
-    except FileNotFoundError:
-        pass
+    done = read_rows(rows_path)
     if not args.summarise:
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"]) for r in done}
         for out in args.outages:
@@ -163,8 +158,7 @@ def main() -> None:
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
-                    with open(rows_path, "a") as fh:
-                        fh.write(json.dumps(row, default=float) + "\n")
+                    append_row(rows_path, row)
                     done.append(row)
     table = summarise(done)
     print(table)
