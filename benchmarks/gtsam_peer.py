@@ -267,8 +267,8 @@ class GtsamSmoother:
             rot = values.atPose3(factor.keys()[0]).rotation().matrix()
             u = rot.T @ values.atVector(factor.keys()[1])
             if jacobians is not None:     # right perturbation: d(R^T v)/d theta = [R^T v]x
-                jacobians[0] = np.hstack([np.asarray(frames.skew(u), float),
-                                           np.zeros((3, 3))])[1:]
+                ux = np.array([[0.0, -u[2], u[1]], [u[2], 0.0, -u[0]], [-u[1], u[0], 0.0]])
+                jacobians[0] = np.hstack([ux, np.zeros((3, 3))])[1:]
                 jacobians[1] = rot.T[1:]
             return (u - offset)[1:]
         return g.CustomFactor(model, [X(k), V(k)], error)
@@ -457,9 +457,15 @@ METHODS = (("swarmnav", "swarmnav gyro-free"), ("swarmnav_gyro", "swarmnav + gyr
            ("gtsam", "GTSAM"), ("gtsam_nhc", "GTSAM + NHC"))
 
 
+def _flag(result: dict) -> str:
+    """`` *`` where swarmnav's smoother did not converge (its status is not ``ok``)."""
+    return "" if result.get("status", "ok") == "ok" else " *"
+
+
 def table(rows: list[dict]) -> str:
     """Per drive and mean over seeds: max planimetric / altimetric error (m) in the outage
-    and wall time (s) of each method."""
+    and wall time (s) of each method; `` *``: the smoother did not converge (the row's
+    ``status``; ``reconstruct`` would write its fallbacks there, ``output_rows``)."""
     head = "| outage s | seed | " + " | ".join(
         f"{name} plan. m | {name} alt. m | {name} s" for _, name in METHODS) + " |"
     lines = [head, "|" + "---|" * (2 + 3 * len(METHODS))]
@@ -467,8 +473,9 @@ def table(rows: list[dict]) -> str:
         sel = [r for r in rows if r["outage_s"] == out]
         for r in sorted(sel, key=lambda r: r["seed"]):
             lines.append(f"| {out:g} | {r['seed']} | " + " | ".join(
-                f"{r[k]['planimetric_max_m']:.3g} | {r[k]['altimetric_max_m']:.3g} | "
-                f"{r[k]['wall_s']:.0f}" for k, _ in METHODS) + " |")
+                f"{r[k]['planimetric_max_m']:.3g}{_flag(r[k])} | "
+                f"{r[k]['altimetric_max_m']:.3g} | {r[k]['wall_s']:.0f}"
+                for k, _ in METHODS) + " |")
         lines.append(f"| {out:g} | mean of {len(sel)} | " + " | ".join(
             f"{np.mean([r[k]['planimetric_max_m'] for r in sel]):.3g} | "
             f"{np.mean([r[k]['altimetric_max_m'] for r in sel]):.3g} | "
