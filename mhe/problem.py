@@ -4,11 +4,12 @@ a drive's measurements into stages.
 Two channels (:mod:`mhe.window`): the swarm (eq. (7) through ``VehicleModel.accel``, every
 sample at its own time stamp, one row per sensor, a NaN reading is a missing one) and GPS
 (``VehicleModel.gps``, the antenna's position with its lever arm, sigmas from ``gps.csv``,
-Huber loss). Two more are optional (:attr:`ProblemConfig.aiding`, default none): the gyro axes
+Huber loss). More are optional (:attr:`ProblemConfig.aiding`, default none): the gyro axes
 (:mod:`models.aiding`'s eq. (G), one bias state per axis, a random walk bounded like the
-accelerometers' biases) and the odometer (eq. (O), its scale factor a state, its delay a fixed
-shift of the samples' times); each of their samples is modelled at its own time to first order
-in the state's own derivatives (``omega + tau alpha``, ``v_bx + tau a_bx``,
+accelerometers' biases), the odometer (eq. (O), its scale factor a state, its delay a fixed
+shift of the samples' times), with it the rear wheels' yaw rate (eq. (W)), and the standstills
+(eq. (Z), pseudo-measurements over the intervals of :mod:`mhe.standstill`); each of their
+samples is modelled at its own time to first order in the state's own derivatives (``omega + tau alpha``, ``v_bx + tau a_bx``,
 :attr:`mhe.window.Channel.own_offset`), so that their rows do not depend on the held process
 noise and the Kalman passes keep their fast path. The node constraint is the nonholonomic one:
 ``v_by = v_eq`` (hard: the rear axle's slip equilibrium; the vertical heave mode stays,
@@ -34,11 +35,13 @@ import casadi as ca
 import numpy as np
 
 from models import names
-from models.aiding import odometer_sigma, odometer_times
+from models.aiding import (odometer_sigma, odometer_times, state_aiding_functions,
+                           wheel_yaw_rate_np, wheel_yaw_rate_sigma)
 from models.records import Drive, OdometrySamples, Swarm
 from models.vehicle import VehicleConfig, VehicleParameters, VehicleModel, vehicle_model
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, high_band_sigma
 from mhe.stages import Bundle, ChannelSamples, count_slots, place
+from mhe.standstill import StandstillConfig, from_can, from_variance, pseudo_times
 from mhe.window import Channel, WindowSpec
 
 log = logging.getLogger(__name__)
@@ -199,8 +202,11 @@ class ProblemConfig:
         :data:`CO_LOCATED_M` of each other (one IMU): without lever arms nothing but this prior
         tells the bank from a yaw rate (``g droll ~ v dwz``); 0 keeps the random walk
     aiding : tuple of str, the optional aiding channels, a subset of :data:`AIDING`: ``gyro``
-        (the swarm's gyro entries against the drive's ``gyro.csv``) and ``odometry`` (the
-        drive's CAN speed); default none (the gyro-free swarm)
+        (the swarm's gyro entries against the drive's ``gyro.csv``), ``odometry`` (the
+        drive's CAN speed), ``wheels`` (with ``odometry``: the rear wheels' yaw rate, eq. (W)
+        of :mod:`models.aiding`, through the odometer's scale and delay) and ``standstill``
+        (eq. (Z) over the intervals :mod:`mhe.standstill` detects); default none (the
+        gyro-free swarm)
     gyro_sigma_rads : float or None, per-sample gyro sigma (None: each axis's noise density,
         else the drive's, else :data:`GYRO_NOISE_DENSITY_UNKNOWN`, times sqrt(rate), at least
         the noise the samples show above :data:`mhe.noise.HIGH_BAND_HZ`)
@@ -208,6 +214,12 @@ class ProblemConfig:
         quantisation is added, :func:`models.aiding.odometer_sigma`); the default 0.02 is the
         CAN speed's noise on the shared comma2k19 segment (1.6 cm/s from its second
         differences, :mod:`models.sim.odometry`)
+    wheel_sigma_ms : float, m/s, a wheel speed's white noise per sample (the default 0.03 is
+        the shared segment's, 2.6-3.4 cm/s)
+    standstill : StandstillConfig, the detector's settings
+    standstill_sigma_ms, standstill_sigma_rads : float, m/s and rad/s, eq. (Z)'s sigmas per
+        pseudo-measurement (at :data:`STANDSTILL_RATE_HZ`): a standing vehicle still rocks by
+        millimetres per second
     """
 
     nonholonomic: str = "soft"
@@ -230,6 +242,10 @@ class ProblemConfig:
     aiding: tuple = ()
     gyro_sigma_rads: float | None = None
     odometry_sigma_ms: float = 0.02
+    wheel_sigma_ms: float = 0.03
+    standstill: StandstillConfig = field(default_factory=StandstillConfig)
+    standstill_sigma_ms: float = 0.01
+    standstill_sigma_rads: float = 1e-3
 
     def __post_init__(self):
         aid = (self.aiding,) if isinstance(self.aiding, str) else tuple(self.aiding)
@@ -237,6 +253,12 @@ class ProblemConfig:
         if unknown:
             raise ValueError(f"aiding must be a subset of {AIDING}, got {unknown}")
         object.__setattr__(self, "aiding", tuple(a for a in AIDING if a in aid))
+        if "wheels" in self.aiding and "odometry" not in self.aiding:
+            raise ValueError("aiding 'wheels' needs 'odometry' too: the wheels share the "
+                             "odometer's scale state and delay")
+        for name in ("wheel_sigma_ms", "standstill_sigma_ms", "standstill_sigma_rads"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.gyro_sigma_rads is not None and not self.gyro_sigma_rads > 0:
             raise ValueError(f"gyro_sigma_rads must be positive, got {self.gyro_sigma_rads}")
         if not self.odometry_sigma_ms > 0:
@@ -249,7 +271,9 @@ class ProblemConfig:
 
 
 ACCEL_SIGMA_UNKNOWN = 2.5e-3    # m/s^2 per sample: ADXL355 class at 100 Hz
-AIDING = ("gyro", "odometry")   # the optional aiding channels, in the order of their states
+AIDING = ("gyro", "odometry", "wheels", "standstill")   # the optional aiding channels, in the
+#                                                       order of their states and channels
+STANDSTILL_RATE_HZ = 10.0       # eq. (Z)'s pseudo-measurements per second of standstill
 GYRO_NOISE_DENSITY_UNKNOWN = float(np.radians(0.014))  # rad/s/sqrt(Hz): a consumer MEMS gyro
 #                                                        (BMI088 data sheet)
 GYRO_BIAS_SIGMA_UNKNOWN_RADS = float(np.radians(1.0) / 3)   # a turn-on bias within +-1 deg/s
@@ -306,6 +330,50 @@ def _aiding_channel_functions(config: VehicleConfig, gps_tau_s: float | None = N
         c = ca.SX.sym("c", 0)
         odo = ca.Function("odometer_channel", [x, c, tau], [model.odometer(x, tau)])
     return gyro, odo
+
+
+@functools.lru_cache(maxsize=None)
+def _state_channel_functions(config: VehicleConfig, gps_tau_s: float | None = None,
+                             slip: float = 0.0):
+    """The wheels' ``(x, c[0], tau) -> wz`` (None without the odometer state) and the
+    standstill's ``(x, c[0], tau) -> (v_b, omega_b)`` channel functions, eqs. (W), (Z)."""
+    model = estimator_model(config, gps_tau_s, slip)
+    fns = state_aiding_functions(model.state_names)
+    x, c, tau = ca.SX.sym("x", model.nx), ca.SX.sym("c", 0), ca.SX.sym("tau")
+    out = {k: ca.Function(f"{k}_channel", [x, c, tau], [fns[k](x, tau)])
+           for k in ("wheels", "standstill") if k in fns}
+    return out.get("wheels"), out["standstill"]
+
+
+@dataclass(frozen=True)
+class WheelAiding:
+    """The rear wheels' yaw rate of a problem (eq. (W), :data:`AIDING`).
+
+    Attributes
+    ----------
+    track_m : float, m;  sigma : float, rad/s, per sample;  slots : int
+    """
+
+    track_m: float
+    sigma: float
+    slots: int
+
+
+@dataclass(frozen=True)
+class StandstillAiding:
+    """The standstills of a problem (eq. (Z), :data:`AIDING`).
+
+    Attributes
+    ----------
+    intervals : (I, 2) s, start and end;  source : str, ``"can"`` or ``"variance"``
+    t : (M,) s, the pseudo-measurements' times;  sigma : (6,) m/s and rad/s;  slots : int
+    """
+
+    intervals: np.ndarray
+    source: str
+    t: np.ndarray
+    sigma: np.ndarray
+    slots: int
 
 
 @dataclass(frozen=True)
@@ -370,6 +438,8 @@ class VehicleProblem:
     #                                          unknown, the drive's class is used)
     gyro: GyroAiding | None = None
     odometer: OdometerAiding | None = None
+    wheels: WheelAiding | None = None
+    standstill: StandstillAiding | None = None
 
     @property
     def gps_tau_s(self) -> float | None:
@@ -381,6 +451,8 @@ class VehicleProblem:
     def key(self) -> tuple:
         """What determines the structure of every built function of this problem."""
         aiding = tuple(a.slots for a in (self.gyro, self.odometer) if a is not None)
+        aiding += tuple((k, a.slots) for k, a in (("wheels", self.wheels),
+                                                  ("standstill", self.standstill)) if a)
         return (self.vehicle, self.gps_tau_s, self.config.slip_gradient, self.accel_slots,
                 self.gps_slots) + ((aiding,) if aiding else ())
 
@@ -389,7 +461,7 @@ class VehicleProblem:
                                               self.config.slip_gradient)
         out = (Channel("swarm", accel, self.accel_slots, robust=False),
                Channel("gps", gps, self.gps_slots, robust=True))
-        if self.gyro is None and self.odometer is None:
+        if self.gyro is None and self.odometer is None and self.standstill is None:
             return out
         gyro, odo = _aiding_channel_functions(self.vehicle, self.gps_tau_s,
                                               self.config.slip_gradient)
@@ -397,6 +469,13 @@ class VehicleProblem:
             out += (Channel("gyro", gyro, self.gyro.slots, own_offset=True),)
         if self.odometer is not None:
             out += (Channel("odometry", odo, self.odometer.slots, own_offset=True),)
+        if self.wheels is not None or self.standstill is not None:
+            wheels, still = _state_channel_functions(self.vehicle, self.gps_tau_s,
+                                                     self.config.slip_gradient)
+            if self.wheels is not None:
+                out += (Channel("wheels", wheels, self.wheels.slots, own_offset=True),)
+            if self.standstill is not None:
+                out += (Channel("standstill", still, self.standstill.slots, own_offset=True),)
         return out
 
     def spec(self, n_stages: int, n_report: int | None = None, max_iter: int | None = None,
@@ -488,7 +567,7 @@ class VehicleProblem:
             c_ub = np.full(2, cfg.nonholonomic_bound_ms)
             c_lb = -c_ub
         data, counts = [d_a, d_g], [n_a, n_g]
-        if self.gyro is not None or self.odometer is not None:
+        if self.gyro is not None or self.odometer is not None or self.standstill is not None:
             cpar = self._aiding_stages(drive, t_nodes, origin, span, data, counts, cpar, x_lb,
                                        x_ub)
         return Bundle(t_nodes, np.vstack(data), np.vstack(counts), cpar,
@@ -523,6 +602,18 @@ class VehicleProblem:
             counts.append(n)
             i = model.index(names.ODOMETER_STATE[0])[0]
             x_lb[i], x_ub[i] = od.scale_cal - k * od.scale_sigma, od.scale_cal + k * od.scale_sigma
+        if self.wheels is not None:
+            samples = wheel_samples(drive.odometry, self.odometer.delay_s, self.wheels)
+            d, n = place(t_nodes, samples, self.wheels.slots)
+            data.append(d)
+            counts.append(n)
+        if self.standstill is not None:
+            st = self.standstill
+            samples = ChannelSamples(st.t, np.zeros((st.t.size, 6)),
+                                     np.tile(1.0 / st.sigma, (st.t.size, 1)))
+            d, n = place(t_nodes, samples, st.slots)
+            data.append(d)
+            counts.append(n)
         return cpar
 
 
@@ -651,6 +742,54 @@ def odometer_aiding(drive: Drive, swarm: Swarm, config: ProblemConfig, t_grid: n
                           count_slots(t_grid, odometer_times(drive.odometry.t, delay)))
 
 
+def wheel_samples(odo: OdometrySamples, delay_s: float, wheels: WheelAiding
+                  ) -> ChannelSamples:
+    """Eq. (W)'s samples: ``(v_rr - v_rl) / B`` at the odometer's delayed times, without weight
+    where a rear wheel reads less than :data:`ODOMETRY_DEAD_BAND_MS` (its sensor's dead band
+    makes the difference meaningless; a standstill has its own channel)."""
+    rear = np.asarray(odo.wheels, float)[:, :2]
+    sw = np.where(np.all(np.abs(rear) >= ODOMETRY_DEAD_BAND_MS, axis=1), 1.0 / wheels.sigma, 0.0)
+    return ChannelSamples(odometer_times(odo.t, delay_s),
+                          wheel_yaw_rate_np(odo.wheels) / wheels.track_m, sw)
+
+
+def wheel_aiding(drive: Drive, config: ProblemConfig, t_grid: np.ndarray) -> WheelAiding:
+    """The rear wheels' channel of a drive: ``odometry.csv``'s wheel columns and drive.json's
+    ``odometry.track_m``; ValueError without them."""
+    odo = drive.odometry
+    if odo is None or odo.wheels is None:
+        raise ValueError("wheels aiding needs the wheel speed columns of the drive's "
+                         "odometry.csv; this drive has none")
+    if not (odo.track_m and odo.track_m > 0):
+        raise ValueError("wheels aiding needs drive.json's odometry.track_m (the rear track "
+                         "width, m)")
+    track = float(odo.track_m)
+    return WheelAiding(track, wheel_yaw_rate_sigma(config.wheel_sigma_ms, odo.resolution_ms,
+                                                   track),
+                       count_slots(t_grid, odo.t))
+
+
+def standstill_aiding(drive: Drive, problem: VehicleProblem, t_grid: np.ndarray
+                      ) -> StandstillAiding:
+    """The standstills of a drive (:mod:`mhe.standstill`): from its CAN speed where it has one,
+    else from the swarm's variance against each sensor's per-sample sigma
+    (:meth:`VehicleProblem.accel_sigma`)."""
+    cfg = problem.config
+    if drive.odometry is not None:
+        odo = drive.odometry
+        intervals, source = from_can(odo.t, odo.speed, odo.resolution_ms, cfg.standstill), "can"
+    else:
+        intervals = from_variance(drive.accel_t, _sensor_columns(drive, problem.sensor_ids),
+                                  problem.accel_sigma(drive), drive.accel_rate_hz,
+                                  cfg.standstill)
+        source = "variance"
+    t = pseudo_times(intervals, STANDSTILL_RATE_HZ)
+    sigma = np.repeat([cfg.standstill_sigma_ms, cfg.standstill_sigma_rads], 3)
+    log.info("standstill (%s): %d interval(s), %.1f s", source, len(intervals),
+             float(np.sum(np.diff(intervals, axis=1))) if len(intervals) else 0.0)
+    return StandstillAiding(intervals, source, t, sigma, count_slots(t_grid, t))
+
+
 def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
                     ) -> VehicleProblem:
     """Set up the vehicle problem of a drive with a calibrated swarm (rejected sensors left
@@ -686,11 +825,16 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     if floor.any():
         log.info("accelerometer noise beyond the model's motion (vibration): %s m/s^2",
                  np.array2string(floor, precision=3))
-    return VehicleProblem(config, vc, model, tuple(usable.ids), usable.positions(),
-                          usable.axes(), usable.scales(), usable.biases(), np.array(sig),
-                          count_slots(t_grid, drive.accel_t),
-                          count_slots(t_grid, drive.gps.t), noise_floor=floor,
-                          noise_density=density, gyro=gyro, odometer=odometer)
+    wheels = wheel_aiding(drive, config, t_grid) if "wheels" in config.aiding else None
+    problem = VehicleProblem(config, vc, model, tuple(usable.ids), usable.positions(),
+                             usable.axes(), usable.scales(), usable.biases(), np.array(sig),
+                             count_slots(t_grid, drive.accel_t),
+                             count_slots(t_grid, drive.gps.t), noise_floor=floor,
+                             noise_density=density, gyro=gyro, odometer=odometer,
+                             wheels=wheels)
+    if "standstill" in config.aiding:
+        problem = replace(problem, standstill=standstill_aiding(drive, problem, t_grid))
+    return problem
 
 
 def with_config(problem: VehicleProblem, **changes) -> VehicleProblem:

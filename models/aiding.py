@@ -20,6 +20,21 @@ modelled at ``t - delay``, :func:`odometer_times`), and a resolution ``r`` (the 
 adds the variance ``r^2 / 12`` of uniform quantisation to the noise
 (:func:`odometer_sigma`).
 
+Two more come from the vehicle's own state. While it stands still, its body velocity and its
+rate relative to the ground are zero, a pseudo-measurement (:mod:`mhe.standstill` detects the
+intervals)::
+
+    0 = (v_b, omega_b) + noise                                                   (Z)
+
+The rear wheels roll at ``y = -+B/2`` from ``O_B`` (``B`` the track width), at ``v_bx -+
+omega_z B/2`` each (rigid body, no longitudinal slip), with the odometer's scale ``k``; their
+difference over the track is the yaw rate::
+
+    (v_rr - v_rl) / B = k omega_z + noise                                        (W)
+
+The front wheels are steered and left out. A left/right difference of the rolling radii would
+add ``dk v_bx / B`` to (W); it is not modelled.
+
 Inputs as in :mod:`models.swarm`: ``euler`` (yaw, pitch, roll) rad, ``omega_b`` rad/s, ``v_b``
 m/s, ``origin`` (lat0 rad, lon0 rad, alt0 m).
 """
@@ -30,7 +45,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from models import frames
+from models import frames, names
 
 
 def inertial_rate_sym(euler, omega_b, origin, earth_rotation: bool = True):
@@ -50,6 +65,44 @@ def gyro_readings_sym(euler, omega_b, origin, axes, bias, scale, earth_rotation:
 def odometer_speed_sym(v_b, scale):
     """Eq. (O) without the delay: ``k v_bx`` m/s, symbolic."""
     return scale * v_b[0]
+
+
+def standstill_sym(v_b, omega_b):
+    """Eq. (Z)'s model: ``(v_b, omega_b)`` (6,), m/s then rad/s, symbolic."""
+    return ca.vertcat(v_b, omega_b)
+
+
+def wheel_yaw_rate_sym(omega_b, scale):
+    """Eq. (W)'s model: ``k omega_z`` rad/s, symbolic."""
+    return scale * omega_b[2]
+
+
+@functools.lru_cache(maxsize=None)
+def state_aiding_functions(state_names: tuple) -> dict:
+    """Eqs. (Z) and (W) on a vehicle state of ``state_names`` (:mod:`models.names`), ``tau`` s
+    after the state's time to first order in its own derivatives (``v_b + tau a_b``, ``omega_b
+    + tau alpha_b``), with their analytic Jacobians:
+
+    ``standstill (x, tau) -> y[6]``, ``standstill_jacobian (x, tau) -> jac_x[6 x nx]``, and,
+    where the state has the odometer's scale, ``wheels (x, tau) -> wz`` and
+    ``wheels_jacobian``."""
+    x, tau = ca.SX.sym("x", len(state_names)), ca.SX.sym("tau")
+
+    def part(group):
+        return x[names.block(state_names, group)]
+
+    v_b = part(names.VELOCITY) + tau * part(names.ACCELERATION)
+    omega = part(names.RATE) + tau * part(names.ANGULAR_ACCELERATION)
+    out = {}
+    models = {"standstill": standstill_sym(v_b, omega)}
+    if names.ODOMETER_STATE[0] in state_names:
+        scale = x[state_names.index(names.ODOMETER_STATE[0])]
+        models["wheels"] = wheel_yaw_rate_sym(omega, scale)
+    for key, y in models.items():
+        out[key] = ca.Function(key, [x, tau], [y], ["x", "tau"], ["y"])
+        out[key + "_jacobian"] = ca.Function(key + "_jacobian", [x, tau], [ca.jacobian(y, x)],
+                                             ["x", "tau"], ["jac_x"])
+    return out
 
 
 @functools.lru_cache(maxsize=None)
@@ -88,3 +141,17 @@ def odometer_sigma(noise_ms: float, resolution_ms: float | None) -> float:
     quantisation of a resolution ``r``, ``sqrt(noise^2 + r^2 / 12)``."""
     r = float(resolution_ms or 0.0)
     return float(np.sqrt(noise_ms ** 2 + r ** 2 / 12.0))
+
+
+def wheel_yaw_rate_np(wheels) -> np.ndarray:
+    """The left-hand side of eq. (W) times ``B``: ``v_rr - v_rl`` (N,) m/s from the wheel
+    speeds (N, 4) m/s in the order ``rl, rr, fl, fr``."""
+    w = np.asarray(wheels, float).reshape(-1, 4)
+    return w[:, 1] - w[:, 0]
+
+
+def wheel_yaw_rate_sigma(noise_ms: float, resolution_ms: float | None, track_m: float
+                         ) -> float:
+    """Per-sample standard deviation (rad/s) of eq. (W)'s left-hand side: two wheels, each
+    with :func:`odometer_sigma`, over the track ``B``."""
+    return float(np.sqrt(2.0) * odometer_sigma(noise_ms, resolution_ms) / float(track_m))
