@@ -7,6 +7,7 @@ from scipy.spatial.transform import Rotation
 from models import aiding, names
 from models.sim import SimConfig
 from models.sim.gyros import rate_readings
+from models.sim.odometry import wheel_speeds
 from models.sim.simulator import simulate_motion
 from models.vehicle import VehicleConfig, VehicleParameters, vehicle_model
 
@@ -154,3 +155,61 @@ def test_odometer_sigma_adds_the_quantisation_variance():
 
 def test_odometer_times_shift_by_the_delay():
     np.testing.assert_allclose(aiding.odometer_times([1.0, 2.0], 0.04), [0.96, 1.96])
+
+
+# --- standstill (Z) and the rear wheels' yaw rate (W) ----------------------------------------
+def _state_value(model, x, name, tau):
+    """A state's value ``tau`` s on, to first order, by name (the derivative's state by hand)."""
+    rate_of = {"vx": "ax", "vy": "ay", "vz": "az", "wx": "alx", "wy": "aly", "wz": "alz"}
+    sn = model.state_names
+    return x[sn.index(name)] + tau * x[sn.index(rate_of[name])]
+
+
+def test_standstill_and_wheel_models_at_an_offset(model):
+    rng = np.random.default_rng(9)
+    x = _random_state(model, rng)
+    tau = 0.013
+    fns = aiding.state_aiding_functions(model.state_names)
+    want = [_state_value(model, x, n, tau) for n in ("vx", "vy", "vz", "wx", "wy", "wz")]
+    np.testing.assert_allclose(np.array(fns["standstill"](x, tau)).ravel(), want, rtol=0,
+                               atol=ATOL_SPEED)
+    k = x[model.state_names.index("odo_scale")]
+    assert abs(float(fns["wheels"](x, tau)) - k * _state_value(model, x, "wz", tau)) < ATOL_RATE
+
+
+def test_standstill_without_an_odometer_has_no_wheel_model():
+    sn = vehicle_model(VehicleConfig(n_sensors=2)).state_names
+    assert set(aiding.state_aiding_functions(sn)) == {"standstill", "standstill_jacobian"}
+
+
+def test_standstill_and_wheel_jacobians_against_finite_differences(model):
+    rng = np.random.default_rng(10)
+    x = _random_state(model, rng)
+    tau = 0.009
+    step = np.maximum(np.abs(x), 1.0)
+    fns = aiding.state_aiding_functions(model.state_names)
+    for key in ("standstill", "wheels"):
+        fd = _fd_jacobian(lambda z: fns[key](z, tau), x, step)
+        jac = np.array(fns[key + "_jacobian"](x, tau))
+        np.testing.assert_allclose(jac, fd, rtol=RTOL_JAC, atol=RTOL_JAC * np.abs(jac).max())
+
+
+def test_wheel_yaw_rate_matches_the_simulators_wheels():
+    """(v_rr - v_rl) / B from the simulator's own wheel speeds is the body's yaw rate."""
+    motion = simulate_motion(SimConfig(scenario="plain", duration_s=20.0, seed=2))
+    ev = motion.evaluate(np.linspace(0.0, 20.0, 200), specific_force=False)
+    track, base = 1.7, 3.3                                   # m
+    wheels = wheel_speeds(ev["v_b"], ev["omega_b"], track, base)
+    np.testing.assert_allclose(aiding.wheel_yaw_rate_np(wheels) / track, ev["omega_b"][:, 2],
+                               rtol=0, atol=ATOL_RATE)
+    assert np.ptp(ev["omega_b"][:, 2]) > 1e-3                # rad/s: the drive turns
+
+
+def test_wheel_yaw_rate_sigma_is_two_wheels_over_the_track():
+    """Empirically: two independently noisy, rounded wheels, differenced, over the track."""
+    rng = np.random.default_rng(11)
+    res, noise, track = 0.01, 0.03, 1.6
+    true = rng.uniform(5, 25, size=(200_000, 4))
+    read = np.round((true + rng.normal(size=true.shape) * noise) / res) * res
+    err = (aiding.wheel_yaw_rate_np(read) - aiding.wheel_yaw_rate_np(true)) / track
+    assert abs(aiding.wheel_yaw_rate_sigma(noise, res, track) - np.std(err)) < 2e-4   # rad/s

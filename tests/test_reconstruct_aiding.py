@@ -84,6 +84,31 @@ def test_unknown_aiding_sensor_is_refused(drive_dir, capsys, tmp_path):
     assert not (tmp_path / "t.csv").exists()
 
 
+def test_standstill_aiding_runs_and_says_so(drive_dir, capsys, tmp_path):
+    out = tmp_path / "t.csv"
+    code, text, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                           "--out", out, "--method", "ekf", "--aiding", "odometry,standstill")
+    assert code == 0, err
+    assert "the CAN speed and 1 standstill(s) of" in text and "(from the CAN speed)" in text
+
+
+def test_wheels_without_odometry_is_refused(drive_dir, capsys, tmp_path):
+    code, _, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                        "--out", tmp_path / "t.csv", "--aiding", "wheels")
+    assert code == 2 and "wheels needs odometry" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+
+
+def test_wheels_without_wheel_columns_are_refused(drive_dir, capsys, tmp_path):
+    """The fixture's odometry.csv has the speed only."""
+    out = tmp_path / "t.csv"
+    code, _, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                        "--out", out, "--aiding", "odometry,wheels")
+    assert code == 2 and "odometry.csv" in err and "no wheel speed columns" in err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
 def test_alignment_turns_the_gyros_and_moves_the_aiding_times():
     """The gyros share the accelerometers' mounting and clock: the alignment's rotation and
     offset apply to them too."""

@@ -63,7 +63,11 @@ def add_parser(subparsers):
                    help="optional aiding sensors, comma-separated: gyro (the swarm's gyro "
                         "entries against the drive's gyro.csv: a bias state per axis) and "
                         "odometry (the CAN speed of odometry.csv: a scale-factor state, the "
-                        "swarm's odometer delay); default none, the accelerometer swarm alone")
+                        "swarm's odometer delay), wheels (with odometry: the rear wheels' yaw "
+                        "rate from odometry.csv's wheel columns and drive.json's track_m) and "
+                        "standstill (zero velocity and rate where the vehicle stands: from a "
+                        "zero CAN speed, else from the accelerometers' variance); default "
+                        "none, the accelerometer swarm alone")
     p.add_argument("--align", choices=ALIGN_MODES, default="auto",
                    help="align the swarm against the GNSS fixes it may use (mounting "
                         "rotation, biases, clock offset) before reconstructing: auto (the "
@@ -82,6 +86,9 @@ def parse_aiding(text: str) -> tuple[str, ...]:
     if unknown:
         raise UsageError(f"--aiding {text}: unknown sensor(s) {', '.join(unknown)}; expected "
                          f"a comma-separated subset of {', '.join(AIDING)}")
+    if "wheels" in names and "odometry" not in names:
+        raise UsageError(f"--aiding {text}: wheels needs odometry too (the wheels share the "
+                         f"odometer's scale and delay)")
     return names
 
 
@@ -102,6 +109,10 @@ def check_aiding(aiding, drive, drive_path: Path, swarm, swarm_path) -> None:
     if "odometry" in aiding and drive.odometry is None:
         raise InputError(drive_path / "odometry.csv", "missing; --aiding odometry needs the "
                                                       "drive's CAN speed")
+    if "wheels" in aiding and drive.odometry.wheels is None:
+        raise InputError(drive_path / "odometry.csv", "no wheel speed columns (wheel_rl_ms, "
+                                                      "wheel_rr_ms, wheel_fl_ms, wheel_fr_ms); "
+                                                      "--aiding wheels needs them")
 
 
 def gps_gaps(t_fix: np.ndarray, t0: float, t1: float) -> list[tuple[float, float]]:
@@ -236,6 +247,13 @@ def aiding_note(problem) -> str:
         parts.append(f"{n} gyro ax{'is' if n == 1 else 'es'}")
     if problem.odometer is not None:
         parts.append("the CAN speed")
+    if problem.wheels is not None:
+        parts.append("the rear wheels' yaw rate")
+    st = problem.standstill
+    if st is not None:
+        total = float(np.sum(np.diff(st.intervals, axis=1))) if len(st.intervals) else 0.0
+        parts.append(f"{len(st.intervals)} standstill(s) of {total:.1f} s in all (from the "
+                     f"{'CAN speed' if st.source == 'can' else 'accelerometer variance'})")
     return f", aided by {' and '.join(parts)}" if parts else ""
 
 
