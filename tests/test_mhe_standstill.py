@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from mhe import standstill as ss
-from mhe.bound import truth_states
+from mhe.bound import drive_bound, truth_states
 from mhe.ekf import ekf_rts
 from mhe.initialise import initialise
 from mhe.problem import (ODOMETRY_DEAD_BAND_MS, ProblemConfig, WheelAiding, vehicle_problem,
@@ -192,3 +192,17 @@ def test_wheels_reduce_the_yaw_error_of_one_imu_through_an_outage():
     mean = {a: np.mean([plan[s, a] for s in SEEDS]) for a in (("odometry",),
                                                              ("odometry", "wheels"))}
     assert mean[("odometry", "wheels")] < PLANIMETRIC_GAIN * mean[("odometry",)], mean
+
+
+def test_posterior_bound_sees_the_standstill_and_the_wheels():
+    """One IMU through an outage over the drive-off: each channel tightens the bound."""
+    cfg = SimConfig(scenario="plain", duration_s=30.0, seed=1, placement="triad",
+                    odometry=OdometrySpec(wheels=True))
+    drive = simulate(cfg)
+    sig = {}
+    for aiding in (("odometry",), ("odometry", "standstill"), ("odometry", "wheels")):
+        problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(aiding=aiding))
+        _, info = drive_bound(problem, drive, [(1.0, 20.0)], sim=cfg, n_samples=0)
+        sig[aiding] = info["outages"][0]["planimetric_m"]["max_sigma"]
+    assert sig[("odometry", "standstill")] < sig[("odometry",)], sig
+    assert sig[("odometry", "wheels")] < sig[("odometry",)], sig
