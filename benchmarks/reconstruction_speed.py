@@ -2,8 +2,8 @@
 against the window length and against the drive length, and where the time goes.
 
 Simulated plain-road drives (12 x adxl355 at 100 Hz, RTK GPS at 10 Hz, seed 1, one GPS outage
-in the middle), the swarm's true calibration, ``ProblemConfig()`` defaults (a node per
-accelerometer sample, windows of 100 stages shifted by 50). Every figure is from this one run
+in the middle), the swarm's true calibration, ``ProblemConfig()`` defaults (nodes at 20 Hz
+with the accelerometer samples averaged to them, windows of 100 stages shifted by 50). Every figure is from this one run
 (one process; the Kalman passes use one BLAS thread), with wall and CPU time side by side: the
 CPU time of the process is the steadier figure when other jobs share the machine (the load
 averages are recorded).

@@ -22,7 +22,8 @@ The estimator's model (:func:`estimator_model`) is :mod:`models.vehicle`'s with 
 measured to matter on the simulator's drives: Gauss-Markov GPS error states (the correlated
 part of the fixes' errors, :class:`GpsErrorModel`; without them the smoothed positions were
 overconfident by 5-9x next to GPS), and the side-slip equilibrium of the soft lateral mode
-(:data:`ESTIMATOR_PARAMETERS`). Nodes are at every accelerometer sample by default; the
+(:data:`ESTIMATOR_PARAMETERS`). Nodes are at 20 Hz by default, each carrying the mean of its
+block of accelerometer samples (:attr:`ProblemConfig.accel_average_hz`); the
 process-noise intensities are measured on the simulator's truth (:class:`NoiseIntensities`).
 """
 from __future__ import annotations
@@ -188,7 +189,7 @@ class ProblemConfig:
         +-0.2 m/s^2 at 10 Hz) is averaged into it, which moves the position by micrometres,
         and the stages are ``1/n`` as many. None: a node at every sample. Not used with
         ``node_rate_hz``
-    window_stages : int, stages of an MHE window (default 100, 1 s at 100 Hz)
+    window_stages : int, stages of an MHE window (default 100: 5 s at the 20-Hz nodes)
     shift : int, stages per MHE solve (default 50)
     noise : NoiseIntensities
     huber_k : float, Huber threshold on GPS residuals, in sigmas

@@ -83,6 +83,13 @@ def test_bad_node_rate_is_refused(drive_dir, capsys):
     assert code == 2 and "--node-rate" in err
 
 
+def test_bad_accel_average_is_refused(drive_dir, capsys):
+    code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+                     "--out", drive_dir / "t.csv", "--accel-average", "-20")
+    assert code == 2 and "--accel-average" in err
+    assert not (drive_dir / "t.csv").exists()
+
+
 def test_summary_counts_gaps_of_the_file_and_the_given_outages_alike():
     from swarmnav.commands.reconstruct import gps_gaps
     t = np.concatenate([np.arange(0.0, 10.0, 0.1), np.arange(25.0, 30.0, 0.1)])

@@ -51,9 +51,14 @@ def add_parser(subparsers):
                    help="MHE window length in stages (default %(default)s)")
     p.add_argument("--shift", type=int, default=ProblemConfig.shift,
                    help="stages per MHE solve (default %(default)s)")
+    p.add_argument("--accel-average", type=float, default=ProblemConfig.accel_average_hz,
+                   metavar="HZ",
+                   help="the node rate the accelerometer samples are averaged to, in blocks of "
+                        "round(rate / HZ) samples with a node at each block's mean time "
+                        "(default %(default)s Hz; 0: a node at every sample, as before)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
-                   help="node rate of the shooting grid, Hz (default: a node at every "
-                        "accelerometer sample)")
+                   help="a uniform node grid at this rate, Hz, every sample at its own time "
+                        "(default: the averaged nodes of --accel-average)")
     p.add_argument("--mhe-solver", choices=SOLVERS, default=FilterConfig.solver,
                    help="how each MHE window's NLP is solved: IPOPT (the exportable step "
                         "Function) or Gauss-Newton with Kalman passes (the same optimum where "
@@ -179,7 +184,11 @@ def run(args) -> int:
         raise UsageError(f"--shift {args.shift} --window {args.window}: need 1 <= shift <= window")
     if args.node_rate is not None and not args.node_rate > 0:
         raise UsageError(f"--node-rate {args.node_rate:g}: must be positive")
+    if args.accel_average < 0:
+        raise UsageError(f"--accel-average {args.accel_average:g}: must be positive, or 0 for a "
+                         "node at every sample")
     config = ProblemConfig(nonholonomic=args.nonholonomic, node_rate_hz=args.node_rate,
+                           accel_average_hz=args.accel_average or None,
                            window_stages=args.window, shift=args.shift, aiding=aiding)
     filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
     bars = {}
