@@ -196,7 +196,7 @@ def run(args) -> int:
     def progress(phase, done, total):
         bar = bars.get(phase)
         if bar is None:
-            bar = bars[phase] = tqdm(total=total, desc=phase, unit="stage", leave=False)
+            bar = bars[phase] = tqdm(total=total, desc=phase, unit="iteration" if phase == "smoother" else "stage", leave=False)
         bar.update(done - bar.n)
 
     try:
