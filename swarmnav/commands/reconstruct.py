@@ -196,7 +196,8 @@ def run(args) -> int:
     def progress(phase, done, total):
         bar = bars.get(phase)
         if bar is None:
-            bar = bars[phase] = tqdm(total=total, desc=phase, unit="iteration" if phase == "smoother" else "stage", leave=False)
+            unit = "iteration" if phase == "smoother" else "stage"
+            bar = bars[phase] = tqdm(total=total, desc=phase, unit=unit, leave=False)
         bar.update(done - bar.n)
 
     try:
