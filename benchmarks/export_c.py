@@ -99,7 +99,7 @@ def linear():
     return out
 
 
-VEH_N, VEH_SHIFT, VEH_REPEAT, VEH_WINDOWS = 20, 10, 2, (0, 700, 1400)
+VEH_N, VEH_SHIFT, VEH_REPEAT, VEH_WINDOWS = 20, 10, 2, (0, 140, 280)
 RUN_FROM_S = 8.0                   # the program's drive: a piece of the 20-s drive, in motion,
 RUN_S = {"ipopt": 10.0, "sqp": 1.0}  # of this length (s; sqp: about 1 s CPU per window)
 
@@ -134,7 +134,7 @@ def program_run(ex, built, drive_dir, swarm, solver):
     windows, c_wall, c_solve = int(m.group(1)), float(m.group(2)), float(m.group(3))
     rtf_wall, rtf = float(m.group(4)), float(m.group(5))
     drive = read_drive(drive_dir)
-    problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False, accel_average_hz=None,
+    problem = vehicle_problem(drive, swarm, ProblemConfig(compile=False,
                                                           window_stages=VEH_N,
                                                           shift=VEH_SHIFT))
     bundle = problem.bundle(drive)

@@ -41,8 +41,8 @@ GN_TOL_SIGMA, GN_MAX_ITER = 1e-8, 30
 MAX_C_BYTES = 8e6         # the expanded build made 32 MB; the map build emits stages once
 PRIMAL_TOL, DUAL_TOL = 1e-8, 1e-5   # KKT of the returned point (scaled units)
 N_STAGES, SHIFT = 10, 5
-WINDOWS = (0, 600, 1400)  # first stage of each checked window (100 Hz nodes)
-SQP_WINDOWS = (1400,)    # sqpmethod + qrqp takes ~20 iterations of ~0.1 s from a cold start
+WINDOWS = (0, 120, 280)   # first stage of each checked window (20 Hz nodes)
+SQP_WINDOWS = (280,)    # sqpmethod + qrqp takes ~20 iterations of ~0.1 s from a cold start
 # The program against the Python driver (IPOPT, same NLP, same start, same options): IPOPT
 # stops within its tol (1e-6 in scaled units: 10 m positions, 0.1 rad yaw, 0.05 rad/s yaw
 # rate), and round-off of the two evaluations (compiled C vs CasADi's virtual machine) moves
@@ -55,15 +55,15 @@ RTOL_RUN_SIGMA = 1e-4      # the Kalman pass at two solutions that agree to the 
 # to 1e-6 scaled; the prior chain carries the difference on)
 SQP_FACTOR = 10.0
 SHORT_FROM_S, SHORT_S = 10.0, 1.0   # the program's drive: a 1-s piece of the drive, in motion
-ONE_S = 0.09     # its first 0.09 s: 10 stages, one window; the sqp variant (slow: qrqp adds
-                 # one active bound per QP iteration) and valgrind run on this one
+ONE_S = 0.49     # its first 0.49 s: 50 samples, 10 nodes of 5, 5 fixes, one window; the sqp
+                 # variant (slow: qrqp adds one active bound per QP iteration) and valgrind
+                 # run on this one
 
 
 @pytest.fixture(scope="module")
 def drive_problem():
     drive = simulate(SimConfig(scenario="plain", duration_s=20, n_sensors=3, seed=1))
-    problem = vehicle_problem(drive, drive.swarm_truth,
-                              ProblemConfig(compile=False, accel_average_hz=None))
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
     return drive, problem, problem.bundle(drive)
 
 
@@ -204,7 +204,7 @@ def drives(drive_problem, tmp_path_factory):
     root = tmp_path_factory.mktemp("program")
     write_drive(drive_problem[0], root / "full")
     _cut(root / "full", root / "short", SHORT_FROM_S, SHORT_S)
-    _cut(root / "full", root / "tiny", SHORT_FROM_S, ONE_S, gps_length=0.1)   # two fixes
+    _cut(root / "full", root / "tiny", SHORT_FROM_S, ONE_S)
     return root
 
 
@@ -214,8 +214,7 @@ def _python_mhe(drives, drive_problem, name):
     the NLP the export was generated from), written as trajectory.csv and read back."""
     drive = read_drive(drives / name)
     problem = vehicle_problem(drive, drive_problem[0].swarm_truth,
-                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT,
-                                            accel_average_hz=None))
+                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
     est = SlidingWindow(export_window(problem, N_STAGES), FilterConfig(shift=SHIFT,

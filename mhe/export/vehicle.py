@@ -13,6 +13,7 @@ import time
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from models import names
 from models.records import Drive
@@ -70,11 +71,18 @@ def level_function(problem: VehicleProblem, name: str) -> ca.Function:
                        ["x", "cpar"], ["readings", "jac_pitch_roll"])
 
 
+def accel_sigma(problem: VehicleProblem, drive: Drive) -> np.ndarray:
+    """Per-sample sigma (S,) m/s^2 of each sensor as :meth:`VehicleProblem.bundle` weighs it:
+    the noise, floored at the vibration the export drive shows (``noise_floor``)."""
+    sig = problem.accel_sigma(drive)
+    return np.maximum(sig, problem.noise_floor) if problem.noise_floor.size else sig
+
+
 def program_config(problem: VehicleProblem, drive: Drive,
                    init: InitialisationConfig = InitialisationConfig()) -> str:
     """The ``MHE_RUN_*`` constants of the driver program: what :meth:`VehicleProblem.bundle` and
     :func:`mhe.initialise.initialise` take from the swarm, the problem and the rig (sensor ids,
-    slots per stage, accelerometer sigma, origin, the GPS error model, bias bounds, the initial
+    slots per stage, the accelerometer samples per node (block means), their sigma, origin, the GPS error model, bias bounds, the initial
     sigmas); the drive-dependent parts (node grid, bias bound over the record's span, the GPS
     error sigma from the fixes' median sigmas) the program computes from the CSVs."""
     model, cfg = problem.model, problem.config
@@ -89,7 +97,8 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_SENSOR_IDS {ids}",
              f"#define MHE_RUN_ACCEL_SLOTS {problem.accel_slots}",
              f"#define MHE_RUN_GPS_SLOTS {problem.gps_slots}",
-             f"#define MHE_RUN_ACCEL_SIGMA {_c_array(problem.accel_sigma(drive))}",
+             f"#define MHE_RUN_ACCEL_BLOCK {int(problem.accel_block)}",
+             f"#define MHE_RUN_ACCEL_SIGMA {_c_array(accel_sigma(problem, drive))}",
              f"#define MHE_RUN_ORIGIN_DEG {_c_array(drive.origin_deg)}",
              f"#define MHE_RUN_GPS_FRACTION {float(cfg.gps_error.correlated_fraction)!r}",
              f"#define MHE_RUN_GPS_TAU {float(problem.gps_tau_s or 0.0)!r}",
@@ -128,9 +137,6 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     if n_stages < 1 or not 1 <= shift <= n_stages or n_stages % shift:
         raise ValueError(f"need 1 <= shift <= window and window % shift == 0, got window "
                          f"{n_stages}, shift {shift}")
-    if drive is not None and problem.accel_block != 1:
-        raise ValueError("the program places every accelerometer sample at a node of its own: "
-                         "export a problem with ProblemConfig(accel_average_hz=None)")
     sec = {}
     tic = time.perf_counter()
     win = export_window(problem, n_stages)

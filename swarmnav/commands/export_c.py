@@ -20,7 +20,7 @@ from swarmnav.io import read_drive, read_swarm
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WINDOW, DEFAULT_SHIFT = 20, 10    # stages: 0.2 s windows at 100 Hz
+DEFAULT_WINDOW, DEFAULT_SHIFT = 20, 10    # stages: 1-s windows at 20-Hz nodes
 
 
 def add_parser(subparsers):
@@ -69,9 +69,8 @@ def run(args) -> int:
                                      f"accel.csv (it has {', '.join(drive.sensor_ids)})")
     if not swarm.usable().sensors:
         raise InputError(args.swarm, "every sensor is rejected; nothing to export")
-    # the exported program has a node at every accelerometer sample (no block means)
     config = ProblemConfig(nonholonomic=args.nonholonomic, window_stages=args.window,
-                           shift=args.shift, compile=False, accel_average_hz=None)
+                           shift=args.shift, compile=False)
     try:
         problem = vehicle_problem(drive, swarm, config)
         bundle = problem.bundle(drive)

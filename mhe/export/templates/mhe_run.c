@@ -5,9 +5,11 @@
  *     ${prefix}_run DRIVE_DIR OUT.csv [--origin LAT_DEG,LON_DEG,ALT_M]
  *
  * It does what `swarmnav reconstruct --method mhe` does with the same window and shift: the
- * node grid at the accelerometer time stamps, the stage data, the initialisation from the
- * first fixes (a quadratic fit, the course over ground, the swarm's view of gravity), then one
- * step per shift (the last shift of the record may be shorter). The rig's constants (sensor
+ * node grid at the mean times of blocks of MHE_RUN_ACCEL_BLOCK accelerometer samples (1: the
+ * stamps themselves), a node's stage data its block's mean readings and the GPS fixes it
+ * owns, the initialisation from the first fixes (a quadratic fit, the course over ground, the
+ * swarm's view of gravity), then one step per shift (the last shift of the record may be
+ * shorter). The rig's constants (sensor
  * ids and calibration, accelerometer sigma, antenna lever arm, noise intensities) are those of
  * the export; the ENU origin is the export drive's unless --origin gives this drive's.
  *
@@ -340,6 +342,8 @@ typedef struct {
     size_t na, ng;
     double *at, *acc;          /* accel: t (na), readings (na x NS, row-major) */
     double *gt, *gp, *sh, *sv; /* gps: t, ENU antenna (ng x 3), sigmas */
+    size_t nb;                 /* accelerometer block means (mhe.stages.block_means) */
+    double *bt, *bacc, *bsw;   /* their times (nb), means (nb x NS), 1/sigma (nb x NS) */
     long k_nodes;              /* node count K + 1 */
     double* tn;                /* node times */
     double* data;              /* stage data ND x K, column-major */
@@ -348,7 +352,7 @@ typedef struct {
 
 static void drive_free(drive* d) {
     free(d->at); free(d->acc); free(d->gt); free(d->gp); free(d->sh); free(d->sv);
-    free(d->tn); free(d->data);
+    free(d->bt); free(d->bacc); free(d->bsw); free(d->tn); free(d->data);
     memset(d, 0, sizeof *d);
 }
 
@@ -413,7 +417,38 @@ done:
     return rc;
 }
 
-/* node grid (mhe.problem.node_grid at the accelerometer stamps) and stage data
+/* the accelerometer samples averaged in consecutive blocks of MHE_RUN_ACCEL_BLOCK from the
+ * record's first sample (mhe.stages.block_means; a last, partial block is dropped): each mean
+ * at the block's mean time, its 1/sigma that of the mean, count / sqrt(sum sigma^2) */
+static int block_means(drive* d, const char* dir) {
+    static const double accel_sig[NS] = MHE_RUN_ACCEL_SIGMA;   /* per sample and sensor */
+    const size_t nblk = MHE_RUN_ACCEL_BLOCK;
+    size_t b, i;
+    int c;
+    d->nb = d->na / nblk;
+    d->bt = (double*)malloc((d->nb + 1) * sizeof(double));
+    d->bacc = (double*)malloc((d->nb * NS + 1) * sizeof(double));
+    d->bsw = (double*)malloc((d->nb * NS + 1) * sizeof(double));
+    if (!d->bt || !d->bacc || !d->bsw) { error_at(dir, 0, NULL, "out of memory"); return -1; }
+    for (b = 0; b < d->nb; ++b) {
+        const size_t i0 = b * nblk;
+        double t = 0.0;
+        for (i = 0; i < nblk; ++i) t += d->at[i0 + i];
+        d->bt[b] = t / (double)nblk;
+        for (c = 0; c < NS; ++c) {
+            double y = 0.0, var = 0.0, sw = 1.0 / accel_sig[c];
+            for (i = 0; i < nblk; ++i) {
+                y += d->acc[(i0 + i) * NS + c];
+                var += (1.0 / sw) * (1.0 / sw);
+            }
+            d->bacc[b * NS + c] = y / (double)nblk;
+            d->bsw[b * NS + c] = nblk == 1 ? sw : (double)nblk / sqrt(var);
+        }
+    }
+    return 0;
+}
+
+/* node grid (mhe.problem.node_grid at the block means' times) and stage data
  * (mhe.problem.VehicleProblem.bundle, mhe.stages.place) */
 static int bundle(drive* d, const char* dir) {
     double t0 = d->at[0] > d->gt[0] ? d->at[0] : d->gt[0], *diff;
@@ -421,18 +456,19 @@ static int bundle(drive* d, const char* dir) {
     long k, kk, n = 0;
     size_t i;
     int *fill_a, *fill_g, j, c;
-    d->tn = (double*)malloc((d->na + 1) * sizeof(double));
-    diff = (double*)malloc((d->na + 1) * sizeof(double));
+    if (block_means(d, dir)) return -1;
+    d->tn = (double*)malloc((d->nb + 1) * sizeof(double));
+    diff = (double*)malloc((d->nb + 1) * sizeof(double));
     if (!d->tn || !diff) { free(diff); error_at(dir, 0, NULL, "out of memory"); return -1; }
-    for (i = 0; i < d->na; ++i) {
-        if (d->at[i] < t0 - 1e-9) continue;
-        if (n > 0 && !(d->at[i] - d->tn[n - 1] > 1e-9)) continue;
-        d->tn[n++] = d->at[i];
+    for (i = 0; i < d->nb; ++i) {
+        if (d->bt[i] < t0 - 1e-9) continue;
+        if (n > 0 && !(d->bt[i] - d->tn[n - 1] > 1e-9)) continue;
+        d->tn[n++] = d->bt[i];
     }
     if (n < 2) {
         free(diff);
         error_at(dir, 0, NULL, "the drive is shorter than one node interval (accel.csv after "
-                 "the first GPS fix)");
+                 "the first GPS fix, %d samples per node)", MHE_RUN_ACCEL_BLOCK);
         return -1;
     }
     for (k = 0; k + 1 < n; ++k) diff[k] = d->tn[k + 1] - d->tn[k];
@@ -458,17 +494,16 @@ static int bundle(drive* d, const char* dir) {
         return -1;
     }
     /* swarm channel: rows [tau (SA); y (SA x NS); 1/sigma (SA x NS)] */
-    for (i = 0; i < d->na; ++i) {
+    for (i = 0; i < d->nb; ++i) {
         double* col;
-        static const double accel_sig[NS] = MHE_RUN_ACCEL_SIGMA;   /* per sensor */
-        k = stage_of(d->tn, d->k_nodes, d->at[i]);
+        k = stage_of(d->tn, d->k_nodes, d->bt[i]);
         if (k < 0) continue;
         if ((j = fill_a[k]) >= SA) { d->dropped++; continue; }
         col = d->data + (size_t)k * ND;
-        col[j] = d->at[i] - d->tn[k];
+        col[j] = d->bt[i] - d->tn[k];
         for (c = 0; c < NS; ++c) {
-            col[SA + j * NS + c] = d->acc[i * NS + c];
-            col[SA + SA * NS + j * NS + c] = 1.0 / accel_sig[c];
+            col[SA + j * NS + c] = d->bacc[i * NS + c];
+            col[SA + SA * NS + j * NS + c] = d->bsw[i * NS + c];
         }
         fill_a[k]++;
     }
