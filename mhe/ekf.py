@@ -74,10 +74,13 @@ def forward_backward(stage_lin, bundle: Bundle, x0, p0, pseudo=None, x_lin=None,
     return xs_f, var_f, np.array(x_s[::-1]), np.array(v_s[::-1]), np.array([u.nis for u in ups])
 
 
-def stage_model(problem):
+def stage_model(problem, compile_: bool = True):
     """The compiled stage model (:class:`mhe.kalman.StageModel`) of a problem, built once per
-    structure."""
+    structure (``compile_=False``: not compiled, not cached; its CasADi Function is what a C
+    export generates)."""
     from mhe.kalman import StageModel
+    if not compile_:
+        return StageModel(_stage_lin(problem), _pseudo(problem), compile_=False)
     key = ("model", problem.key)
     if key not in _LIN:
         _LIN[key] = StageModel(_stage_lin(problem), _pseudo(problem))

@@ -22,7 +22,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from mhe import kalman_c
 from mhe.export.functions import StepFunctions
+from mhe.export.gauss_newton import GN, KALMAN_SOURCE
 from mhe.window import WindowSolver
 
 log = logging.getLogger(__name__)
@@ -151,7 +153,9 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
 
     Parameters
     ----------
-    win : WindowSolver;  fs : StepFunctions of the same window (names ``<prefix>_*``)
+    win : WindowSolver (or :class:`mhe.filter.SpecOnly` for Gauss-Newton)
+    fs : StepFunctions, or :class:`mhe.export.gauss_newton.GNFunctions`, of the same window
+        (names ``<prefix>_*``)
     defaults : Defaults
     out_dir : path
     prefix : str, the C prefix
@@ -163,8 +167,10 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
     from mhe.export import build as _build        # the build files belong to build.py
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if fs.step.name() != f"{prefix}_window":
-        raise ValueError(f"the functions were built with another prefix ({fs.step.name()})")
+    first = fs.functions()[0].name()
+    if not first.startswith(f"{prefix}_"):
+        raise ValueError(f"the functions were built with another prefix ({first})")
+    gn = fs.solver_name == GN
     driver = dict(driver) if driver is not None else None
     extra = driver.pop("config", "") if driver else ""
     work = Path(tempfile.mkdtemp(prefix=".casadi.", dir=out))   # one per process
@@ -174,12 +180,15 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
     finally:
         shutil.rmtree(work, ignore_errors=True)
     files = {f"{prefix}_casadi.c": c_src, f"{prefix}_casadi.h": h_src,
-             f"{prefix}_config.h": config_header(win, fs, defaults, prefix, extra)}
+             f"{prefix}_config.h": config_header(win, fs, defaults, prefix,
+                                                 fs.config_text() + extra if gn else extra)}
+    if gn:          # the Kalman pass of mhe.kalman_c, compiled with the folder
+        files[f"{prefix}_{KALMAN_SOURCE}"] = kalman_c.SOURCE.lstrip()
     body = {}
     subs = dict(prefix=prefix, solver=fs.solver_name, guard=f"{prefix.upper()}_H",
                 hash="@HASH@")
     body[f"{prefix}.h"] = _render("mhe.h", **subs)
-    body[f"{prefix}.c"] = _render("mhe.c", **subs)
+    body[f"{prefix}.c"] = _render("mhe_gn.c" if gn else "mhe.c", **subs)
     if driver is not None:
         body[f"{prefix}_run.c"] = _render("mhe_run.c", **subs, **driver)
     files.update(body)

@@ -17,8 +17,11 @@ import numpy as np
 
 from models import names
 from models.records import Drive
+from mhe.ekf import stage_model
 from mhe.export.functions import StepFunctions, step_functions
+from mhe.export.gauss_newton import GN, GNFunctions, gn_functions
 from mhe.export.generate import Defaults, Generated, _c_array, generate
+from mhe.filter import FilterConfig, SpecOnly
 from mhe.initialise import SIGMA, InitialisationConfig
 from mhe.problem import VehicleProblem, with_config
 from mhe.stages import Bundle
@@ -36,8 +39,8 @@ class VehicleExport:
     """What :func:`export_vehicle` built and wrote."""
 
     problem: VehicleProblem
-    window: WindowSolver
-    functions: StepFunctions
+    window: WindowSolver | SpecOnly
+    functions: StepFunctions | GNFunctions
     generated: Generated
     bundle: Bundle
     seconds: dict
@@ -114,12 +117,14 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_MOVING_MS {float(init.moving_ms)!r}",
              f"#define MHE_RUN_DEPART_M {float(init.depart_m)!r}"]
     lines += [f"#define MHE_RUN_I_{k.upper()} {v}" for k, v in idx.items()]
+    lines += ["#define MHE_RUN_STATE_NAMES {" + ", ".join(f'"{k}"' for k in sn) + "}"]
     return "\n".join(lines) + "\n"
 
 
 def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: int,
                    shift: int, solver: str = "sqp", prefix: str = "mhe",
-                   drive: Drive | None = None) -> VehicleExport:
+                   drive: Drive | None = None,
+                   filter_config: FilterConfig = FilterConfig()) -> VehicleExport:
     """Generate the C export of the vehicle window into ``out_dir`` (no build).
 
     Parameters
@@ -127,22 +132,33 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     problem : VehicleProblem;  bundle : Bundle of the drive that sized it
     out_dir : path
     n_stages : int, window stages ``N``;  shift : int, stages per step (``N % shift == 0``)
-    solver : {"sqp", "ipopt"}
+    solver : {"sqp", "ipopt", "gn"}
+        The window NLP by sqpmethod + qrqp or IPOPT, or ``"gn"``: the Gauss-Newton window of
+        :class:`mhe.filter.SlidingWindow` (:mod:`mhe.export.gauss_newton`)
     prefix : str, C name prefix
     drive : Drive or None
         The drive of ``bundle``: with it the folder also gets the program ``<prefix>_run``
         (reads a drive's ``accel.csv`` and ``gps.csv`` of the same rig, writes
         ``trajectory.csv``), its rig constants taken from this drive.
+    filter_config : FilterConfig
+        The Gauss-Newton options (``gn_*``, ``retry``, ``inflate``) of ``solver="gn"``.
     """
     if n_stages < 1 or not 1 <= shift <= n_stages or n_stages % shift:
         raise ValueError(f"need 1 <= shift <= window and window % shift == 0, got window "
                          f"{n_stages}, shift {shift}")
     sec = {}
     tic = time.perf_counter()
-    win = export_window(problem, n_stages)
+    if solver == GN:
+        win = SpecOnly(problem.spec(n_stages, n_report=n_stages + 1, compile_=False))
+    else:
+        win = export_window(problem, n_stages)
     sec["window_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    fs = step_functions(win, solver, shift=shift, prefix=prefix)
+    if solver == GN:
+        fs = gn_functions(win.spec, stage_model(problem, compile_=False), shift, prefix,
+                          filter_config)
+    else:
+        fs = step_functions(win, solver, shift=shift, prefix=prefix)
     sec["functions_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     driver = None

@@ -13,6 +13,7 @@ import logging
 from pathlib import Path
 
 from mhe.export.functions import SOLVERS
+from mhe.export.gauss_newton import GN
 from mhe.export.vehicle import export_vehicle
 from mhe.problem import ProblemConfig, vehicle_problem
 from swarmnav.errors import InputError, UsageError
@@ -25,10 +26,12 @@ DEFAULT_WINDOW, DEFAULT_SHIFT = 20, 10    # stages: 1-s windows at 20-Hz nodes
 
 def add_parser(subparsers):
     p = subparsers.add_parser(
-        "export-c", help="export the MHE step as C code (sqpmethod+qrqp or IPOPT)",
+        "export-c", help="export the MHE step as C code (Gauss-Newton, sqpmethod+qrqp or "
+                         "IPOPT)",
         description="Write the C sources of the sliding-window MHE step for a calibrated swarm: "
                     "the window NLP solved by sqpmethod+qrqp (self-contained C99, libm only) "
-                    "or IPOPT (links the CasADi wheel's libipopt), a header with the "
+                    "or IPOPT (links the CasADi wheel's libipopt), or the Gauss-Newton "
+                    "window with the C Kalman/RTS passes (gn; links a BLAS), a header with the "
                     "create/step/destroy API, the program mhe_run (DRIVE_DIR trajectory.csv "
                     "[--origin LAT,LON,ALT]), a Makefile, a CMakeLists.txt and a README. "
                     "--drive sizes the window (samples per stage) and gives the baked-in "
@@ -39,8 +42,11 @@ def add_parser(subparsers):
                    help="a drive directory of the same rig (accel.csv, gps.csv): its sampling "
                         "sizes the stages")
     p.add_argument("--out", required=True, help="folder to write (created)")
-    p.add_argument("--solver", choices=SOLVERS, default="sqp",
-                   help="NLP solver of the window (default %(default)s)")
+    p.add_argument("--solver", choices=(*SOLVERS, GN), default="sqp",
+                   help="solver of the window: the NLP by sqpmethod+qrqp or IPOPT, or gn, "
+                        "the Gauss-Newton window of `reconstruct --method mhe` (its C "
+                        "Kalman/RTS passes, linked with the CasADi wheel's OpenBLAS) "
+                        "(default %(default)s)")
     p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
                    help="window length in stages (default %(default)s)")
     p.add_argument("--shift", type=int, default=DEFAULT_SHIFT,

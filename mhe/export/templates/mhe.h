@@ -66,7 +66,8 @@ typedef struct {
     double var[MHE_NX * (MHE_N + 1)];  /* their marginal variances */
     double cov_last[MHE_NX * MHE_NX];  /* KKT covariance of the newest node (NaN unless
                                           MHE_WITH_COV) */
-    double cost, infeasibility, stationarity;
+    double cost, infeasibility, stationarity;   /* gn: NaN, NaN, the last Gauss-Newton step
+                                                   in posterior sigmas */
 } ${prefix}_result;
 
 typedef struct ${prefix}_solver ${prefix}_solver;
@@ -87,9 +88,11 @@ int ${prefix}_step(${prefix}_solver* s, const double* data, const double* dt,
 int ${prefix}_step_n(${prefix}_solver* s, const double* data, const double* dt, int count,
                      ${prefix}_result* res);
 
+#ifndef MHE_GAUSS_NEWTON
 /* The raw window solve: the generated CasADi function ${prefix}_window with its 15 inputs
  * and 8 outputs (dense, column-major; see ${prefix}_casadi.h); returns its flag. */
 int ${prefix}_window_solve(${prefix}_solver* s, const double* const* in, double* const* out);
+#endif
 
 /* Free a solver (NULL is allowed). */
 void ${prefix}_destroy(${prefix}_solver* s);
