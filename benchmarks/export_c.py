@@ -7,7 +7,12 @@ sliding window with IPOPT: its real-time factor and the ratio of the two run tim
 times: the machine may be shared). Prints the
 machine; JSON to benchmarks/results/export_c.json.
 
-    python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp]"""
+The Gauss-Newton export (``gn``: the structured path) runs on its own drive, 300 s, 12 sensors
+at 100 Hz, with the MHE's default window and shift, against the Python Gauss-Newton MHE
+(``reconstruct --method mhe``'s solver, without its GPS re-initialisation) in the same run:
+real-time factor, run-time ratio and the largest difference in posterior sigmas.
+
+    python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp,gn]"""
 import argparse
 import json
 import os
@@ -48,7 +53,10 @@ def main():
     out = dict(results={})
     if not args.skip_linear:
         out = linear()
-    out["vehicle"] = vehicle(args.opt, args.solvers.split(","))
+    solvers = args.solvers.split(",")
+    out["vehicle"] = vehicle(args.opt, [s for s in solvers if s != "gn"])
+    if "gn" in solvers:
+        out["vehicle"]["gn"] = gauss_newton(args.opt)
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/export_c.json", "w") as f:
         json.dump(out, f, indent=2)
@@ -214,6 +222,74 @@ def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
                                    drive.swarm_truth, solver)
         res[solver] = r
     return res
+
+
+GN_DRIVE = dict(scenario="plain", duration_s=300.0, n_sensors=12, seed=1)
+
+
+def gauss_newton(opt="-O2"):
+    """The gn program against the Python Gauss-Newton MHE on a 300-s, 12-sensor, 100-Hz drive
+    (CPU times of each; the default window and shift of ProblemConfig)."""
+    from _machine import machine
+    from mhe.ekf import stage_model
+    from mhe.export.vehicle import export_vehicle
+    from mhe.filter import FilterConfig, SlidingWindow, SpecOnly
+    from mhe.initialise import initialise
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from models.sim import SimConfig, simulate
+    from swarmnav.io import read_drive, write_drive
+    root = tempfile.mkdtemp(prefix="export_c_gn_")
+    sim = simulate(SimConfig(**GN_DRIVE))
+    write_drive(sim, os.path.join(root, "drive"))
+    drive = read_drive(os.path.join(root, "drive"))      # what the program reads
+    swarm = sim.swarm_truth
+    cfg = ProblemConfig(compile=False)
+    problem = vehicle_problem(drive, swarm, cfg)
+    bundle = problem.bundle(drive)
+    n, shift = cfg.window_stages, cfg.shift
+    folder = os.path.join(root, "export")
+    tic = time.perf_counter()
+    ex = export_vehicle(problem, bundle, folder, n, shift, "gn", drive=drive)
+    t_gen = time.perf_counter() - tic
+    tic = time.perf_counter()
+    built = build(ex.generated, opt=opt)
+    t_build = time.perf_counter() - tic
+    with open(os.path.join(root, "drive", "drive.json")) as f:
+        o = json.load(f)["origin"]
+    states = os.path.join(root, "states.csv")
+    proc = subprocess.run([str(built.program), os.path.join(root, "drive"),
+                           os.path.join(root, "c.csv"), "--origin",
+                           f"{o['lat_deg']!r},{o['lon_deg']!r},{o['alt_m']!r}",
+                           "--states", states], capture_output=True, text=True, check=True)
+    m = re.search(r"(\d+) windows .* ([\d.]+) s solving \(([\d.]+) s CPU\), ([\d.]+)x real "
+                  r"time \(([\d.]+)x on the CPU time\)", proc.stdout)
+    c_wall, c_cpu = float(m.group(2)), float(m.group(3))
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    sw = SlidingWindow(SpecOnly(problem.spec(n)), FilterConfig(shift=shift), stage_model(problem))
+    cpu = time.process_time()
+    est = sw.run(bundle, x0, p0)
+    py_cpu = time.process_time() - cpu
+    nx = problem.model.nx
+    a = np.loadtxt(states, delimiter=",", skiprows=1)
+    diff = float(np.max(np.abs(a[:, 1:1 + nx] - est.x) / np.sqrt(est.var)))
+    span = float(bundle.t_nodes[-1] - bundle.t_nodes[0])
+    r = dict(drive=GN_DRIVE, window_stages=n, shift=shift, nodes=int(bundle.t_nodes.size),
+             windows=int(m.group(1)), generate_s=t_gen, build_s=t_build, build_opt=opt,
+             program_solve_cpu_s=c_cpu, program_solve_wall_s=c_wall,
+             real_time_factor_cpu=span / c_cpu, real_time_factor_wall=span / c_wall,
+             python_solve_cpu_s=py_cpu, python_real_time_factor_cpu=span / py_cpu,
+             run_ratio=py_cpu / c_cpu, max_diff_sigma=diff, goal_real_time_factor=50.0,
+             goal_diff_sigma=1e-8, machine=machine(),
+             python_failed_windows=int(est.info["failed"]))
+    print(f"vehicle gn: {span:.0f} s, {GN_DRIVE['n_sensors']} sensors, window {n}, shift "
+          f"{shift}, {r['windows']} windows: program {c_cpu:.2f} s CPU ({c_wall:.2f} s wall), "
+          f"{r['real_time_factor_cpu']:.1f}x real time on the CPU time "
+          f"({r['real_time_factor_wall']:.1f}x wall; goal >= 50x); Python Gauss-Newton "
+          f"{py_cpu:.2f} s CPU ({r['python_real_time_factor_cpu']:.1f}x), C "
+          f"{r['run_ratio']:.2f}x faster; max |C - Python| {diff:.1e} sigma (goal <= 1e-8); "
+          f"build {t_build:.1f} s")
+    print("machine:", r["machine"])
+    return r
 
 
 if __name__ == "__main__":

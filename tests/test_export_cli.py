@@ -62,3 +62,18 @@ def test_missing_drive_is_refused(rig, capsys):
     code, _, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "nowhere",
                         "--out", rig / "c_none")
     assert code == 2 and "nowhere" in err
+
+
+def test_export_gn_writes_the_kalman_pass(rig, capsys):
+    """``--solver gn``: the folder holds the Kalman pass source of the Python package, and its
+    build files compile and link it with a BLAS."""
+    from mhe import kalman_c
+    out = rig / "c_gn"
+    code, _, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "drive",
+                        "--out", out, "--window", 4, "--shift", 2, "--solver", "gn")
+    assert code == 0, err
+    assert (out / "mhe_kalman_pass.c").read_text() == kalman_c.SOURCE.lstrip()
+    config = (out / "mhe_config.h").read_text()
+    assert '#define MHE_SOLVER "gn"' in config and "#define MHE_GAUSS_NEWTON 1" in config
+    assert "mhe_kalman_pass.o" in (out / "Makefile").read_text()
+    assert "BLAS_LIBS" in (out / "CMakeLists.txt").read_text()
