@@ -13,11 +13,15 @@ import time
 from dataclasses import dataclass
 
 import casadi as ca
+import numpy as np
 
 from models import names
 from models.records import Drive
+from mhe.ekf import stage_model
 from mhe.export.functions import StepFunctions, step_functions
+from mhe.export.gauss_newton import GN, GNFunctions, gn_functions
 from mhe.export.generate import Defaults, Generated, _c_array, generate
+from mhe.filter import FilterConfig, SpecOnly
 from mhe.initialise import SIGMA, InitialisationConfig
 from mhe.problem import VehicleProblem, with_config
 from mhe.stages import Bundle
@@ -35,8 +39,8 @@ class VehicleExport:
     """What :func:`export_vehicle` built and wrote."""
 
     problem: VehicleProblem
-    window: WindowSolver
-    functions: StepFunctions
+    window: WindowSolver | SpecOnly
+    functions: StepFunctions | GNFunctions
     generated: Generated
     bundle: Bundle
     seconds: dict
@@ -70,11 +74,18 @@ def level_function(problem: VehicleProblem, name: str) -> ca.Function:
                        ["x", "cpar"], ["readings", "jac_pitch_roll"])
 
 
+def accel_sigma(problem: VehicleProblem, drive: Drive) -> np.ndarray:
+    """Per-sample sigma (S,) m/s^2 of each sensor as :meth:`VehicleProblem.bundle` weighs it:
+    the noise, floored at the vibration the export drive shows (``noise_floor``)."""
+    sig = problem.accel_sigma(drive)
+    return np.maximum(sig, problem.noise_floor) if problem.noise_floor.size else sig
+
+
 def program_config(problem: VehicleProblem, drive: Drive,
                    init: InitialisationConfig = InitialisationConfig()) -> str:
     """The ``MHE_RUN_*`` constants of the driver program: what :meth:`VehicleProblem.bundle` and
     :func:`mhe.initialise.initialise` take from the swarm, the problem and the rig (sensor ids,
-    slots per stage, accelerometer sigma, origin, the GPS error model, bias bounds, the initial
+    slots per stage, the accelerometer samples per node (block means), their sigma, origin, the GPS error model, bias bounds, the initial
     sigmas); the drive-dependent parts (node grid, bias bound over the record's span, the GPS
     error sigma from the fixes' median sigmas) the program computes from the CSVs."""
     model, cfg = problem.model, problem.config
@@ -89,7 +100,8 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_SENSOR_IDS {ids}",
              f"#define MHE_RUN_ACCEL_SLOTS {problem.accel_slots}",
              f"#define MHE_RUN_GPS_SLOTS {problem.gps_slots}",
-             f"#define MHE_RUN_ACCEL_SIGMA {_c_array(problem.accel_sigma(drive))}",
+             f"#define MHE_RUN_ACCEL_BLOCK {int(problem.accel_block)}",
+             f"#define MHE_RUN_ACCEL_SIGMA {_c_array(accel_sigma(problem, drive))}",
              f"#define MHE_RUN_ORIGIN_DEG {_c_array(drive.origin_deg)}",
              f"#define MHE_RUN_GPS_FRACTION {float(cfg.gps_error.correlated_fraction)!r}",
              f"#define MHE_RUN_GPS_TAU {float(problem.gps_tau_s or 0.0)!r}",
@@ -105,12 +117,14 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_MOVING_MS {float(init.moving_ms)!r}",
              f"#define MHE_RUN_DEPART_M {float(init.depart_m)!r}"]
     lines += [f"#define MHE_RUN_I_{k.upper()} {v}" for k, v in idx.items()]
+    lines += ["#define MHE_RUN_STATE_NAMES {" + ", ".join(f'"{k}"' for k in sn) + "}"]
     return "\n".join(lines) + "\n"
 
 
 def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: int,
                    shift: int, solver: str = "sqp", prefix: str = "mhe",
-                   drive: Drive | None = None) -> VehicleExport:
+                   drive: Drive | None = None,
+                   filter_config: FilterConfig = FilterConfig()) -> VehicleExport:
     """Generate the C export of the vehicle window into ``out_dir`` (no build).
 
     Parameters
@@ -118,25 +132,33 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     problem : VehicleProblem;  bundle : Bundle of the drive that sized it
     out_dir : path
     n_stages : int, window stages ``N``;  shift : int, stages per step (``N % shift == 0``)
-    solver : {"sqp", "ipopt"}
+    solver : {"sqp", "ipopt", "gn"}
+        The window NLP by sqpmethod + qrqp or IPOPT, or ``"gn"``: the Gauss-Newton window of
+        :class:`mhe.filter.SlidingWindow` (:mod:`mhe.export.gauss_newton`)
     prefix : str, C name prefix
     drive : Drive or None
         The drive of ``bundle``: with it the folder also gets the program ``<prefix>_run``
         (reads a drive's ``accel.csv`` and ``gps.csv`` of the same rig, writes
         ``trajectory.csv``), its rig constants taken from this drive.
+    filter_config : FilterConfig
+        The Gauss-Newton options (``gn_*``, ``retry``, ``inflate``) of ``solver="gn"``.
     """
     if n_stages < 1 or not 1 <= shift <= n_stages or n_stages % shift:
         raise ValueError(f"need 1 <= shift <= window and window % shift == 0, got window "
                          f"{n_stages}, shift {shift}")
-    if drive is not None and problem.accel_block != 1:
-        raise ValueError("the program places every accelerometer sample at a node of its own: "
-                         "export a problem with ProblemConfig(accel_average_hz=None)")
     sec = {}
     tic = time.perf_counter()
-    win = export_window(problem, n_stages)
+    if solver == GN:
+        win = SpecOnly(problem.spec(n_stages, n_report=n_stages + 1, compile_=False))
+    else:
+        win = export_window(problem, n_stages)
     sec["window_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    fs = step_functions(win, solver, shift=shift, prefix=prefix)
+    if solver == GN:
+        fs = gn_functions(win.spec, stage_model(problem, compile_=False), shift, prefix,
+                          filter_config)
+    else:
+        fs = step_functions(win, solver, shift=shift, prefix=prefix)
     sec["functions_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     driver = None
