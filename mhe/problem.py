@@ -40,6 +40,7 @@ from models.aiding import (odometer_sigma, odometer_times, state_aiding_function
                            wheel_yaw_rate_np, wheel_yaw_rate_sigma)
 from models.records import Drive, OdometrySamples, Swarm
 from models.vehicle import VehicleConfig, VehicleParameters, VehicleModel, vehicle_model
+from mhe.gnss_velocity import VELOCITY_SIGMA_MS, velocity_channel, velocity_samples
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, high_band_sigma
 from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place
 from mhe.standstill import StandstillConfig, from_can, from_variance, pseudo_times
@@ -210,6 +211,12 @@ class ProblemConfig:
         (``VehicleParameters.bank_reversion_hz``) for a swarm whose sensors sit within
         :data:`CO_LOCATED_M` of each other (one IMU): without lever arms nothing but this prior
         tells the bank from a yaw rate (``g droll ~ v dwz``); 0 keeps the random walk
+    gnss_velocity : bool, use the fixes' velocities where ``gps.csv`` has them
+        (:mod:`mhe.gnss_velocity`; default off: on the simulator's drives they changed the
+        smoothed 30-s outage error by -10 % to +30 % with RTK fixes, and with standalone
+        fixes they halved it on two of three drives and the smoother did not converge on the
+        third)
+    gnss_velocity_sigma_ms : float, m/s per axis, their sigma
     aiding : tuple of str, the optional aiding channels, a subset of :data:`AIDING`: ``gyro``
         (the swarm's gyro entries against the drive's ``gyro.csv``), ``odometry`` (the
         drive's CAN speed), ``wheels`` (with ``odometry``: the rear wheels' yaw rate, eq. (W)
@@ -249,6 +256,8 @@ class ProblemConfig:
     slip_gradient: float = SLIP_GRADIENT
     compile: bool = True
     co_located_bank_hz: float = 0.05
+    gnss_velocity: bool = False
+    gnss_velocity_sigma_ms: float = VELOCITY_SIGMA_MS
     aiding: tuple = ()
     gyro_sigma_rads: float | None = None
     odometry_sigma_ms: float = 0.02
@@ -271,6 +280,9 @@ class ProblemConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.gyro_sigma_rads is not None and not self.gyro_sigma_rads > 0:
             raise ValueError(f"gyro_sigma_rads must be positive, got {self.gyro_sigma_rads}")
+        if not self.gnss_velocity_sigma_ms > 0:
+            raise ValueError("gnss_velocity_sigma_ms must be positive, got "
+                             f"{self.gnss_velocity_sigma_ms}")
         if not self.odometry_sigma_ms > 0:
             raise ValueError(f"odometry_sigma_ms must be positive, got {self.odometry_sigma_ms}")
         if self.node_rate_hz is not None and not self.node_rate_hz > 0:
@@ -462,6 +474,7 @@ class VehicleProblem:
     gyro: GyroAiding | None = None
     odometer: OdometerAiding | None = None
     accel_block: int = 1        # accelerometer samples averaged per node
+    gnss_velocity: bool = False  # the fixes' velocities are a channel (the last)
     wheels: WheelAiding | None = None
     standstill: StandstillAiding | None = None
 
@@ -478,9 +491,19 @@ class VehicleProblem:
         aiding += tuple((k, a.slots) for k, a in (("wheels", self.wheels),
                                                   ("standstill", self.standstill)) if a)
         return (self.vehicle, self.gps_tau_s, self.config.slip_gradient, self.accel_slots,
-                self.gps_slots) + ((aiding,) if aiding else ())
+                self.gps_slots) + ((aiding,) if aiding else ()) + (
+                    ("gnss_velocity",) if self.gnss_velocity else ())
 
     def channels(self) -> tuple:
+        """The measurement channels, in the order of the bundle's data: the swarm, GPS, the
+        aiding channels asked for, the GNSS velocity where the fixes have it."""
+        out = self._channels()
+        if self.gnss_velocity:
+            out += (Channel("gnss_velocity", velocity_channel(self.model.state_names),
+                            self.gps_slots, robust=True, own_offset=True),)
+        return out
+
+    def _channels(self) -> tuple:
         accel, gps, _, _ = _channel_functions(self.vehicle, self.gps_tau_s,
                                               self.config.slip_gradient)
         out = (Channel("swarm", accel, self.accel_slots, robust=False),
@@ -605,6 +628,12 @@ class VehicleProblem:
         if self.gyro is not None or self.odometer is not None or self.standstill is not None:
             cpar = self._aiding_stages(drive, t_nodes, origin, span, data, counts, cpar, x_lb,
                                        x_ub)
+        if self.gnss_velocity:
+            d_v, n_v = place(t_nodes, velocity_samples(gps, keep, cfg.gnss_velocity_sigma_ms),
+                             self.gps_slots)
+            data.append(d_v)
+            counts.append(n_v)
+            cpar = np.concatenate([cpar, np.asarray(drive.antenna_b, float)])
         return Bundle(t_nodes, np.vstack(data), np.vstack(counts), cpar,
                       cfg.parameters.vector(), sqrt_q, cfg.huber_k, x_lb, x_ub, c_lb, c_ub)
 
@@ -871,7 +900,8 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
                              count_slots(t_grid, t_grid[:-1] if block > 1 else drive.accel_t),
                              count_slots(t_grid, drive.gps.t), noise_floor=floor,
                              noise_density=density, gyro=gyro, odometer=odometer,
-                             wheels=wheels, accel_block=block)
+                             wheels=wheels, accel_block=block,
+                             gnss_velocity=config.gnss_velocity and drive.gps.v_n is not None)
     if "standstill" in config.aiding:
         problem = replace(problem, standstill=standstill_aiding(drive, problem, t_grid))
     return problem

@@ -16,7 +16,9 @@ from scipy.signal import lfilter
 @dataclass(frozen=True)
 class GpsSpec:
     """GNSS error model: per-axis white and Gauss-Markov standard deviations (m), horizontal (E
-    and N each) and vertical, and the Gauss-Markov correlation time ``tau_s`` (s)."""
+    and N each) and vertical, the Gauss-Markov correlation time ``tau_s`` (s), and the white
+    noise of the receiver's Doppler velocity ``velocity_sigma_ms`` (m/s per axis; 0.05, a
+    u-blox M8's data sheet, whatever the position's corrections)."""
 
     name: str
     white_h_m: float
@@ -24,6 +26,7 @@ class GpsSpec:
     gm_h_m: float
     gm_v_m: float
     tau_s: float
+    velocity_sigma_ms: float = 0.05
 
     @property
     def sigma_h(self) -> float:

@@ -62,7 +62,7 @@ from models.sim.suspension import VanParameters
 log = logging.getLogger(__name__)
 
 STREAMS = ("road", "placement", "errors", "noise", "jitter", "gps", "reference", "driver",
-           "gyro_placement", "gyro_errors", "gyro_noise", "odometry")
+           "gyro_placement", "gyro_errors", "gyro_noise", "odometry", "gps_velocity")
 EDGE_S = 1.0          # s of truth grid beyond [0, duration]
 DRIVER_SCENARIOS = ("plain", "mountain")      # the driver is on by default on these roads
 
@@ -82,6 +82,8 @@ class SimConfig:
     n_sensors : int, >= 1 (ignored when ``placement`` is given)
     accel : str or AccelSpec, a key of :data:`~models.sim.sensors.ACCEL_PRESETS` or a spec
     gps : str or GpsSpec, a key of :data:`~models.sim.gps.GPS_PRESETS`, or None for no GPS
+    gps_velocity : bool, the fixes also carry the antenna's velocity (Doppler: white noise of
+        the spec's ``velocity_sigma_ms`` per axis; the ``ve_ms, vn_ms, vu_ms`` columns)
     outages : tuple of (start_s, length_s), windows without GPS fixes
     outage_period_s : float or None, repeat each window every period
     seed : int
@@ -135,6 +137,7 @@ class SimConfig:
     gyro_class: str | GyroSpec = "consumer"
     gyro_rate_hz: float | None = None
     odometry: bool | OdometrySpec | None = None
+    gps_velocity: bool = False
 
     def __post_init__(self):
         if self.scenario not in scenarios.SCENARIOS:
@@ -369,9 +372,15 @@ def simulate(cfg: SimConfig, progress=None) -> Drive:
         p_ant = ev["p_n"] + ev["mat_nb"] @ antenna_b                         # lever arm
         p_fix = p_ant + gps_sim.gps_errors(len(t_gps), 1.0 / cfg.gps_rate_hz, gspec, rng["gps"])
         keep = ~gps_sim.in_outage(t_gps, windows)
+        v_fix = None
+        if cfg.gps_velocity:            # the antenna's: v_n + mat_nb (omega_b x antenna_b)
+            lever = np.cross(ev["omega_b"], antenna_b)
+            v_ant = ev["v_n"] + np.einsum("kij,kj->ki", ev["mat_nb"], lever)
+            v_fix = (v_ant + rng["gps_velocity"].normal(size=v_ant.shape)
+                     * gspec.velocity_sigma_ms)[keep]
         fixes = GpsFixes(t=t_gps[keep], p_n=p_fix[keep],
                          sigma_h=np.full(keep.sum(), gspec.sigma_h),
-                         sigma_v=np.full(keep.sum(), gspec.sigma_v))
+                         sigma_v=np.full(keep.sum(), gspec.sigma_v), v_n=v_fix)
     reference = None
     rspec = cfg.reference_spec
     if rspec is not None:

@@ -56,6 +56,9 @@ def add_parser(subparsers):
                    help="the node rate the accelerometer samples are averaged to, in blocks of "
                         "round(rate / HZ) samples with a node at each block's mean time "
                         "(default %(default)s Hz; 0: a node at every sample, as before)")
+    p.add_argument("--gnss-velocity", action="store_true",
+                   help="use the fixes' velocities too, where gps.csv has the ve_ms, vn_ms, "
+                        "vu_ms columns (sigma 0.05 m/s per axis)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
                    help="a uniform node grid at this rate, Hz, every sample at its own time "
                         "(default: the averaged nodes of --accel-average)")
@@ -154,6 +157,9 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
     if not swarm.usable().sensors:
         raise InputError(swarm_path, "every sensor is rejected; nothing to reconstruct with")
     check_aiding(config.aiding, drive, drive_path, swarm, swarm_path)
+    if config.gnss_velocity and drive.gps.v_n is None:
+        raise InputError(drive_path / "gps.csv", "has no ve_ms, vn_ms, vu_ms columns; "
+                                                 "--gnss-velocity needs the fixes' velocities")
     t0, t1 = float(drive.accel_t[0]), float(drive.accel_t[-1])
     for start, length in outages:
         if start < t0 or start + length > t1:
@@ -189,6 +195,7 @@ def run(args) -> int:
                          "node at every sample")
     config = ProblemConfig(nonholonomic=args.nonholonomic, node_rate_hz=args.node_rate,
                            accel_average_hz=args.accel_average or None,
+                           gnss_velocity=args.gnss_velocity,
                            window_stages=args.window, shift=args.shift, aiding=aiding)
     filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
     bars = {}

@@ -40,6 +40,9 @@ def add_parser(subparsers):
                    help=f"GPS preset: {', '.join(sorted(GPS_PRESETS))} (default rtk)")
     p.add_argument("--gps-rate", type=float, default=10.0, metavar="HZ",
                    help="GPS fix rate (default 10)")
+    p.add_argument("--gps-velocity", action="store_true",
+                   help="the fixes carry the antenna's Doppler velocity too (gps.csv's "
+                        "ve_ms, vn_ms, vu_ms; white noise of 0.05 m/s per axis)")
     p.add_argument("--outage", action="append", default=[], metavar="START:LEN",
                    help="a GPS outage from START for LEN seconds (repeatable)")
     p.add_argument("--outage-period", type=float, metavar="S",
@@ -220,7 +223,7 @@ def config_from_args(args):
                          accel_rate_hz=float(args.accel_rate), gps_rate_hz=float(args.gps_rate),
                          reference=reference, earth_rotation=not args.no_earth_rotation,
                          placement=placement, same_sensors=args.same_sensors,
-                         recorded=recorded, **aiding)
+                         recorded=recorded, gps_velocity=args.gps_velocity, **aiding)
     except ValueError as err:
         raise UsageError(str(err)) from None
 
