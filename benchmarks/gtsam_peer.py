@@ -20,7 +20,7 @@ fixes, the outage, 60 s of fixes (a 300-s outage makes the 420-s drive of Table 
 GTSAM gets the same sensor knowledge as swarmnav: the readings turned into the IMU's specific
 force and inertial rate with the true axes and scales (:func:`imu_measurements`), the true
 turn-on biases removed, bias priors of swarmnav's own sigmas for a swarm without std
-(:data:`mhe.problem.BIAS_SIGMA_UNKNOWN_MS2`, :data:`mhe.problem.GYRO_BIAS_SIGMA_UNKNOWN_RADS`),
+(:data:`mhe.problem.BIAS_SIGMA_UNKNOWN_MS2`, :data:`mhe.aiding_channels.GYRO_BIAS_SIGMA_UNKNOWN_RADS`),
 and the simulator's data-sheet noise densities and bias random walks. Its navigation frame is
 the drive's ENU frame and its body frame the IMU's FLU axes at the IMU point. Earth rotation
 is GTSAM's ``omegaCoriolis`` (the Earth rate in the fixed ENU axes; the gyros measure the
@@ -383,7 +383,8 @@ def sim_config(seed: int, duration_s: float, accel: str, gyro_class: str):
 
 def imu_noise(sim, drive: Drive) -> ImuNoise:
     """The simulator's data-sheet figures and swarmnav's turn-on bias sigmas."""
-    from mhe.problem import BIAS_SIGMA_UNKNOWN_MS2, GYRO_BIAS_SIGMA_UNKNOWN_RADS
+    from mhe.aiding_channels import GYRO_BIAS_SIGMA_UNKNOWN_RADS
+    from mhe.problem import BIAS_SIGMA_UNKNOWN_MS2
     return ImuNoise(float(drive.noise_density_ms2_rthz),
                     float(drive.gyro.noise_density_rads_rthz),
                     float(sim.accel_spec.bias_walk_ms2_rts), float(sim.gyro_spec.bias_walk_rads_rts),

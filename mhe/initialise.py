@@ -20,7 +20,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from models import frames, names
-from mhe.problem import VehicleProblem, _sensor_columns
+from mhe.problem import VehicleProblem
+from mhe.stages import sensor_columns
 from models.records import Drive
 
 log = logging.getLogger(__name__)
@@ -136,7 +137,7 @@ def _level(problem: VehicleProblem, drive: Drive, t0: float, x0: np.ndarray,
     sel = (drive.accel_t >= t0) & (drive.accel_t <= t0 + config.level_s)
     if not sel.any():
         return x0
-    xi = np.nanmean(_sensor_columns(drive, problem.sensor_ids)[sel], axis=0)
+    xi = np.nanmean(sensor_columns(drive, problem.sensor_ids)[sel], axis=0)
     ok = np.isfinite(xi)
     origin = np.array([np.radians(drive.origin_deg[0]), np.radians(drive.origin_deg[1]),
                        drive.origin_deg[2]])

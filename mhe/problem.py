@@ -36,14 +36,16 @@ import casadi as ca
 import numpy as np
 
 from models import names
-from models.aiding import (odometer_sigma, odometer_times, state_aiding_functions,
-                           wheel_yaw_rate_np, wheel_yaw_rate_sigma)
-from models.records import Drive, OdometrySamples, Swarm
+from models.aiding import odometer_times, state_aiding_functions
+from models.records import Drive, Swarm
 from models.vehicle import VehicleConfig, VehicleParameters, VehicleModel, vehicle_model
+from mhe.aiding_channels import (GyroAiding, OdometerAiding, StandstillAiding, WheelAiding,
+                                 gyro_aiding, odometer_aiding, odometer_sigmas,
+                                 standstill_aiding, wheel_aiding, wheel_samples)
 from mhe.gnss_velocity import VELOCITY_SIGMA_MS, velocity_channel, velocity_samples
-from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, high_band_sigma
-from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place
-from mhe.standstill import StandstillConfig, from_can, from_variance, pseudo_times
+from mhe.noise import excess_noise_sigma
+from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place, sensor_columns
+from mhe.standstill import StandstillConfig
 from mhe.window import Channel, WindowSpec
 
 log = logging.getLogger(__name__)
@@ -224,7 +226,7 @@ class ProblemConfig:
         (eq. (Z) over the intervals :mod:`mhe.standstill` detects); default none (the
         gyro-free swarm)
     gyro_sigma_rads : float or None, per-sample gyro sigma (None: each axis's noise density,
-        else the drive's, else :data:`GYRO_NOISE_DENSITY_UNKNOWN`, times sqrt(rate), at least
+        else the drive's, else :data:`mhe.aiding_channels.GYRO_NOISE_DENSITY_UNKNOWN`, times sqrt(rate), at least
         the noise the samples show above :data:`mhe.noise.HIGH_BAND_HZ`)
     odometry_sigma_ms : float, m/s, the odometer's white noise per sample (the resolution's
         quantisation is added, :func:`models.aiding.odometer_sigma`); the default 0.02 is the
@@ -234,7 +236,7 @@ class ProblemConfig:
         the shared segment's, 2.6-3.4 cm/s)
     standstill : StandstillConfig, the detector's settings
     standstill_sigma_ms, standstill_sigma_rads : float, m/s and rad/s, eq. (Z)'s sigmas per
-        pseudo-measurement (at :data:`STANDSTILL_RATE_HZ`): a standing vehicle still rocks by
+        pseudo-measurement (at :data:`mhe.aiding_channels.STANDSTILL_RATE_HZ`): a standing vehicle still rocks by
         millimetres per second
     """
 
@@ -304,13 +306,6 @@ class ProblemConfig:
 ACCEL_SIGMA_UNKNOWN = 2.5e-3    # m/s^2 per sample: ADXL355 class at 100 Hz
 AIDING = ("gyro", "odometry", "wheels", "standstill")   # the optional aiding channels, in the
 #                                                       order of their states and channels
-STANDSTILL_RATE_HZ = 10.0       # eq. (Z)'s pseudo-measurements per second of standstill
-GYRO_NOISE_DENSITY_UNKNOWN = float(np.radians(0.014))  # rad/s/sqrt(Hz): a consumer MEMS gyro
-#                                                        (BMI088 data sheet)
-GYRO_BIAS_SIGMA_UNKNOWN_RADS = float(np.radians(1.0) / 3)   # a turn-on bias within +-1 deg/s
-ODOMETRY_SCALE_SIGMA = 0.02     # an uncalibrated odometer's scale: tyre wear and pressure
-ODOMETRY_DEAD_BAND_MS = 0.3     # wheel-speed sensors read 0 below about this speed
-ODOMETRY_ZERO_EDGE_S = 1.0      # a 0 reading this close to a moving one may be the dead band
 
 
 def state_scale(model: VehicleModel) -> np.ndarray:
@@ -378,75 +373,6 @@ def _state_channel_functions(config: VehicleConfig, gps_tau_s: float | None = No
     out = {k: ca.Function(f"{k}_channel", [x, c, tau], [fns[k](x, tau)])
            for k in ("wheels", "standstill") if k in fns}
     return out.get("wheels"), out["standstill"]
-
-
-@dataclass(frozen=True)
-class WheelAiding:
-    """The rear wheels' yaw rate of a problem (eq. (W), :data:`AIDING`).
-
-    Attributes
-    ----------
-    track_m : float, m;  sigma : float, rad/s, per sample;  slots : int
-    """
-
-    track_m: float
-    sigma: float
-    slots: int
-
-
-@dataclass(frozen=True)
-class StandstillAiding:
-    """The standstills of a problem (eq. (Z), :data:`AIDING`).
-
-    Attributes
-    ----------
-    intervals : (I, 2) s, start and end;  source : str, ``"can"`` or ``"variance"``
-    t : (M,) s, the pseudo-measurements' times;  sigma : (6,) m/s and rad/s;  slots : int
-    """
-
-    intervals: np.ndarray
-    source: str
-    t: np.ndarray
-    sigma: np.ndarray
-    slots: int
-
-
-@dataclass(frozen=True)
-class GyroAiding:
-    """The gyro axes of a problem (:data:`AIDING`), in the order of ``ids``.
-
-    Attributes
-    ----------
-    ids : tuple of G str, columns of ``gyro.csv``;  axes : (G, 3) unit vectors, body FLU
-    scales : (G,);  bias_cal, bias_sigma : (G,) rad/s, the calibration's bias and its sigma
-    sigma : (G,) rad/s, per-sample noise;  slots : int, samples per stage at most
-    """
-
-    ids: tuple
-    axes: np.ndarray
-    scales: np.ndarray
-    bias_cal: np.ndarray
-    bias_sigma: np.ndarray
-    sigma: np.ndarray
-    slots: int
-
-
-@dataclass(frozen=True)
-class OdometerAiding:
-    """The odometer of a problem (:data:`AIDING`).
-
-    Attributes
-    ----------
-    scale_cal, scale_sigma : float, the scale factor's prior;  delay_s : float, s, the
-    calibrated latency (the samples are modelled at ``t - delay``);  sigma : float, m/s,
-    per-sample noise with the resolution's quantisation;  slots : int
-    """
-
-    scale_cal: float
-    scale_sigma: float
-    delay_s: float
-    sigma: float
-    slots: int
 
 
 @dataclass(frozen=True)
@@ -587,7 +513,7 @@ class VehicleProblem:
     def bundle(self, drive: Drive, gps_keep: np.ndarray | None = None,
                t_nodes: np.ndarray | None = None) -> Bundle:
         """Stage data of a drive. ``gps_keep`` (M,) bool selects the fixes used (outages)."""
-        accel = _sensor_columns(drive, self.sensor_ids)
+        accel = sensor_columns(drive, self.sensor_ids)
         sig = self.accel_sigma(drive)
         if self.noise_floor.size:       # the vibration a real drive shows (mhe.noise)
             sig = np.maximum(sig, self.noise_floor)[None, :]
@@ -709,11 +635,6 @@ def node_grid(drive: Drive, gps_t: np.ndarray, rate_hz: float | None, block: int
     return t0 + h * np.arange(k + 1)
 
 
-def _sensor_columns(drive: Drive, ids) -> np.ndarray:
-    cols = [drive.sensor_ids.index(i) for i in ids]
-    return np.asarray(drive.accel, float)[:, cols]
-
-
 def check_swarm(drive: Drive, swarm: Swarm) -> Swarm:
     """The usable accelerometers of ``swarm``; ValueError naming the ids when they do not
     match the drive's columns."""
@@ -736,126 +657,6 @@ def co_located(positions: np.ndarray) -> bool:
     """Whether the sensors (S, 3) m all lie within :data:`CO_LOCATED_M` of their centroid."""
     p = np.asarray(positions, float).reshape(-1, 3)
     return bool(np.all(np.linalg.norm(p - p.mean(axis=0), axis=1) <= CO_LOCATED_M))
-
-
-def odometer_sigmas(odo: OdometrySamples, sigma: float) -> np.ndarray:
-    """Per-sample sigma (N,) m/s of the odometer: ``sigma``, and for a reading of 0 within
-    :data:`ODOMETRY_ZERO_EDGE_S` of a non-zero one (the wheel-speed sensors' dead band as the
-    vehicle stops or starts) that of a uniform error over :data:`ODOMETRY_DEAD_BAND_MS`. A
-    standstill's zeros keep ``sigma``: they pin the speed at 0."""
-    t, speed = np.asarray(odo.t, float), np.asarray(odo.speed, float)
-    out = np.full(t.size, float(sigma))
-    zero = speed == 0
-    if zero.any() and not zero.all():
-        moving, tz = t[~zero], t[zero]
-        j = np.searchsorted(moving, tz)
-        near = np.minimum(np.abs(moving[np.minimum(j, moving.size - 1)] - tz),
-                          np.abs(tz - moving[np.maximum(j - 1, 0)]))
-        edge = np.flatnonzero(zero)[near <= ODOMETRY_ZERO_EDGE_S]
-        out[edge] = max(float(sigma), ODOMETRY_DEAD_BAND_MS / np.sqrt(3.0))
-    return out
-
-
-def gyro_aiding(drive: Drive, swarm: Swarm, config: ProblemConfig, t_grid: np.ndarray
-                ) -> GyroAiding:
-    """The gyro channel of a drive: the swarm's usable gyro entries, read from the drive's
-    ``gyro.csv`` columns of the same ids; ValueError naming what is missing."""
-    if drive.gyro is None:
-        raise ValueError("gyro aiding needs the drive's gyro.csv; this drive has none")
-    gyros = swarm.of_kind("gyro").usable().sensors
-    if not gyros:
-        raise ValueError("gyro aiding needs gyro entries (kind \"gyro\") in the swarm; it has "
-                         "none that are usable")
-    missing = [s.id for s in gyros if s.id not in drive.gyro.sensor_ids]
-    if missing:
-        raise ValueError(f"swarm gyros {missing} are not columns of the drive's gyro.csv (it "
-                         f"has {list(drive.gyro.sensor_ids)})")
-    rate_hz = float(drive.gyro.rate_hz)
-    cols = [drive.gyro.sensor_ids.index(s.id) for s in gyros]
-    if config.gyro_sigma_rads is not None:
-        sigma = np.full(len(gyros), float(config.gyro_sigma_rads))
-    else:
-        density = np.array([s.noise_density or drive.gyro.noise_density_rads_rthz
-                            or GYRO_NOISE_DENSITY_UNKNOWN for s in gyros], float)
-        sigma = density * np.sqrt(rate_hz)
-        f_hi = rate_hz / 2
-        if f_hi > HIGH_BAND_HZ:         # what the samples show: vibration, quantisation
-            shown = high_band_sigma(np.asarray(drive.gyro.rate, float)[:, cols], rate_hz)
-            sigma = np.maximum(sigma, shown * np.sqrt(f_hi / (f_hi - HIGH_BAND_HZ)))
-    bias_sigma = []
-    for s in gyros:
-        std = s.std or {}
-        v = std.get("bias_rads", std.get("bias_ms2"))
-        bias_sigma.append(float(v) if v is not None else GYRO_BIAS_SIGMA_UNKNOWN_RADS)
-    g = Swarm(gyros)
-    return GyroAiding(tuple(g.ids), g.axes(), g.scales(), g.biases(), np.array(bias_sigma),
-                      sigma, count_slots(t_grid, drive.gyro.t))
-
-
-def odometer_aiding(drive: Drive, swarm: Swarm, config: ProblemConfig, t_grid: np.ndarray
-                    ) -> OdometerAiding:
-    """The odometer channel of a drive: the CAN speed of its ``odometry.csv`` with the
-    swarm's odometer calibration (scale and delay; an uncalibrated scale is 1 +-
-    :data:`ODOMETRY_SCALE_SIGMA`, the delay 0); ValueError without the file."""
-    if drive.odometry is None:
-        raise ValueError("odometry aiding needs the drive's odometry.csv; this drive has none")
-    cal = swarm.odometry or {}
-    std = cal.get("std") or {}
-    delay = float(cal.get("delay_s", 0.0))
-    scale_sigma = std.get("scale")
-    return OdometerAiding(float(cal.get("scale", 1.0)),
-                          float(scale_sigma) if scale_sigma else ODOMETRY_SCALE_SIGMA, delay,
-                          odometer_sigma(config.odometry_sigma_ms,
-                                         drive.odometry.resolution_ms),
-                          count_slots(t_grid, odometer_times(drive.odometry.t, delay)))
-
-
-def wheel_samples(odo: OdometrySamples, delay_s: float, wheels: WheelAiding
-                  ) -> ChannelSamples:
-    """Eq. (W)'s samples: ``(v_rr - v_rl) / B`` at the odometer's delayed times, without weight
-    where a rear wheel reads less than :data:`ODOMETRY_DEAD_BAND_MS` (its sensor's dead band
-    makes the difference meaningless; a standstill has its own channel)."""
-    rear = np.asarray(odo.wheels, float)[:, :2]
-    sw = np.where(np.all(np.abs(rear) >= ODOMETRY_DEAD_BAND_MS, axis=1), 1.0 / wheels.sigma, 0.0)
-    return ChannelSamples(odometer_times(odo.t, delay_s),
-                          wheel_yaw_rate_np(odo.wheels) / wheels.track_m, sw)
-
-
-def wheel_aiding(drive: Drive, config: ProblemConfig, t_grid: np.ndarray) -> WheelAiding:
-    """The rear wheels' channel of a drive: ``odometry.csv``'s wheel columns and drive.json's
-    ``odometry.track_m``; ValueError without them."""
-    odo = drive.odometry
-    if odo is None or odo.wheels is None:
-        raise ValueError("wheels aiding needs the wheel speed columns of the drive's "
-                         "odometry.csv; this drive has none")
-    if not (odo.track_m and odo.track_m > 0):
-        raise ValueError("wheels aiding needs drive.json's odometry.track_m (the rear track "
-                         "width, m)")
-    track = float(odo.track_m)
-    return WheelAiding(track, wheel_yaw_rate_sigma(config.wheel_sigma_ms, odo.resolution_ms,
-                                                   track),
-                       count_slots(t_grid, odo.t))
-
-
-def standstill_aiding(drive: Drive, problem: VehicleProblem, t_grid: np.ndarray
-                      ) -> StandstillAiding:
-    """The standstills of a drive (:mod:`mhe.standstill`): from its CAN speed where it has one,
-    else from the swarm's variance against each sensor's per-sample sigma
-    (:meth:`VehicleProblem.accel_sigma`)."""
-    cfg = problem.config
-    if drive.odometry is not None:
-        odo = drive.odometry
-        intervals, source = from_can(odo.t, odo.speed, odo.resolution_ms, cfg.standstill), "can"
-    else:
-        intervals = from_variance(drive.accel_t, _sensor_columns(drive, problem.sensor_ids),
-                                  problem.accel_sigma(drive), drive.accel_rate_hz,
-                                  cfg.standstill)
-        source = "variance"
-    t = pseudo_times(intervals, STANDSTILL_RATE_HZ)
-    sigma = np.repeat([cfg.standstill_sigma_ms, cfg.standstill_sigma_rads], 3)
-    log.info("standstill (%s): %d interval(s), %.1f s", source, len(intervals),
-             float(np.sum(np.diff(intervals, axis=1))) if len(intervals) else 0.0)
-    return StandstillAiding(intervals, source, t, sigma, count_slots(t_grid, t))
 
 
 def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
@@ -887,7 +688,7 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     density = np.array([np.nan if s.noise_density is None else s.noise_density
                         for s in usable.sensors], float)
     nz = config.noise
-    floor = excess_noise_sigma(_sensor_columns(drive, usable.ids), drive.accel_rate_hz,
+    floor = excess_noise_sigma(sensor_columns(drive, usable.ids), drive.accel_rate_hz,
                                usable.positions(), usable.axes(),
                                [nz.jerk_x, nz.jerk_y, nz.jerk_z],
                                [nz.alpha_x, nz.alpha_y, nz.alpha_z])

@@ -75,6 +75,13 @@ class Bundle:
                 self.huber_k)
 
 
+def sensor_columns(drive, ids) -> np.ndarray:
+    """The accelerometer samples (N, S) m/s^2 of the sensors ``ids`` of a drive, in that
+    order."""
+    cols = [drive.sensor_ids.index(i) for i in ids]
+    return np.asarray(drive.accel, float)[:, cols]
+
+
 def stage_index(t_nodes: np.ndarray, t: np.ndarray) -> np.ndarray:
     """The stage owning each time (-1 outside ``[t_0, t_K]``; ``t_K`` goes to the last stage)."""
     k = np.searchsorted(t_nodes, t, side="right") - 1

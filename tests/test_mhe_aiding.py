@@ -10,8 +10,8 @@ import pytest
 from mhe.bound import drive_bound, truth_states
 from mhe.ekf import ekf_rts
 from mhe.initialise import initialise
-from mhe.problem import (ODOMETRY_DEAD_BAND_MS, ProblemConfig, odometer_sigmas,
-                         vehicle_problem)
+from mhe.aiding_channels import ODOMETRY_DEAD_BAND_MS, odometer_sigmas
+from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import outage_mask, smooth_from
 from models.records import OdometrySamples, Swarm
 from models.sim import SimConfig

@@ -12,8 +12,8 @@ from mhe import standstill as ss
 from mhe.bound import drive_bound, truth_states
 from mhe.ekf import ekf_rts
 from mhe.initialise import initialise
-from mhe.problem import (ODOMETRY_DEAD_BAND_MS, ProblemConfig, WheelAiding, vehicle_problem,
-                         wheel_samples)
+from mhe.aiding_channels import ODOMETRY_DEAD_BAND_MS, WheelAiding, wheel_samples
+from mhe.problem import ProblemConfig, vehicle_problem
 from mhe.reconstruct import outage_mask, smooth_from
 from models.records import OdometrySamples
 from models.sim import SimConfig
