@@ -42,6 +42,7 @@ from mhe.ekf import ekf_rts, stage_model
 from mhe.filter import FilterConfig, SlidingWindow
 from mhe.initialise import InitialisationConfig, initialise
 from mhe.problem import ProblemConfig, vehicle_problem
+from models.vehicle import VEHICLE_MODELS
 from mhe.reconstruct import (SpecOnly, gps_reinitialiser, outage_mask, smooth_from,
                              window_solver)
 from mhe.result import to_trajectory
@@ -77,14 +78,15 @@ def _row(seed, est, drive, outage, wall, duration, extra=None):
 
 
 def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, samples,
-            baseline=True):
+            baseline=True, vehicle_model="kinematic", driver=True):
     """Every estimator and the bound on one realisation: a list of rows, the smoother's last.
     ``baseline=False`` leaves the EKF+RTS rows out (its pass is then made only if the smoother
-    needs it as a second start)."""
+    needs it as a second start); ``vehicle_model`` is the estimator's
+    (:attr:`ProblemConfig.vehicle_model`), ``driver=False`` drives the road's reference line."""
     logging.basicConfig(level=logging.WARNING)
-    config = ProblemConfig()
+    config = ProblemConfig(vehicle_model=vehicle_model)
     sim = SimConfig(scenario=scenario, duration_s=duration, n_sensors=sensors, accel=accel,
-                    gps="rtk", seed=seed)
+                    gps="rtk", seed=seed, driver=None if driver else False)
     drive = simulate(sim)
     problem = vehicle_problem(drive, drive.swarm_truth, config)
     keep = outage_mask(drive.gps.t, [outage])
@@ -149,7 +151,7 @@ def show(rows) -> None:
 
 
 PROTOCOL_KEYS = ("scenario", "duration", "outage", "sensors", "accel", "mhe_solver", "samples",
-                 "no_baseline")
+                 "no_baseline", "vehicle_model", "no_driver")
 
 
 def read_rows(path: Path) -> tuple[dict | None, list[dict]]:
@@ -261,6 +263,10 @@ def main():
     ap.add_argument("--samples", type=int, default=200, help="posterior samples of the bound")
     ap.add_argument("--no-baseline", action="store_true",
                     help="leave the EKF+RTS baseline out (sensor class and count studies)")
+    ap.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default="kinematic",
+                    help="the estimator's vehicle model (ProblemConfig.vehicle_model)")
+    ap.add_argument("--no-driver", action="store_true",
+                    help="drive the road's reference line (SimConfig(driver=False))")
     ap.add_argument("--out", default=None)
     ap.add_argument("--summarise", action="store_true",
                     help="only summarise the rows a (running or stopped) run has written")
@@ -321,7 +327,8 @@ def run(ap, args):
             print(f"resuming {partial}: {len(done)} realisations there, {len(seeds)} to run",
                   flush=True)
         jobs = {s: (s, args.scenario, args.duration, (start, length), args.sensors,
-                    args.accel, args.mhe_solver, args.samples, not args.no_baseline)
+                    args.accel, args.mhe_solver, args.samples, not args.no_baseline,
+                    args.vehicle_model, not args.no_driver)
                 for s in seeds}
         if args.workers > 1:
             from swarmnav.cluster import connect, run_logged

@@ -82,6 +82,42 @@ def _wrap(a):
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
+def _road_model_truth(x, sn, t, motion, fallback, put, source) -> None:
+    """The road model's states (:data:`models.names.ROAD_MODEL_STATE`) of the truth, in place:
+    with the simulator's ``motion`` its road's heading, curvature and slope at the foot point
+    and the driver's offset; else from ``fallback`` (an estimate), else the path's own course
+    and curvature with no offset."""
+    if motion is not None:
+        info, tg = motion.info, motion.grid_t
+        road = info["road"]
+        at = np.interp(t, tg, np.asarray(info["s"], float))
+        d = (np.interp(t, tg, info["lateral_offset"]) if "lateral_offset" in info
+             else np.zeros(t.size))
+        kap_s = np.gradient(road.curvature, road.s)
+        curved = np.abs(road.curvature) > 1e-4
+        gain = (float(np.median(road.superelevation[curved] / road.curvature[curved]))
+                if curved.any() else 0.0)
+        put(names.ROAD_MODEL_STATE, np.column_stack([
+            np.interp(at, road.s, road.heading), np.interp(at, road.s, road.curvature),
+            np.interp(at, road.s, kap_s), d, np.full(t.size, gain)]))
+        source["road_model"] = "simulator road (heading, curvature) and driver (offset)"
+        return
+    if fallback is not None:
+        put(names.ROAD_MODEL_STATE, np.column_stack([
+            np.interp(t, fallback.t, fallback.column(n)) for n in names.ROAD_MODEL_STATE]))
+        source["road_model"] = f"estimate ({fallback.method})"
+        return
+    e = x[:, names.block(sn, names.EULER)]
+    mat = frames.mat_nb_np(e[:, 0], e[:, 1], e[:, 2])
+    v_n = np.einsum("nij,nj->ni", mat, x[:, names.block(sn, names.VELOCITY)])
+    course = np.unwrap(np.arctan2(v_n[:, 1], v_n[:, 0]))
+    speed = np.maximum(np.hypot(v_n[:, 0], v_n[:, 1]), 1.0)
+    kap = np.gradient(course, t) / speed
+    put(names.ROAD_MODEL_STATE, np.column_stack([course, kap, np.gradient(kap, t) / speed,
+                                                 np.zeros(t.size), np.zeros(t.size)]))
+    source["road_model"] = "the path's course and curvature, no offset"
+
+
 def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=None
                  ) -> tuple[np.ndarray, dict]:
     """The true trajectory in the estimator's state vector (by state name).
@@ -193,6 +229,8 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
             else:
                 source[key] = "zero"
     _aiding_truth(problem, drive, t, sim, put, source)
+    if names.ROAD_MODEL_STATE[0] in sn:
+        _road_model_truth(x, sn, t, motion if sim is not None else None, fallback, put, source)
     if "s" in sn:                     # arclength: s' = vx from the first node
         vx = x[:, sn.index("vx")]
         x[:, sn.index("s")] = np.concatenate([[0.0], np.cumsum(0.5 * (vx[1:] + vx[:-1])

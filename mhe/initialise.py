@@ -9,6 +9,9 @@
 * Roll and pitch then from the swarm: the readings averaged over the first ``level_s`` seconds
   are fitted by eq. (7) with the acceleration from the GPS fit and no rotation (least squares in
   two angles).
+* The road model's road: its heading the yaw (sigma the yaw's), its curvature that of the
+  GPS fit's path in motion, the lateral offset zero (the reference line passes through the
+  start).
 * Biases: the calibration's values with its sigmas; everything else zero with generous sigmas.
 """
 from __future__ import annotations
@@ -40,7 +43,8 @@ SIGMA = {"e": 0.05, "n": 0.05, "u": 0.05, "s": 0.01, "yaw": 0.05, "pitch": 0.01,
          "vx": 0.2, "vy": 0.05, "vz": 0.05, "ax": 0.5, "ay": 0.2, "az": 0.2,
          "wx": 0.02, "wy": 0.02, "wz": 0.05, "alx": 0.2, "aly": 0.2, "alz": 0.1,
          "road_roll": 0.02, "road_pitch": 0.02, "road_roll_rate": 0.01,
-         "road_pitch_rate": 0.01}
+         "road_pitch_rate": 0.01, "kappa": 2e-3, "dkappa": 1e-4, "d": 0.5,
+         "bank_gain": 30.0}
 
 
 def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
@@ -95,6 +99,10 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
     # along-track acceleration
     if speed > config.moving_ms:
         x0[ix["ax"]] = float(a_n @ v_n / speed)
+    if "road_yaw" in ix:
+        x0[ix["road_yaw"]], sig["road_yaw"] = yaw, sig["yaw"]
+        if speed > config.moving_ms:
+            x0[ix["kappa"]] = float((v_n[0] * a_n[1] - v_n[1] * a_n[0]) / speed ** 3)
     b_idx = model.index(*names.bias_names(problem.vehicle.n_sensors))
     x0[b_idx] = problem.bias_cal
     aid_idx, aid_cal, aid_sigma = aiding_prior(problem)

@@ -38,7 +38,8 @@ from models import names
 from models.aiding import (odometer_sigma, odometer_times, state_aiding_functions,
                            wheel_yaw_rate_np, wheel_yaw_rate_sigma)
 from models.records import Drive, OdometrySamples, Swarm
-from models.vehicle import VehicleConfig, VehicleParameters, VehicleModel, vehicle_model
+from models.vehicle import (VEHICLE_MODELS, VehicleConfig, VehicleParameters, VehicleModel,
+                            vehicle_model)
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, high_band_sigma
 from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place
 from mhe.standstill import StandstillConfig, from_can, from_variance, pseudo_times
@@ -78,6 +79,12 @@ class NoiseIntensities:
     bias_walk : float or None, m/s^2/sqrt(s), bias random walk (None: 1e-5, a MEMS figure)
     gyro_bias_walk : float or None, rad/s/sqrt(s), a gyro axis's bias random walk (None:
         :data:`GYRO_BIAS_WALK`)
+    steering : float, rad/s^3/sqrt(Hz), the road model's yaw angular jerk about its driver's
+        law (in place of ``alpha_z``; measured at 1 s on 300-s drives with the driver: 0.021
+        plain, 0.038 mountain; without it 0.005 / 0.025)
+    curvature : float, 1/m^2/sqrt(m), the road model's random walk of the curvature slope in
+        the arclength (per metre driven; measured at 1 s: 3.2e-6 plain, 1.4e-4 mountain, the
+        largest taken)
     """
 
     jerk_x: float = 0.4
@@ -89,6 +96,8 @@ class NoiseIntensities:
     road: float = 0.01
     bias_walk: float | None = None
     gyro_bias_walk: float | None = None
+    steering: float = 0.03
+    curvature: float = 1.5e-4
 
     @property
     def accel_walk(self) -> float:
@@ -103,8 +112,10 @@ class NoiseIntensities:
     def vector(self, config: VehicleConfig) -> np.ndarray:
         """``sqrt_q`` in the order of :func:`models.vehicle.noise_names`, (nw,)."""
         road = [self.road, self.road] if config.suspension else []
+        road += [self.curvature] if config.road else []
+        yaw = self.steering if config.road else self.alpha_z
         return np.array([self.jerk_x, self.jerk_y, self.jerk_z, self.alpha_x, self.alpha_y,
-                         self.alpha_z] + road + [self.accel_walk] * config.n_sensors
+                         yaw] + road + [self.accel_walk] * config.n_sensors
                         + [self.gyro_walk] * config.n_gyros, float)
 
 
@@ -176,7 +187,9 @@ class ProblemConfig:
 
     Parameters
     ----------
-    nonholonomic, attitude, earth_rotation : see :class:`models.vehicle.VehicleConfig`
+    nonholonomic, attitude, earth_rotation, vehicle_model : see
+        :class:`models.vehicle.VehicleConfig` (``vehicle_model``: ``kinematic``, the default,
+        or ``road``)
     node_rate_hz : float or None, nodes of the multiple shooting; None (the default): a node
         at every accelerometer time stamp (the swarm sees the angular acceleration almost
         instantly, so the model must let it vary at the sample rate)
@@ -255,6 +268,7 @@ class ProblemConfig:
     standstill: StandstillConfig = field(default_factory=StandstillConfig)
     standstill_sigma_ms: float = 0.01
     standstill_sigma_rads: float = 1e-3
+    vehicle_model: str = "kinematic"
 
     def __post_init__(self):
         aid = (self.aiding,) if isinstance(self.aiding, str) else tuple(self.aiding)
@@ -270,6 +284,9 @@ class ProblemConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if self.gyro_sigma_rads is not None and not self.gyro_sigma_rads > 0:
             raise ValueError(f"gyro_sigma_rads must be positive, got {self.gyro_sigma_rads}")
+        if self.vehicle_model not in VEHICLE_MODELS:
+            raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, "
+                             f"got {self.vehicle_model!r}")
         if not self.odometry_sigma_ms > 0:
             raise ValueError(f"odometry_sigma_ms must be positive, got {self.odometry_sigma_ms}")
         if self.node_rate_hz is not None and not self.node_rate_hz > 0:
@@ -307,7 +324,8 @@ def state_scale(model: VehicleModel) -> np.ndarray:
                "wx": 0.01, "wy": 0.01, "wz": 0.05, "alx": 0.1, "aly": 0.1, "alz": 0.05,
                "road_roll": 0.01, "road_pitch": 0.01, "road_roll_rate": 0.01,
                "road_pitch_rate": 0.01, "gps_e": 0.01, "gps_n": 0.01, "gps_u": 0.01,
-               "odo_scale": 0.01}
+               "odo_scale": 0.01, "road_yaw": 0.1, "kappa": 1e-3, "dkappa": 1e-5, "d": 0.3,
+               "bank_gain": 1.0}
     return np.array([typical.get(n, 1e-3) for n in model.state_names])
 
 
@@ -847,7 +865,7 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
                 else None)
     vc = VehicleConfig(len(usable.sensors), config.nonholonomic, config.attitude,
                        config.earth_rotation, n_gyros=0 if gyro is None else len(gyro.ids),
-                       odometer=odometer is not None)
+                       odometer=odometer is not None, vehicle_model=config.vehicle_model)
     model = estimator_model(vc, float(config.gps_error.tau_s) if config.gps_error.enabled
                             else None, float(config.slip_gradient))
     sig = []

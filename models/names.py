@@ -18,7 +18,12 @@ alx, aly, alz         rad/s^2 time derivative of (wx, wy, wz)
 
 With the ``suspension`` attitude model four road states follow (the road surface's bank and
 grade angles seen by the body, and their rates): ``road_roll, road_pitch, road_roll_rate,
-road_pitch_rate``. Per-sensor biases ``b00 .. bNN`` (m/s^2) follow; with the optional aiding
+road_pitch_rate``. With the ``road`` vehicle model four more follow, the road's own geometry
+and the vehicle's place on it (:mod:`models.vehicle`): ``road_yaw`` (rad, the heading of the
+road's reference line at the foot point), ``kappa`` (1/m, its curvature, positive to the left),
+``dkappa`` (1/m^2, the curvature's derivative in the arclength) and ``d`` (m, the lateral offset
+of ``O_B`` from the reference line, positive to the left) and ``bank_gain`` (m, the road's
+superelevation per unit curvature, a constant of its design). Per-sensor biases ``b00 .. bNN`` (m/s^2) follow; with the optional aiding
 sensors then one bias per gyro axis ``bg00 .. bgNN`` (rad/s) and the odometer's scale factor
 ``odo_scale``; and last, when the GPS error is modelled, its time-correlated part ``gps_e,
 gps_n, gps_u`` (m).
@@ -36,6 +41,7 @@ ANGULAR_ACCELERATION = ("alx", "aly", "alz")
 KINEMATIC_STATE = (POSITION + ARCLENGTH + EULER + VELOCITY + ACCELERATION + RATE
                    + ANGULAR_ACCELERATION)
 ROAD_STATE = ("road_roll", "road_pitch", "road_roll_rate", "road_pitch_rate")
+ROAD_MODEL_STATE = ("road_yaw", "kappa", "dkappa", "d", "bank_gain")   # the road vehicle model's
 GPS_ERROR_STATE = ("gps_e", "gps_n", "gps_u")   # time-correlated GPS error, m (ENU)
 ODOMETER_STATE = ("odo_scale",)                 # the odometer's scale factor (1: exact)
 
@@ -52,7 +58,7 @@ def gyro_bias_names(n_gyros: int) -> tuple[str, ...]:
 
 def state_names(n_sensors: int = 0, suspension: bool = False,
                 gps_error: bool = False, n_gyros: int = 0,
-                odometer: bool = False) -> tuple[str, ...]:
+                odometer: bool = False, road: bool = False) -> tuple[str, ...]:
     """The full state vector's names for a vehicle model configuration.
 
     Parameters
@@ -67,8 +73,12 @@ def state_names(n_sensors: int = 0, suspension: bool = False,
         Number of gyro axes whose biases are states (after the accelerometers').
     odometer : bool
         Whether the odometer's scale factor is a state (after the gyro biases).
+    road : bool
+        Whether the road vehicle model's states (:data:`ROAD_MODEL_STATE`) follow the
+        suspension's road states.
     """
-    return (KINEMATIC_STATE + (ROAD_STATE if suspension else ()) + bias_names(n_sensors)
+    return (KINEMATIC_STATE + (ROAD_STATE if suspension else ())
+            + (ROAD_MODEL_STATE if road else ()) + bias_names(n_sensors)
             + gyro_bias_names(n_gyros) + (ODOMETER_STATE if odometer else ())
             + (GPS_ERROR_STATE if gps_error else ()))
 

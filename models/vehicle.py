@@ -59,6 +59,38 @@ revert to a level road, ``road_roll'' = w - w_b^2 road_roll - 2 w_b road_roll'``
 it (stationary variance ``q / (4 w_b^3)``) where nothing else observes it (a single triad). At road angles of a few
 degrees ``alpha_x ~ phi''`` and ``alpha_y ~ theta''`` to first order.
 
+Road vehicle model (``vehicle_model="road"``): the yaw line knows how roads are built. Four
+states follow the suspension's road states (:data:`models.names.ROAD_MODEL_STATE`): the heading
+``psi_r``, curvature ``kappa`` and curvature slope ``kappa_s = dkappa/ds`` of the road's
+reference line at the foot point of ``O_B``, the lateral offset ``d`` of ``O_B`` from it, and
+the road's bank gain ``K`` (m, a random constant)::
+
+    u      = (e' cos psi_r + n' sin psi_r) (1 + kappa d)      speed of the foot point
+    d'     = -e' sin psi_r + n' cos psi_r                       exact: the velocity across
+    psi_r' = u kappa,   kappa' = u kappa_s
+    kappa_s' = g(u) w_k,   g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)  a random walk in s
+    alpha_z' = w_alz - c0 d - c1 delta - c2 r - c3 j                the driver
+    K' = 0
+    road_roll'' = -K (a_bx kappa_s + u^2 kappa_s') + w - w_k^2 (road_roll + K kappa)
+                  - 2 w_k (road_roll' + K u kappa_s)    the bank -K kappa, within a tolerance
+    delta = d' / sqrt(V_h^2 + v_0^2),  r = psi' - u kappa,  j = alpha_z - a_bx kappa - u^2 kappa_s
+
+(``u`` to first order in ``kappa d``: no singularity where an unobserved offset reaches the
+radius.) ``g(u) ~ sqrt(|u|)`` turns a white noise of intensity ``q`` per metre into its time equivalent,
+so that a standing vehicle's road does not move. The driver's law makes the heading follow the
+road: linearised at a constant speed ``v``, ``d^(4) = v w_alz - c0 v d - c1 d' - c2 d'' - c3
+d^(3)`` with the poles ``(lambda + p_0)(lambda + w_l)^3`` (``c3 = 3 w_l + p_0``, ``c2 = 3 w_l^2
++ 3 w_l p_0``, ``c1 = w_l^3 + 3 w_l^2 p_0``, ``c0 ~ w_l^3 p_0 / v``): the
+heading's offset from the road is a stationary process (lane keeping, lane changes), the
+offset ``d`` itself reverts slowly (:data:`OFFSET_REVERSION_S`: the van stays in a lane for
+minutes), and a heading error can only grow through the curvature's random walk in the
+arclength. With the suspension model the road's bank follows the design rule ``e = K kappa``
+(superelevation proportional to curvature, ``K = e_max R_min``, learnt from the drive) within
+a tolerance: critically damped about it at :data:`BANK_TIE_HZ`, the road noise's stationary
+deviation ``sqrt(q / (4 w_k^3))`` is 5 mrad at the default ``q``. It is what tells a curvature
+from a bank in the lateral specific force. Everything else (the yaw's Euler kinematics, the swarm's and GPS' measurements) is
+as in the kinematic model.
+
 Discretisation: classical RK4 with the noise held over the step (:attr:`VehicleModel.step`),
 exact enough at 100 Hz that the truncation error is far below the process noise; calling it with
 a fraction of a step evaluates the state between nodes, so each accelerometer sample is
@@ -76,6 +108,13 @@ from models import aiding, frames, names, swarm
 
 NONHOLONOMIC_MODES = ("hard", "soft")
 ATTITUDE_MODELS = ("kinematic", "suspension")
+VEHICLE_MODELS = ("kinematic", "road")
+LANE_KEEPING_HZ = 0.05          # Hz, the road model's heading-to-road poles (w_l / 2 pi)
+OFFSET_REVERSION_S = 600.0      # s, 1 / p_0: the lateral offset's slow return to the line
+OFFSET_SPEED_MS = 2.0           # m/s, v_1: no offset feedback at a standstill
+HEADING_SPEED_MS = 1.0          # m/s, v_0: the offset angle's regularisation
+CURVATURE_NOISE_SPEED_MS = 0.1  # m/s, eps of g(u)
+BANK_TIE_HZ = 0.16              # Hz, w_k / 2 pi: the bank's return to the design rule
 
 
 @dataclass(frozen=True)
@@ -101,6 +140,9 @@ class VehicleConfig:
         Gyro axes whose biases are states, >= 0 (0: no gyro).
     odometer : bool
         The odometer's scale factor as a state.
+    vehicle_model : {"kinematic", "road"}
+        The yaw line: a random walk on the yaw acceleration, or the road's geometry in the
+        arclength and the driver's offset from it (module docstring).
     """
 
     n_sensors: int = 12
@@ -111,6 +153,7 @@ class VehicleConfig:
     gps_error_tau_s: float | None = None
     n_gyros: int = 0
     odometer: bool = False
+    vehicle_model: str = "kinematic"
 
     def __post_init__(self):
         if not isinstance(self.n_sensors, (int, np.integer)) or self.n_sensors < 0:
@@ -122,6 +165,9 @@ class VehicleConfig:
                              f"got {self.nonholonomic!r}")
         if self.attitude not in ATTITUDE_MODELS:
             raise ValueError(f"attitude must be one of {ATTITUDE_MODELS}, got {self.attitude!r}")
+        if self.vehicle_model not in VEHICLE_MODELS:
+            raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, "
+                             f"got {self.vehicle_model!r}")
         if self.gps_error_tau_s is not None and not self.gps_error_tau_s > 0:
             raise ValueError(f"gps_error_tau_s must be positive or None, got {self.gps_error_tau_s!r}")
 
@@ -130,12 +176,16 @@ class VehicleConfig:
         return self.attitude == "suspension"
 
     @property
+    def road(self) -> bool:
+        return self.vehicle_model == "road"
+
+    @property
     def gps_error(self) -> bool:
         return self.gps_error_tau_s is not None
 
     def state_names(self) -> tuple[str, ...]:
         return names.state_names(self.n_sensors, self.suspension, self.gps_error,
-                                 self.n_gyros, self.odometer)
+                                 self.n_gyros, self.odometer, self.road)
 
 
 @dataclass(frozen=True)
@@ -170,6 +220,7 @@ class VehicleParameters:
 def noise_names(config: VehicleConfig) -> tuple[str, ...]:
     """Names of the process-noise inputs ``w`` in order."""
     road = ("w_road_roll", "w_road_pitch") if config.suspension else ()
+    road += ("w_kappa_s",) if config.road else ()
     gps = tuple(f"w_{g}" for g in names.GPS_ERROR_STATE) if config.gps_error else ()
     return (("w_jx", "w_jy", "w_jz", "w_alx", "w_aly", "w_alz") + road
             + tuple(f"w_{b}" for b in names.bias_names(config.n_sensors))
@@ -287,8 +338,23 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                                (aly_susp - get["aly"]) / tau + w[4],
                                w[5])
         wb = 2 * ca.pi * par["bank_reversion_hz"]       # critically damped about a level road
+        roll_eq = roll_eq_rate = roll_eq_acc = 0.0
+        if config.road:                                 # about the design rule instead
+            wb = 2 * ca.pi * BANK_TIE_HZ
+            u = _foot_speed(get, p_dot)
+            gain, kap_s = get["bank_gain"], get["dkappa"]
+            roll_eq = -gain * get["kappa"]
+            roll_eq_rate = -gain * u * kap_s
+            roll_eq_acc = -gain * (get["ax"] * kap_s
+                                   + u ** 2 * _curvature_gain(u) * w[nn.index("w_kappa_s")])
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
-                    w[6] - wb ** 2 * get["road_roll"] - 2 * wb * get["road_roll_rate"], w[7]]
+                    roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
+                    - 2 * wb * (get["road_roll_rate"] - roll_eq_rate), w[7]]
+    road_model_dot = []
+    if config.road:
+        alz_dot, road_model_dot = _road_dynamics(get, w[5], w[nn.index("w_kappa_s")],
+                                                 p_dot, euler_rate[0])
+        alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1], alz_dot)
     first_bias = nn.index(f"w_{names.bias_names(1)[0]}") if config.n_sensors else 0
     bias_dot = w[first_bias:first_bias + config.n_sensors] if config.n_sensors else ca.SX(0, 1)
     aiding_dot = []
@@ -303,7 +369,46 @@ def _dynamics(config: VehicleConfig, x, w, theta):
         w_g = ca.vertcat(*(w[nn.index(f"w_{k}")] for k in names.GPS_ERROR_STATE))
         gps_dot = [-g / config.gps_error_tau_s + w_g]                      # Gauss-Markov
     return ca.vertcat(p_dot, get["vx"], euler_rate, a_b, jerk, alpha, alpha_dot,
-                      *road_dot, bias_dot, *aiding_dot, *gps_dot)
+                      *road_dot, *road_model_dot, bias_dot, *aiding_dot, *gps_dot)
+
+
+def road_coefficients(speed2):
+    """The driver's feedback gains ``(c0, c1, c2, c3)`` of the road model at the squared
+    horizontal speed ``speed2`` (m^2/s^2; symbolic or float): poles ``(lambda + p_0)(lambda +
+    w_l)^3`` (module docstring), with ``c0 = w_l^3 p_0 v^2 / (v^2 + v_1^2)^(3/2)``, ``~ w_l^3
+    p_0 / v`` in motion and smooth through a standstill, where it vanishes."""
+    wl, p0 = 2 * np.pi * LANE_KEEPING_HZ, 1.0 / OFFSET_REVERSION_S
+    c0 = wl ** 3 * p0 * speed2 / (speed2 + OFFSET_SPEED_MS ** 2) ** 1.5
+    return c0, wl ** 3 + 3 * wl ** 2 * p0, 3 * wl ** 2 + 3 * wl * p0, 3 * wl + p0
+
+
+def _curvature_gain(u):
+    """``g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)``: a random walk in the arclength in time."""
+    eps = CURVATURE_NOISE_SPEED_MS
+    return (u ** 2 + eps ** 2) ** 0.25 - np.sqrt(eps)
+
+
+def _foot_speed(get: dict, p_dot, parts: bool = False):
+    """``u`` (with ``parts``: ``(u, along, across)``): the foot point's speed along the reference line and the ENU
+    velocity ``p_dot`` along and across the road's heading, m/s (symbolic)."""
+    psi_r = get["road_yaw"]
+    along = p_dot[0] * ca.cos(psi_r) + p_dot[1] * ca.sin(psi_r)
+    across = -p_dot[0] * ca.sin(psi_r) + p_dot[1] * ca.cos(psi_r)
+    u = along * (1 + get["kappa"] * get["d"])     # along / (1 - kappa d), first order
+    return (u, along, across) if parts else u
+
+
+def _road_dynamics(get: dict, w_steer, w_kappa, p_dot, yaw_rate):
+    """``(alpha_z', [psi_r', kappa', kappa_s', d'])`` of the road model (module docstring),
+    symbolic; ``p_dot`` the ENU velocity (3,), ``yaw_rate`` the Euler yaw rate."""
+    kap, kap_s, d = get["kappa"], get["dkappa"], get["d"]
+    u, along, across = _foot_speed(get, p_dot, parts=True)
+    delta = across / ca.sqrt(along ** 2 + across ** 2 + HEADING_SPEED_MS ** 2)
+    r = yaw_rate - u * kap
+    j = get["alz"] - get["ax"] * kap - u ** 2 * kap_s
+    c0, c1, c2, c3 = road_coefficients(along ** 2 + across ** 2)
+    alz_dot = w_steer - c0 * d - c1 * delta - c2 * r - c3 * j
+    return alz_dot, [u * kap, u * kap_s, _curvature_gain(u) * w_kappa, across, ca.SX.zeros(1)]
 
 
 def _rk4(f, x, w, dt, theta):

@@ -13,6 +13,7 @@ from mhe.fallback import STATUS_OK, count_status
 from mhe.filter import SOLVERS, FilterConfig
 from mhe.problem import AIDING, ProblemConfig
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
+from models.vehicle import VEHICLE_MODELS
 from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import EXIT_FALLBACK, InputError, UsageError
 from swarmnav.alignment import ALIGN_MODES, align
@@ -59,6 +60,11 @@ def add_parser(subparsers):
                         "Function) or Gauss-Newton with Kalman passes (the same optimum where "
                         "the bounds are inactive, faster); default %(default)s")
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
+    p.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default=ProblemConfig.vehicle_model,
+                   help="the yaw line of the vehicle model: kinematic (a random walk on the yaw "
+                        "acceleration) or road (the road's heading and curvature in the "
+                        "arclength, the driver's lateral offset from it, the bank tied to the "
+                        "curvature); default %(default)s")
     p.add_argument("--aiding", default="", metavar="SENSORS",
                    help="optional aiding sensors, comma-separated: gyro (the swarm's gyro "
                         "entries against the drive's gyro.csv: a bias state per axis) and "
@@ -180,7 +186,8 @@ def run(args) -> int:
     if args.node_rate is not None and not args.node_rate > 0:
         raise UsageError(f"--node-rate {args.node_rate:g}: must be positive")
     config = ProblemConfig(nonholonomic=args.nonholonomic, node_rate_hz=args.node_rate,
-                           window_stages=args.window, shift=args.shift, aiding=aiding)
+                           window_stages=args.window, shift=args.shift, aiding=aiding,
+                           vehicle_model=args.vehicle_model)
     filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
     bars = {}
 

@@ -1,0 +1,151 @@
+"""The road vehicle model (``vehicle_model="road"``): its equations against closed forms
+computed independently with numpy (a circular arc, a standstill, the bank's design rule), its
+Jacobians against finite differences, and the option's validation."""
+import numpy as np
+import pytest
+
+from models import names
+from models.vehicle import (VehicleConfig, VehicleParameters, road_coefficients,
+                            vehicle_model)
+
+THETA = VehicleParameters().vector()
+DT = 0.05                   # s, a stage of the estimator's 20-Hz nodes
+ARC_S = 20.0                # s driven on the arc
+ATOL_POS = 1e-6             # m, RK4 at 50 ms on a 300-m radius
+ATOL_ANGLE = 1e-9           # rad
+ATOL_RATE = 1e-9            # rad/s
+SLOW_MODE_RTOL = 0.02       # the fast poles' residue after 120 s and the linearisation
+ATOL_RATE_SLOW = 1e-6       # rad/s, the yaw rate left on the slow mode
+FD_STEP = 1e-6              # relative finite-difference step
+FD_RTOL = 1e-5              # Jacobian against central differences, relative to its scale
+
+
+def _model(**kw):
+    kw.setdefault("n_sensors", 2)
+    return vehicle_model(VehicleConfig(vehicle_model="road", **kw))
+
+
+def _state(model, **values):
+    x = np.zeros(model.nx)
+    for k, v in values.items():
+        x[model.state_names.index(k)] = v
+    return x
+
+
+def _run(model, x, seconds, w=None):
+    w = np.zeros(model.nw) if w is None else w
+    for _ in range(int(round(seconds / DT))):
+        x = np.array(model.step(x, w, DT, THETA)).ravel()
+    return x
+
+
+def test_road_states_follow_the_suspension_states_and_the_option_is_checked():
+    model = _model()
+    sn = model.state_names
+    first = sn.index(names.ROAD_MODEL_STATE[0])
+    assert sn[first:first + len(names.ROAD_MODEL_STATE)] == names.ROAD_MODEL_STATE
+    assert sn[first - 1] == names.ROAD_STATE[-1] and sn[first + 5] == "b00"
+    assert "w_kappa_s" in model.noise_names
+    assert names.ROAD_MODEL_STATE[0] not in vehicle_model(VehicleConfig()).state_names
+    with pytest.raises(ValueError, match="vehicle_model"):
+        VehicleConfig(vehicle_model="clothoid")
+
+
+@pytest.mark.parametrize("radius", [300.0, -150.0])
+def test_a_constant_curvature_arc_is_a_circle_at_yaw_rate_v_kappa(radius):
+    """On a level arc (no suspension, hard lateral line, no noise) the model drives the circle:
+    the yaw rate stays ``v kappa``, the heading turns by ``v t kappa`` and the position is the
+    circle's, computed here in closed form."""
+    model = _model(attitude="kinematic", nonholonomic="hard")
+    v, kappa, yaw0 = 15.0, 1.0 / radius, 0.4
+    x0 = _state(model, yaw=yaw0, vx=v, wz=v * kappa, road_yaw=yaw0, kappa=kappa, e=3.0, n=-2.0)
+    x = _run(model, x0, ARC_S)
+    get = dict(zip(model.state_names, x))
+    turn = v * ARC_S * kappa
+    e = 3.0 + radius * (np.sin(yaw0 + turn) - np.sin(yaw0))
+    n = -2.0 - radius * (np.cos(yaw0 + turn) - np.cos(yaw0))
+    np.testing.assert_allclose([get["e"], get["n"]], [e, n], atol=ATOL_POS)
+    np.testing.assert_allclose([get["yaw"], get["road_yaw"]], yaw0 + turn, atol=ATOL_ANGLE)
+    np.testing.assert_allclose(get["wz"], v * kappa, atol=ATOL_RATE)
+    np.testing.assert_allclose([get["d"], get["alz"]], 0.0, atol=ATOL_POS)
+    np.testing.assert_allclose(get["s"], v * ARC_S, atol=ATOL_POS)
+
+
+def test_a_heading_offset_returns_to_the_road():
+    """A heading off the road's by 10 mrad on a straight: after the driver's fast poles have
+    died out (120 s) only the slow mode is left, on which the offset angle returns the lateral
+    offset it drove to the line, ``v delta = -lambda_slow d`` (numpy's roots of the linearised
+    law), and the yaw rate is gone."""
+    model = _model(attitude="kinematic", nonholonomic="hard")
+    v, off = 20.0, 0.01
+    x = _run(model, _state(model, yaw=off, vx=v), 120.0)
+    get = dict(zip(model.state_names, x))
+    c0, c1, c2, c3 = road_coefficients(v ** 2)
+    slow = -np.max(np.roots([1.0, c3, c2, c1, c0 * v]).real)
+    assert get["d"] > 0
+    np.testing.assert_allclose(v * (get["yaw"] - get["road_yaw"]), -slow * get["d"],
+                               rtol=SLOW_MODE_RTOL)
+    assert abs(get["wz"]) < ATOL_RATE_SLOW
+
+
+def test_standstill_does_not_move_the_road():
+    """At rest the curvature's random walk in the arclength has no effect (``g(0) = 0``) and
+    nothing drifts without noise."""
+    model = _model()
+    x0 = _state(model, kappa=1e-3, dkappa=1e-5, d=0.4, bank_gain=12.0, road_yaw=0.3, yaw=0.3,
+                road_roll=-12.0 * 1e-3, roll=-12.0 * 1e-3)
+    _, jac_w = model.step_jacobian(x0, np.zeros(model.nw), DT, THETA)
+    col = model.noise_names.index("w_kappa_s")
+    assert np.all(np.array(jac_w)[:, col] == 0.0)
+    x = _run(model, x0, 5.0)
+    road = model.index(*names.ROAD_MODEL_STATE)
+    np.testing.assert_allclose(x[road], x0[road], atol=1e-12)
+
+
+def test_the_bank_is_held_at_the_design_rule():
+    """With the suspension the road's bank reverts to ``-K kappa``: started level on a
+    left arc of gain ``K`` it settles there (the rule ``e = K kappa``, roll ``-atan(e)`` to
+    first order)."""
+    model = _model()
+    v, kappa, gain = 15.0, 1.0 / 400.0, 14.0
+    x0 = _state(model, vx=v, wz=v * kappa, kappa=kappa, bank_gain=gain)
+    x = _run(model, x0, 30.0)
+    get = dict(zip(model.state_names, x))
+    np.testing.assert_allclose(get["road_roll"], -gain * kappa, rtol=1e-3)
+
+
+def test_feedback_gains_place_the_poles():
+    """The linearised offset dynamics ``d^(4) + c3 d^(3) + c2 d'' + c1 d' + c0 v d`` have the
+    documented characteristic polynomial ``(lambda + p0)(lambda + w_l)^3`` (numpy's ``poly``
+    of those roots), with ``c0 v`` scaled by ``v^3 / (v^2 + v1^2)^(3/2)``."""
+    from models.vehicle import LANE_KEEPING_HZ, OFFSET_REVERSION_S, OFFSET_SPEED_MS
+    v = 25.0
+    c0, c1, c2, c3 = road_coefficients(v ** 2)
+    wl, p0 = 2 * np.pi * LANE_KEEPING_HZ, 1 / OFFSET_REVERSION_S
+    ratio = v ** 3 / (v ** 2 + OFFSET_SPEED_MS ** 2) ** 1.5
+    np.testing.assert_allclose([1.0, c3, c2, c1, c0 * v / ratio],
+                               np.poly([-p0, -wl, -wl, -wl]), rtol=1e-12)
+    assert road_coefficients(0.0)[0] == 0.0          # no offset feedback at a standstill
+
+
+def test_step_jacobians_match_finite_differences():
+    model = _model()
+    rng = np.random.default_rng(7)
+    x = _state(model, vx=12.0, vy=0.02, ax=0.3, ay=0.1, yaw=0.7, road_yaw=0.69, wz=0.02,
+               alz=0.003, kappa=1.5e-3, dkappa=2e-6, d=0.8, bank_gain=10.0, road_roll=-0.015,
+               road_roll_rate=0.001, pitch=0.01, roll=-0.01)
+    x = x + rng.normal(scale=1e-4, size=model.nx) * (np.abs(x) > 0)
+    w = rng.normal(size=model.nw) * 0.1
+    jx, jw = (np.array(j) for j in model.step_jacobian(x, w, DT, THETA))
+    for jac, arg, n in ((jx, x, model.nx), (jw, w, model.nw)):
+        fd = np.zeros_like(jac)
+        for i in range(n):
+            h = FD_STEP * max(1.0, abs(arg[i]))
+            up, dn = arg.copy(), arg.copy()
+            up[i] += h
+            dn[i] -= h
+            f = (lambda a: model.step(a, w, DT, THETA)) if arg is x else (
+                lambda a: model.step(x, a, DT, THETA))
+            fd[:, i] = (np.array(f(up)).ravel() - np.array(f(dn)).ravel()) / (2 * h)
+        scale = np.maximum(np.abs(jac).max(axis=1, keepdims=True), 1e-12)
+        np.testing.assert_allclose(jac / scale, fd / scale, atol=FD_RTOL)
