@@ -32,6 +32,7 @@ default :data:`mhe.gps_interpolation.GNSS_Q` is the smallest ``q`` with every RM
 
     python benchmarks/real_drives.py [--drive DIR ...] [--case 15:10,40:10 --case 15:30]
                                      [--aiding gyro,odometry] [--align auto|gnss|none]
+                                     [--vehicle-model kinematic|road]
     python benchmarks/real_drives.py --calibrate
 """
 from __future__ import annotations
@@ -48,6 +49,7 @@ from scipy.interpolate import CubicSpline
 from _machine import RESULTS, machine, save
 from mhe.fallback import count_status
 from mhe.problem import ProblemConfig
+from models.vehicle import VEHICLE_MODELS
 from mhe.gps_interpolation import (GNSS_Q, constant_velocity, gnss_spline, gnss_trajectory)
 from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
 from mhe.result import to_trajectory
@@ -107,13 +109,15 @@ def horizontal(t_est, p_est, t_ref, p_ref) -> dict | None:
     return {"max": float(d.max()), "rms": float(np.sqrt(np.mean(d ** 2)))}
 
 
-def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto") -> dict:
+def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
+             vehicle_model="kinematic") -> dict:
     """One reconstruction of a drive with these windows hidden (the swarm aligned as
-    ``reconstruct --align`` does, the aiding channels asked for), and every estimator scored."""
+    ``reconstruct --align`` does, the aiding channels asked for, the estimator's vehicle
+    model), and every estimator scored."""
     tic = time.perf_counter()
     aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages,
-                      ProblemConfig(aiding=aiding))
+                      ProblemConfig(aiding=aiding, vehicle_model=vehicle_model))
     wall = time.perf_counter() - tic
     t = rec.bundle.t_nodes
     kept = drive.gps.slice(rec.gps_keep)
@@ -282,6 +286,8 @@ def main() -> None:
     ap.add_argument("--align", choices=ALIGN_MODES, default="auto",
                     help="the swarm's GNSS alignment, as reconstruct --align (default "
                          "%(default)s)")
+    ap.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default="kinematic",
+                    help="the estimator's vehicle model, as reconstruct --vehicle-model")
     ap.add_argument("--out", default="real_drives", help="results name (default %(default)s)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
@@ -310,7 +316,8 @@ def main() -> None:
                       f"{t1:.1f} s); skipped", flush=True)
                 continue
             print(f"{name}: windows {case} ...", flush=True)
-            results.append(run_case(name, drive, swarm, case, aiding, args.align))
+            results.append(run_case(name, drive, swarm, case, aiding, args.align,
+                                    args.vehicle_model))
     table = markdown(results)
     print(table)
     save(args.out, {"cases": json.loads(json.dumps(results, default=float).replace("NaN",

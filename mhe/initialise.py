@@ -11,7 +11,7 @@
   two angles).
 * The road model's road: its heading the yaw (sigma the yaw's), its curvature that of the
   GPS fit's path in motion, the lateral offset zero (the reference line passes through the
-  start).
+  start), the bank gain a design rule's (:data:`BANK_GAIN_PRIOR_M`).
 * Biases: the calibration's values with its sigmas; everything else zero with generous sigmas.
 """
 from __future__ import annotations
@@ -44,7 +44,8 @@ SIGMA = {"e": 0.05, "n": 0.05, "u": 0.05, "s": 0.01, "yaw": 0.05, "pitch": 0.01,
          "wx": 0.02, "wy": 0.02, "wz": 0.05, "alx": 0.2, "aly": 0.2, "alz": 0.1,
          "road_roll": 0.02, "road_pitch": 0.02, "road_roll_rate": 0.01,
          "road_pitch_rate": 0.01, "kappa": 2e-3, "dkappa": 1e-4, "d": 0.5,
-         "bank_gain": 30.0}
+         "bank_gain": 10.0}
+BANK_GAIN_PRIOR_M = 10.0    # the road model's K = e_max R_min: 0.07 x 140 m, a 20-m/s road
 
 
 def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
@@ -101,6 +102,7 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
         x0[ix["ax"]] = float(a_n @ v_n / speed)
     if "road_yaw" in ix:
         x0[ix["road_yaw"]], sig["road_yaw"] = yaw, sig["yaw"]
+        x0[ix["bank_gain"]] = BANK_GAIN_PRIOR_M
         if speed > config.moving_ms:
             x0[ix["kappa"]] = float((v_n[0] * a_n[1] - v_n[1] * a_n[0]) / speed ** 3)
     b_idx = model.index(*names.bias_names(problem.vehicle.n_sensors))

@@ -84,7 +84,7 @@ class NoiseIntensities:
         plain, 0.038 mountain; without it 0.005 / 0.025)
     curvature : float, 1/m^2/sqrt(m), the road model's random walk of the curvature slope in
         the arclength (per metre driven; measured at 1 s: 3.2e-6 plain, 1.4e-4 mountain, the
-        largest taken)
+        plain road's with a margin: at the mountain's the EKF lost the track in the outage)
     """
 
     jerk_x: float = 0.4
@@ -96,8 +96,8 @@ class NoiseIntensities:
     road: float = 0.01
     bias_walk: float | None = None
     gyro_bias_walk: float | None = None
-    steering: float = 0.03
-    curvature: float = 1.5e-4
+    steering: float = 0.12
+    curvature: float = 1e-5
 
     @property
     def accel_walk(self) -> float:

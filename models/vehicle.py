@@ -109,8 +109,8 @@ from models import aiding, frames, names, swarm
 NONHOLONOMIC_MODES = ("hard", "soft")
 ATTITUDE_MODELS = ("kinematic", "suspension")
 VEHICLE_MODELS = ("kinematic", "road")
-LANE_KEEPING_HZ = 0.05          # Hz, the road model's heading-to-road poles (w_l / 2 pi)
-OFFSET_REVERSION_S = 600.0      # s, 1 / p_0: the lateral offset's slow return to the line
+LANE_KEEPING_HZ = 0.3           # Hz, the road model's heading-to-road poles (w_l / 2 pi)
+OFFSET_REVERSION_S = 120.0      # s, 1 / p_0: the lateral offset's slow return to the line
 OFFSET_SPEED_MS = 2.0           # m/s, v_1: no offset feedback at a standstill
 HEADING_SPEED_MS = 1.0          # m/s, v_0: the offset angle's regularisation
 CURVATURE_NOISE_SPEED_MS = 0.1  # m/s, eps of g(u)

@@ -149,3 +149,57 @@ def test_step_jacobians_match_finite_differences():
             fd[:, i] = (np.array(f(up)).ravel() - np.array(f(dn)).ravel()) / (2 * h)
         scale = np.maximum(np.abs(jac).max(axis=1, keepdims=True), 1e-12)
         np.testing.assert_allclose(jac / scale, fd / scale, atol=FD_RTOL)
+
+
+SEEDS = (1, 2, 3)           # the simulated drives the consistency check pools
+OUTAGE = (30.0, 18.0)       # s, start and length
+NEES_RMS_MAX = 1.5          # RMS of error/sigma per state, pooled (the sigmas not too small)
+NEES_RMS_MIN = 0.3          # ... and not absurdly conservative
+NE_MAX = 4.0                # no single error beyond this many sigmas
+OUTAGE_PLANIMETRIC_M = 0.2  # m, max planimetric error through the 18-s outage
+
+
+def test_road_model_smoother_is_within_its_uncertainty():
+    """Short plain drives with the simulator's driver (lane keeping, lane changes: motion the
+    road model does not generate exactly), an 18-s outage, the road model's smoother: its
+    errors against the truth are of the size of its own sigmas. Statistical (seeded drives):
+    a model that is wrong about the motion fails it."""
+    from mhe.problem import ProblemConfig
+    from mhe.reconstruct import reconstruct
+    from mhe.result import to_trajectory
+    from models.sim import SimConfig, simulate
+    from swarmnav import metrics
+    config = ProblemConfig(vehicle_model="road", compile=False)
+    pooled, worst = [], []
+    for seed in SEEDS:
+        drive = simulate(SimConfig(scenario="plain", duration_s=60.0, n_sensors=12, seed=seed))
+        est = reconstruct(drive, drive.swarm_truth, "smoother", [OUTAGE], config=config,
+                          filtered=False).smoothed
+        assert np.all(est.status == "ok")
+        traj = to_trajectory(est)
+        pooled.append(metrics.errors(traj, drive.truth)["normalised"])
+        worst.append(metrics.evaluate(traj, drive.truth, [OUTAGE])
+                     ["outages"][0]["planimetric_m"]["max"])
+    ne = np.concatenate(pooled)
+    rms = np.sqrt(np.mean(ne ** 2, axis=0))
+    assert np.all((rms > NEES_RMS_MIN) & (rms < NEES_RMS_MAX)), rms
+    assert np.abs(ne).max() < NE_MAX
+    assert max(worst) < OUTAGE_PLANIMETRIC_M, worst
+
+
+def test_bad_vehicle_model_option_exits_2(tmp_path, capsys):
+    from mhe.problem import ProblemConfig
+    from mhe.synthetic import SyntheticDrive, synthesise
+    from swarmnav.cli import main
+    from swarmnav.io import write_drive, write_swarm
+    drive = synthesise(SyntheticDrive(duration_s=2.0, n_sensors=3, seed=5))
+    write_drive(drive, tmp_path / "drive")
+    write_swarm(drive.swarm_truth, tmp_path / "swarm.json")
+    with pytest.raises(SystemExit) as exit_:
+        main(["reconstruct", str(tmp_path / "drive"), "--swarm", str(tmp_path / "swarm.json"),
+              "--out", str(tmp_path / "t.csv"), "--vehicle-model", "clothoid"])
+    assert exit_.value.code == 2
+    assert "--vehicle-model" in capsys.readouterr().err
+    assert not (tmp_path / "t.csv").exists()
+    with pytest.raises(ValueError, match="vehicle_model"):
+        ProblemConfig(vehicle_model="clothoid")
