@@ -201,6 +201,22 @@ def _sensor_objective(theta, dt, lay: SensorLayout, nf: int, with_offset: bool, 
     return obj, [ca.vec(r), w_star, axis0, ca.vec(basis), weight, rw, theta0], axis0, basis
 
 
+def _shared_terms(xs: list, ps: list, dt, with_offset: bool, with_odometer: bool):
+    """The variables every sensor shares (the time offset, the odometer's ``(k, dtau)``),
+    appended to ``xs`` and their parameters to ``ps`` (in place); returns their objective."""
+    obj = 0
+    if with_offset:
+        xs.append(dt)
+        obj += 0.5 * PROXIMAL * dt ** 2
+    if with_odometer:
+        x_o = ca.SX.sym("odometer", 2)
+        o, p = _odometer_objective(x_o, dt)
+        obj += o
+        xs.append(x_o)
+        ps += p
+    return obj
+
+
 def _ipopt_options(max_iter: int, tol: float) -> dict:
     return {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
             "ipopt.max_iter": int(max_iter), "ipopt.tol": float(tol)}
@@ -222,15 +238,7 @@ def build_nlp(n_sensors: int, n_bias: int = 1, with_offset: bool = False,
         obj += o
         xs.append(theta)
         ps += p
-    if with_offset:
-        xs.append(dt)
-        obj += 0.5 * PROXIMAL * dt ** 2
-    if with_odometer:
-        x_o = ca.SX.sym("odometer", 2)
-        o, p = _odometer_objective(x_o, dt)
-        obj += o
-        xs.append(x_o)
-        ps += p
+    obj += _shared_terms(xs, ps, dt, with_offset, with_odometer)
     nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": ca.SX(0, 1)}
     solver = ca.nlpsol(f"cal_{n_sensors}_{n_bias}_{int(with_offset)}{'o' * with_odometer}",
                        "ipopt", nlp, _ipopt_options(max_iter, tol))
@@ -335,15 +343,7 @@ def _constrained_solver(key, layer, n_bias: int, with_offset: bool, max_iter: in
     pose = ca.SX.sym("pose", layer.n_pose_param)
     ps.append(pose)
     xs = thetas + [z]
-    if with_offset:
-        xs.append(dt)
-        obj += 0.5 * PROXIMAL * dt ** 2
-    if with_odometer:
-        x_o = ca.SX.sym("odometer", 2)
-        o, p = _odometer_objective(x_o, dt)
-        obj += o
-        xs.append(x_o)
-        ps += p
+    obj += _shared_terms(xs, ps, dt, with_offset, with_odometer)
     g = layer.expressions(thetas, axis0s, bases, z, pose) if layer.n_rows else ca.SX(0, 1)
     nlp = {"x": ca.vertcat(*xs), "f": obj, "p": ca.vertcat(*ps), "g": g}
     return ca.nlpsol(f"cal_constrained_{len(layer.ids)}_{n_bias}_{int(with_offset)}"

@@ -734,6 +734,21 @@ static int drive_params(const drive* d, ${prefix}_params* prm) {
 }
 
 /* ---------------------------------------------------------------------- trajectory.csv */
+/* close the temporary file f and move it onto out (nothing is left where writing failed) */
+static int finish_file(FILE* f, int ok, const char* tmp, const char* out) {
+    if (fclose(f) != 0 || !ok) {
+        remove(tmp);
+        error_at(tmp, 0, NULL, "write failed");
+        return -1;
+    }
+    if (rename(tmp, out) != 0) {
+        remove(tmp);
+        error_at(out, 0, NULL, "cannot rename %s to it", tmp);
+        return -1;
+    }
+    return 0;
+}
+
 static int write_trajectory(const char* out, const drive* d, const double* x, const double* var,
                             const int* status, const double* origin) {
     char tmp[4096];
@@ -782,17 +797,7 @@ static int write_trajectory(const char* out, const drive* d, const double* x, co
                      status[k] == MHE_PREDICTED ? "recovered: prediction" : "ok") > 0;
     }
     free(used);
-    if (fclose(f) != 0 || !ok) {
-        remove(tmp);
-        error_at(tmp, 0, NULL, "write failed");
-        return -1;
-    }
-    if (rename(tmp, out) != 0) {
-        remove(tmp);
-        error_at(out, 0, NULL, "cannot rename %s to it", tmp);
-        return -1;
-    }
-    return 0;
+    return finish_file(f, ok, tmp, out);
 }
 
 /* ------------------------------------------------------------ the full states (--states) */
@@ -821,17 +826,7 @@ static int write_states(const char* out, const drive* d, const double* x, const 
         for (c = 0; c < NX && ok; ++c) ok = fprintf(f, ",%.17g", var[k * NX + c]) > 0;
         ok = ok && fputc('\n', f) != EOF;
     }
-    if (fclose(f) != 0 || !ok) {
-        remove(tmp);
-        error_at(tmp, 0, NULL, "write failed");
-        return -1;
-    }
-    if (rename(tmp, out) != 0) {
-        remove(tmp);
-        error_at(out, 0, NULL, "cannot rename %s to it", tmp);
-        return -1;
-    }
-    return 0;
+    return finish_file(f, ok, tmp, out);
 }
 
 /* ------------------------------------------------------------------------------- main */
