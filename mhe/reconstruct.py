@@ -195,6 +195,9 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
     starts : sequence of ``(name, callable() -> Estimate)``, tried in order (each made only
         when needed)
 
+    A start named like one already iterated to the limit (:data:`mhe.smoother.SMOOTHER_MAX_ITER`
+    without the early give-up) is skipped.
+
     Returns
     -------
     Estimate
@@ -202,8 +205,11 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
         ``info["start"]`` names the start, ``info["failed_starts"]`` lists the others' status.
     """
     from mhe.smoother import smooth_full
-    failed = []
+    from mhe.smoother import SMOOTHER_MAX_ITER
+    failed, exhausted, est = [], set(), None
     for i, (name, make) in enumerate(starts):
+        if name in exhausted:       # iterated to the limit already: the same again is no use
+            continue
         last = i == len(starts) - 1
         est = smooth_full(problem, bundle, x0, p0, make(), progress=progress,
                           give_up=None if last else GIVE_UP)
@@ -214,7 +220,11 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
         log.warning("the smoother from the %s pass did not converge (%s); trying the next "
                     "start", name, est.info["status"])
         failed.append((name, est.info["status"]))
-    raise ValueError("no start for the smoother")
+        if est.info.get("iterations", 0) >= SMOOTHER_MAX_ITER:
+            exhausted.add(name)
+    if est is None:
+        raise ValueError("no start for the smoother")
+    return est
 
 
 def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
@@ -229,8 +239,9 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     drive : Drive, with GPS;  swarm : Swarm (rejected sensors are left out)
     method : {"mhe", "smoother", "ekf"}
         ``mhe``: the sliding-window MHE; ``smoother``: the full-horizon NLP from the EKF+RTS
-        pass (one Kalman pass), or from the MHE's where it does not converge from that
-        (:func:`smooth_from`); ``ekf``: the EKF with its RTS smoother.
+        pass (one Kalman pass), or from the MHE's where it does not converge quickly from that,
+        else from the RTS pass again without the early give-up (:func:`smooth_from`); ``ekf``:
+        the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
     progress : callable(phase: str, done: int, total: int) or None
     filtered : bool, with ``smoother``: also the filtered estimate (the MHE) and its output;
@@ -293,8 +304,11 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         filt = mhe_pass()
     else:
         tic = time.perf_counter()
+        # the RTS pass first (the cheap one), the MHE's where it is slow to converge from it,
+        # and the RTS pass again, iterated to the limit, where neither is quick
         smooth = smooth_from(problem, bundle, x0, p0, [
-            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)], progress=phase("smoother"))
+            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass),
+            ("ekf+rts", lambda: ekf_pass()[1])], progress=phase("smoother"))
         timing["smoother_s"] = (time.perf_counter() - tic - timing.get("ekf_s", 0.0)
                                 - timing.get("mhe_s", 0.0))
         filt = mhe_pass() if filtered else passes.get("mhe")

@@ -246,6 +246,26 @@ def test_smoother_gives_up_early_on_a_start_only_where_another_follows(monkeypat
     assert est.info["failed_starts"] == [("mhe", "not converged: step 9 after 4 iterations")]
 
 
+def test_smoother_does_not_repeat_a_start_already_iterated_to_the_limit(monkeypatch):
+    """The product's starts are the RTS pass, the MHE's, the RTS pass again without the early
+    give-up: where the first already ran to the iteration limit (its step fell below the
+    give-up's but not to the tolerance), the repeat is skipped and the last solve returned."""
+    from mhe import reconstruct, smoother
+    seen = []
+
+    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None):
+        seen.append((initial, give_up))
+        n = 4 if initial == "b" else smoother.SMOOTHER_MAX_ITER
+        return type("E", (), {"info": {"status": f"not converged: step 0.3 after {n} "
+                                                 "iterations", "iterations": n}})()
+
+    monkeypatch.setattr(smoother, "smooth_full", fake)
+    est = reconstruct.smooth_from(None, None, None, None, [
+        ("ekf+rts", lambda: "a"), ("mhe", lambda: "b"), ("ekf+rts", lambda: "a")])
+    assert seen == [("a", reconstruct.GIVE_UP), ("b", reconstruct.GIVE_UP)]
+    assert est.info["start"] == "mhe"
+
+
 def test_gps_reinitialiser_acts_only_on_a_prior_the_fixes_contradict(sim_drive, ekf_rec):
     """The callback gives a fresh prior (position at the fix, biases kept) when the fix is many
     sigmas from the failed window's prior, and None when it agrees."""
