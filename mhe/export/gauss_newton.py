@@ -78,7 +78,7 @@ def gn_config(model: StageModel, config: FilterConfig) -> str:
               f"#define MHE_GN_MAX_ITER {int(config.gn_max_iter)}",
               f"#define MHE_GN_ACCEPTABLE {acceptable!r}   /* < 0: none */",
               f"#define MHE_GN_RETRY {int(bool(config.retry))}",
-              f"#define MHE_GN_INFLATE {float(config.inflate)!r}",
+              f"#define MHE_INFLATE {float(config.inflate)!r}",
               f"#define MHE_GN_MIN_DAMPING {float(MIN_DAMPING)!r}",
               f"#define MHE_GN_BOUND_MARGIN {float(BOUND_MARGIN)!r}"]
     return "\n".join(lines) + "\n"

@@ -23,6 +23,7 @@ import casadi as ca
 import numpy as np
 
 from mhe import kalman_c
+from mhe.filter import FilterConfig
 from mhe.export.functions import StepFunctions
 from mhe.export.gauss_newton import GN, KALMAN_SOURCE
 from mhe.window import WindowSolver
@@ -111,7 +112,8 @@ def config_header(win: WindowSolver, fs: StepFunctions, defaults: Defaults, pref
               f"#define MHE_DEFAULT_C_UB {_c_array(defaults.c_ub)}",
               f"#define MHE_WITH_COV {int(bool(sp.with_covariance))}",
              f"#define MHE_FEAS_TOL {FEAS_TOL!r}", f"#define MHE_DU_TOL {DU_TOL!r}",
-              extra, "#endif", ""]
+              extra, "#ifndef MHE_INFLATE  /* a predicted window's next prior, x this */",
+              f"#define MHE_INFLATE {float(FilterConfig().inflate)!r}", "#endif", "#endif", ""]
     return "\n".join(lines)
 
 
@@ -188,7 +190,8 @@ def generate(win: WindowSolver, fs: StepFunctions, defaults: Defaults, out_dir,
     subs = dict(prefix=prefix, solver=fs.solver_name, guard=f"{prefix.upper()}_H",
                 hash="@HASH@")
     body[f"{prefix}.h"] = _render("mhe.h", **subs)
-    body[f"{prefix}.c"] = _render("mhe_gn.c" if gn else "mhe.c", **subs)
+    body[f"{prefix}.c"] = _render("mhe_gn.c" if gn else "mhe.c", **subs,
+                                  default_params=_render("mhe_params.c", **subs))
     if driver is not None:
         body[f"{prefix}_run.c"] = _render("mhe_run.c", **subs, **driver)
     files.update(body)
