@@ -169,9 +169,12 @@ def _stat(v) -> dict:
 
 
 def failed(row) -> bool:
-    """A smoother that did not converge (every node flagged) is a failure: listed, never
-    scored."""
-    return row["method"] == "smoother" and row.get("status_not_ok", 0) > 0
+    """A smoother that did not converge (every node flagged), or any estimate whose errors
+    are not finite numbers (a diverged pass), is a failure: listed, never scored."""
+    if row["method"] == "smoother" and row.get("status_not_ok", 0) > 0:
+        return True
+    values = [row.get(q) for q in metrics.QUANTITIES]
+    return any(v is None or not np.isfinite(v) for v in values)
 
 
 def summary(rows) -> dict:
