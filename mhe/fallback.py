@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from models import frames
 from models.records import Trajectory
@@ -44,7 +44,7 @@ GNSS_SPLINE = "gps_spline"
 GNSS_EXTRAPOLATED = "gps_extrapolated"
 STATUSES = (STATUS_OK, "rts", "mhe", "ekf", GNSS_SPLINE, GNSS_EXTRAPOLATED)
 CONSISTENCY_P = 1e-6
-CONSISTENCY_CHI2 = float(chi2.isf(CONSISTENCY_P, 6))     # antenna e, n, u; yaw, pitch, roll
+CONSISTENCY_CHI2 = float(chdtri(6, CONSISTENCY_P))       # antenna e, n, u; yaw, pitch, roll
 _FIELDS = ("p_n", "euler", "speed", "omega_b", "sigma_p", "sigma_euler")
 
 

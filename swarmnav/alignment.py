@@ -14,11 +14,14 @@ moved by the same clock offset.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from calibration.gnss_alignment import AlignmentResult, agreement_p_value, align_to_gnss
 from models.records import Drive, Swarm
+
+if TYPE_CHECKING:       # the calibration package is imported where an alignment runs
+    from calibration.gnss_alignment import AlignmentResult
 
 ALIGN_MODES = ("auto", "gnss", "none")
 REJECT_P = 1e-3
@@ -63,6 +66,7 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto") 
             drive = shifted(drive, swarm.time_offset_s)
             why += f"; its clock offset {swarm.time_offset_s * 1e3:+.0f} ms applied"
         return Aligned(drive, swarm, None, f"not aligned to GNSS ({why})")
+    from calibration.gnss_alignment import agreement_p_value, align_to_gnss
     check = mode == "auto" and not swarm.nominal
     t = np.asarray(drive.gps.t, float)
     early = np.asarray(gps_keep, bool) & (t < t[0] + CHECK_S)

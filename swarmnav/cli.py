@@ -31,7 +31,10 @@ COMMANDS = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser of every sub-command, or of ``only`` (a name of :data:`COMMANDS`): a
+    command imports its own modules alone (``calibrate`` brings the calibration package and
+    scipy.signal, seconds that ``reconstruct`` has no use for)."""
     parser = argparse.ArgumentParser(
         prog="swarmnav",
         description="GPS + a swarm of accelerometers (no gyroscope): simulate, calibrate, "
@@ -40,14 +43,22 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name, module in COMMANDS.items():
-        importlib.import_module(f"swarmnav.commands.{module}").add_parser(sub)
+        if only is None or name == only:
+            importlib.import_module(f"swarmnav.commands.{module}").add_parser(sub)
     return parser
+
+
+def _command(argv: list[str]) -> str | None:
+    """The sub-command ``argv`` names (its first word that is not an option), if it is one."""
+    word = next((a for a in argv if not a.startswith("-")), None)
+    return word if word in COMMANDS else None
 
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 ok, 1 solver failure, 2 bad input,
     3 written with fallback rows: :mod:`swarmnav.errors`)."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_command(argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(message)s")

@@ -96,3 +96,15 @@ def test_summary_counts_gaps_of_the_file_and_the_given_outages_alike():
     gaps = gps_gaps(t, 0.0, 32.0)
     assert [(round(a, 1), round(b, 1)) for a, b in gaps] == [(9.9, 15.1), (29.9, 2.1)]
     assert gps_gaps(np.arange(0.0, 10.05, 0.1), 0.0, 10.0) == []
+
+
+def test_reconstruct_imports_no_calibration_until_it_aligns():
+    """The command line builds the invoked command's parser alone, and the alignment imports
+    the calibration package only where it runs: a calibrated swarm's reconstruction never
+    pays for it (seconds of scipy.signal's import)."""
+    import subprocess
+    import sys
+    code = ("import sys; from swarmnav.cli import build_parser; import swarmnav.alignment; "
+            "build_parser('reconstruct'); print('calibration' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stdout + out.stderr
