@@ -307,28 +307,10 @@ static int solve_window(${prefix}_solver* s) {
 
 int ${prefix}_step_n(${prefix}_solver* s, const double* data, const double* dt, int count,
                      ${prefix}_result* res) {
-    int k, i, st, status = MHE_OK, slide, ekf_ran = 0;
+    int k, i, st, status = MHE_OK, ekf_ran = 0;
     if (!s || !data || !dt || !res) return MHE_BAD_INPUT;
-    slide = s->buffered == N;
-    if (count < 1 || count > (slide ? N : N - s->buffered)) return res->status = MHE_BAD_INPUT;
-    if (!all_finite(data, ND * count) || !all_finite(dt, count))
+    if (take_stages(s, data, dt, count, s->m_pred, s->p_pred, count))
         return res->status = MHE_BAD_INPUT;
-    for (k = 0; k < count; ++k) if (!(dt[k] > 0.0)) return res->status = MHE_BAD_INPUT;
-    /* slide the buffer (once full) and append the new stages */
-    if (slide) {
-        memmove(s->data, s->data + ND * count, (size_t)(ND * (N - count)) * sizeof(double));
-        memmove(s->dt, s->dt + count, (size_t)(N - count) * sizeof(double));
-        s->buffered = N - count;
-        /* the prior of the new first node: the last window's pass predicted it */
-        memcpy(s->m, s->m_pred + count * NX, sizeof s->m);
-        memcpy(s->p, s->p_pred + count * NX * NX, sizeof s->p);
-        if (s->inflate_next)
-            for (k = 0; k < NX * NX; ++k) s->p[k] *= s->prm.inflate;
-        s->inflate_next = 0;
-    }
-    memcpy(s->data + ND * s->buffered, data, (size_t)(ND * count) * sizeof(double));
-    memcpy(s->dt + s->buffered, dt, (size_t)count * sizeof(double));
-    s->buffered += count;
     res->first_node = 0;
     res->iterations_warm_failed = 0;
     if (s->buffered < N) return res->status = MHE_FILLING;

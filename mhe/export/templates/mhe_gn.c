@@ -321,28 +321,12 @@ static int warm_start(${prefix}_solver* s, int c) {
 
 int ${prefix}_step_n(${prefix}_solver* s, const double* data, const double* dt, int count,
                      ${prefix}_result* res) {
-    int k, slide, ok, attempt = 0, iters = 0, status;
+    int k, ok, attempt = 0, iters = 0, status;
     double last = NAN;
     if (!s || !data || !dt || !res) return MHE_BAD_INPUT;
-    slide = s->buffered == N;
-    if (count < 1 || count > (slide ? N : N - s->buffered)) return res->status = MHE_BAD_INPUT;
-    if (!all_finite(data, ND * count) || !all_finite(dt, count))
+    if (take_stages(s, data, dt, count, s->buffered == N ? s->last->mnext : NULL,
+                    s->buffered == N ? s->last->pnext : NULL, count - 1))
         return res->status = MHE_BAD_INPUT;
-    for (k = 0; k < count; ++k) if (!(dt[k] > 0.0)) return res->status = MHE_BAD_INPUT;
-    if (slide) {
-        memmove(s->data, s->data + ND * count, (size_t)(ND * (N - count)) * sizeof(double));
-        memmove(s->dt, s->dt + count, (size_t)(N - count) * sizeof(double));
-        s->buffered = N - count;
-        /* the prior of the new first node: the last window's pass predicted it */
-        memcpy(s->m, s->last->mnext + (count - 1) * NX, sizeof s->m);
-        memcpy(s->p, s->last->pnext + (size_t)(count - 1) * NX * NX, sizeof s->p);
-        if (s->inflate_next)
-            for (k = 0; k < NX * NX; ++k) s->p[k] *= s->prm.inflate;
-        s->inflate_next = 0;
-    }
-    memcpy(s->data + ND * s->buffered, data, (size_t)(ND * count) * sizeof(double));
-    memcpy(s->dt + s->buffered, dt, (size_t)count * sizeof(double));
-    s->buffered += count;
     res->first_node = 0;
     res->iterations_warm_failed = 0;
     if (s->buffered < N) return res->status = MHE_FILLING;
