@@ -15,7 +15,6 @@ there (robust: MAD of the high-passed samples), and scaled to the full band as w
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, sosfiltfilt
 
 HIGH_BAND_HZ = 20.0     # above the body's modes (heave, roll, pitch: 1-2 Hz) and the road's
 #                         roughness that the swarm follows through its lever arms
@@ -29,14 +28,27 @@ def high_band_sigma(samples: np.ndarray, rate_hz: float, f_lo: float = HIGH_BAND
     out = np.zeros(samples.shape[1])
     if f_lo >= rate_hz / 2:
         return out
-    sos = butter(4, f_lo / (rate_hz / 2), btype="highpass", output="sos")
     for i, x in enumerate(samples.T):
         x = x[np.isfinite(x)]
         if x.size < 64:
             continue
-        hp = sosfiltfilt(sos, x)
+        hp = high_pass(x, f_lo, rate_hz)
         out[i] = 1.4826 * np.median(np.abs(hp - np.median(hp)))
     return out
+
+
+def high_pass(x: np.ndarray, f_lo: float, rate_hz: float, order: int = 4) -> np.ndarray:
+    """``x`` (N,) high-passed at ``f_lo`` Hz with zero phase: the squared magnitude of the
+    digital ``order`` Butterworth (bilinear transform), ``|H|^2 = 1 / (1 + (tan(pi f_lo / rate)
+    / tan(pi f / rate))^(2 order))``, which a forward-backward pass of the filter applies, on
+    the spectrum of the mean-removed samples."""
+    n = x.size
+    f = np.fft.rfftfreq(n, 1.0 / rate_hz)
+    gain = np.zeros_like(f)
+    ratio = np.tan(np.pi * f_lo / rate_hz) / np.tan(np.pi * np.minimum(f[1:], 0.4999 * rate_hz)
+                                                    / rate_hz)
+    gain[1:] = 1.0 / (1.0 + ratio ** (2 * order))
+    return np.fft.irfft(np.fft.rfft(x - x.mean()) * gain, n)
 
 
 def model_high_band_sigma(positions: np.ndarray, axes: np.ndarray, sqrt_q_jerk: np.ndarray,
