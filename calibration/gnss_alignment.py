@@ -54,6 +54,12 @@ class AlignmentConfig:
     estimate_time_offset : bool
     noise_band_hz : float, Hz, a sensor's noise is its content above this (vibration and
         white noise that the vehicle model does not follow)
+    per_axis : bool, also each sensor's own axis tilt (two angles in the plane normal to its
+        nominal axis) about the common mounting: each axis of a consumer chip sits about a
+        degree off its nominal direction, which between two chips reads as an angular
+        acceleration through their lever arm. (Not the scales: the fixes' vertical
+        acceleration is too noisy a regressor, and a fitted scale shrinks towards it.)
+    axis_prior_rad : prior sigma of those tilts, rad
     """
 
     bandwidth_hz: float = 0.5
@@ -67,6 +73,8 @@ class AlignmentConfig:
     time_offset_prior_s: float = 0.3
     estimate_time_offset: bool = True
     noise_band_hz: float = 5.0
+    per_axis: bool = True
+    axis_prior_rad: float = 0.02
 
 
 @dataclass
@@ -128,6 +136,28 @@ def mat_mount(angles) -> np.ndarray:
     """``Rz(yaw) Ry(pitch) Rx(roll)`` of ``angles = (roll, pitch, yaw)`` rad, (3, 3)."""
     roll, pitch, yaw = angles
     return frames.mat_nb_np(yaw, pitch, roll)
+
+
+def replace_status(first, second):
+    """The first fit, failed where either of two fits failed."""
+    if not second.success:
+        first.success, first.message = False, second.message
+    return first
+
+
+def tangent_basis(axes: np.ndarray) -> np.ndarray:
+    """(S, 2, 3): two unit vectors normal to each unit axis (S, 3) and to each other."""
+    axes = np.asarray(axes, float)
+    helper = np.where(np.abs(axes[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(axes, helper)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return np.stack([t1, np.cross(axes, t1)], axis=1)
+
+
+def tilted(axes: np.ndarray, tangents: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Unit axes (S, 3) turned by small ``angles`` (S, 2) rad towards their ``tangents``."""
+    v = axes + np.einsum("sk,skj->sj", angles, tangents)
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
 def _stretches(t: np.ndarray, t_fix: np.ndarray, max_gap: float) -> list[np.ndarray]:
@@ -287,10 +317,19 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     use_dt = cfg.estimate_time_offset
 
     grad0 = np.array(BODY_GRADIENTS)
-    n_z = 3 + n_s + 2 + int(use_dt)
+    n_base = 3 + n_s + 2 + int(use_dt)
+    n_axis = 2 * n_s if cfg.per_axis else 0       # per sensor: two tilts
+    n_z = n_base + n_axis
+    tangents = tangent_basis(axes0)                 # (S, 2, 3)
 
     def unpack(z):
         return z[:3], z[3:3 + n_s], z[3 + n_s:5 + n_s], (z[5 + n_s] if use_dt else 0.0)
+
+    def axes_of(z):
+        """(S, 3) nominal axes tilted by each sensor's own angles."""
+        if not n_axis:
+            return axes0
+        return tilted(axes0, tangents, z[n_base:].reshape(n_s, 2))
 
     def model_of(z):
         """(N_moving, S) predicted low-passed readings: the body rolled and pitched on its
@@ -302,7 +341,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
         cr, sr, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch)
         fx, fz = cp * f[:, 0] - sp * f[:, 2], sp * f[:, 0] + cp * f[:, 2]    # Ry(pitch)^T
         fb = np.column_stack([fx, cr * f[:, 1] + sr * fz, -sr * f[:, 1] + cr * fz])  # Rx^T
-        beta = (mat_mount(ang) @ axes0.T).T                 # (S, 3) axes in the car's axes
+        beta = (mat_mount(ang) @ axes_of(z).T).T            # (S, 3) axes in the car's axes
         return x, scales * (fb @ beta.T) + b
 
     def residual(z, sig):
@@ -312,32 +351,60 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
         prior = np.concatenate([ang / cfg.angle_prior_rad, (b - b0) / cfg.bias_prior_ms2,
                                 (grad - grad0) / BODY_GRADIENT_SIGMA,
                                 [dt / cfg.time_offset_prior_s] if use_dt else []])
+        if n_axis:
+            prior = np.concatenate([prior, z[n_base:] / cfg.axis_prior_rad])
         return np.concatenate([r, prior])
 
-    z0 = np.concatenate([np.zeros(3), b0, grad0, [0.0] if use_dt else []])
+    z0 = np.concatenate([np.zeros(3), b0, grad0, [0.0] if use_dt else [], np.zeros(n_axis)])
     x_scale = np.full(n_z, 0.01)
-    sol = least_squares(residual, z0, args=(sig_fit,), loss="soft_l1", f_scale=3.0,
-                        x_scale=x_scale)
-    # re-weight by the measured residual, then the covariance from the Jacobian
-    x, model = model_of(sol.x)
+
+    def solve(free, z, sig):
+        """Robust least squares in ``z[free]``, the rest held; the full vector and the fit."""
+        def fun(zf):
+            zz = z.copy()
+            zz[free] = zf
+            return residual(zz, sig)
+        sol = least_squares(fun, z[free], loss="soft_l1", f_scale=3.0, x_scale=x_scale[free])
+        zz = z.copy()
+        zz[free] = sol.x
+        return zz, sol
+
+    def covariance(sol):
+        inflate = max(1.0, cfg.fit_rate_hz / (2 * cfg.bandwidth_hz))
+        return np.linalg.pinv(sol.jac.T @ sol.jac) * inflate
+
+    # the common mounting first (each axis nominal about it), re-weighted by the residual
+    base = np.arange(n_base)
+    z, sol = solve(base, z0, sig_fit)
+    x, model = model_of(z)
+    sig2 = np.maximum(np.sqrt(np.mean((x - model) ** 2, axis=0)), 0.2 * sig_fit)
+    z, sol = solve(base, z, sig2)
+    sd = np.zeros(n_z)
+    sd[base] = np.sqrt(np.diag(covariance(sol)))
+    if n_axis:
+        # then each axis's own tilt about it, with the biases (the common mounting
+        # held: the two are told apart only by their priors)
+        free = np.concatenate([np.arange(3, 3 + n_s), np.arange(n_base, n_z)])
+        z, sol_axes = solve(free, z, sig2)
+        sd_free = np.sqrt(np.diag(covariance(sol_axes)))
+        sd[n_base:] = sd_free[n_s:]
+        sd[3:3 + n_s] = np.maximum(sd[3:3 + n_s], sd_free[:n_s])
+        sol = replace_status(sol, sol_axes)
+    x, model = model_of(z)
     rms = np.sqrt(np.mean((x - model) ** 2, axis=0))
-    sig2 = np.maximum(rms, 0.2 * sig_fit)
-    sol = least_squares(residual, sol.x, args=(sig2,), loss="soft_l1", f_scale=3.0,
-                        x_scale=x_scale)
     m = moving
-    jac = sol.jac
-    inflate = max(1.0, cfg.fit_rate_hz / (2 * cfg.bandwidth_hz))
-    cov = np.linalg.pinv(jac.T @ jac) * inflate
-    sd = np.sqrt(np.diag(cov))
+    sol.x = z
     ang, b, _, dt = unpack(sol.x)
     mat = mat_mount(ang)
+    own_axes = axes_of(z)
+    own_sd = sd[n_base:].reshape(n_s, 2) if n_axis else np.zeros((n_s, 2))
     out = []
     for k, s in enumerate(sensors.sensors):
         std = dict(s.std or {})
         std["bias_ms2"] = float(sd[3 + k])
-        std["axis_rad"] = [float(np.hypot(sd[0], sd[1])), float(np.hypot(sd[1], sd[2]))]
-        out.append(replace(s, axis=mat @ np.asarray(s.axis, float), bias_ms2=float(b[k]),
-                           std=std))
+        std["axis_rad"] = [float(np.sqrt(sd[0] ** 2 + sd[1] ** 2 + own_sd[k, 0] ** 2)),
+                           float(np.sqrt(sd[1] ** 2 + sd[2] ** 2 + own_sd[k, 1] ** 2))]
+        out.append(replace(s, axis=mat @ own_axes[k], bias_ms2=float(b[k]), std=std))
     # the rest of the swarm: gyros on the same mount turn with it; rejected sensors stay
     out += [replace(s, axis=mat @ np.asarray(s.axis, float)) if s.kind == "gyro" else s
             for s in swarm.sensors if s.id not in sensors.ids]

@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from calibration.gnss_alignment import agreement_p_value, align_to_gnss, mat_mount
+from calibration.gnss_alignment import (AlignmentConfig, agreement_p_value, align_to_gnss,
+                                        mat_mount)
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, model_high_band_sigma
 from mhe.problem import NoiseIntensities, co_located
 from models.records import SensorCalibration, Swarm
@@ -74,10 +75,45 @@ def test_alignment_biases_within_their_sigmas_and_clock_found(aligned):
     assert 0.2 < np.sqrt(np.mean(z_all ** 2)) < 1.8, z_all
 
 
-def test_aligned_axes_rotate_the_nominal_ones(aligned):
+def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angles (rad) between the rows of two arrays of unit vectors (S, 3)."""
+    return np.arccos(np.clip(np.sum(a * b, axis=1), -1.0, 1.0))
+
+
+def test_aligned_axes_are_the_rotated_nominal_ones_tilted_within_their_sigmas(aligned):
     for _, nominal, res in aligned:
-        for s0, s1 in zip(nominal.sensors, res.swarm.sensors):
-            np.testing.assert_allclose(s1.axis, res.mat_bd @ s0.axis, atol=1e-12)
+        axes = res.swarm.axes()
+        np.testing.assert_allclose(np.linalg.norm(axes, axis=1), 1.0, atol=1e-12)
+        tilt = angle_between(axes, (res.mat_bd @ nominal.axes().T).T)
+        tilt_sd = np.array([max(s.std["axis_rad"]) for s in res.swarm.sensors])
+        assert np.all(tilt < K_SIGMA * tilt_sd), (tilt, tilt_sd)
+    drive, nominal, _ = aligned[0]
+    common = align_to_gnss(drive, nominal, config=AlignmentConfig(per_axis=False))
+    np.testing.assert_allclose(common.swarm.axes(), (common.mat_bd @ nominal.axes().T).T,
+                               atol=1e-12)
+
+
+def two_triads() -> Swarm:
+    return Swarm([SensorCalibration(f"t{k}{a}", np.array(site, float), axis)
+                  for k, site in enumerate(((1.5, 0.0, 0.8), (0.2, 0.6, 0.5)))
+                  for a, axis in zip("xyz", np.eye(3))])
+
+
+def test_each_axis_of_two_consumer_triads_is_found_nearer_than_by_a_common_rotation():
+    """Each MPU6050-class axis sits about a degree off its nominal direction (drawn per axis by
+    the simulator); the per-axis tilts take the aligned axes nearer the true ones than the
+    common mounting alone, and their errors stay within the reported sigmas."""
+    drive = simulate(SimConfig(scenario="plain", duration_s=180.0, accel="mpu6050", gps="rtk",
+                               placement=two_triads(), seed=7, reference=None))
+    truth = drive.swarm_truth.axes()
+    own = align_to_gnss(drive, two_triads())
+    common = align_to_gnss(drive, two_triads(), config=AlignmentConfig(per_axis=False))
+    err_own = angle_between(own.swarm.axes(), truth)
+    err_common = angle_between(common.swarm.axes(), truth)
+    assert np.mean(err_own) < 0.7 * np.mean(err_common), (np.degrees(err_own),
+                                                         np.degrees(err_common))
+    sd = np.array([np.hypot(*s.std["axis_rad"]) for s in own.swarm.sensors])
+    assert np.all(err_own < K_SIGMA * sd), (np.degrees(err_own), np.degrees(sd))
 
 
 def test_the_true_swarm_agrees_with_gnss_and_the_nominal_one_does_not(aligned):
@@ -160,7 +196,9 @@ def test_calibrate_against_gnss_cli_and_the_clock_offset_reaches_reconstruct(tmp
     gyros, accels = swarm.of_kind("gyro").sensors, swarm.of_kind("accel").sensors
     assert len(gyros) == 3
     for g, a in zip(gyros, accels):     # one IMU: its gyro axes turn with its accelerometers'
-        np.testing.assert_allclose(g.axis, a.axis, atol=1e-12)
+        # mounting; each accelerometer axis is tilted about it by its own few tenths of a degree
+        tilt = float(angle_between(np.atleast_2d(g.axis), np.atleast_2d(a.axis))[0])
+        assert tilt < K_SIGMA * max(a.std["axis_rad"]), (np.degrees(tilt), a.std)
     drive = read_drive(drive_dir)
     aligned = align(drive, swarm, np.ones(len(drive.gps), bool), "auto")
     assert aligned.result is None                           # calibrated: used as it is
