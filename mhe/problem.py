@@ -80,7 +80,8 @@ class NoiseIntensities:
         suspension law, or the random walk of the kinematic model)
     alpha_z : float, rad/s^3/sqrt(Hz), yaw angular jerk
     road : float, rad/s^2/sqrt(Hz), road bank/grade curvature
-    bias_walk : float or None, m/s^2/sqrt(s), bias random walk (None: 1e-5, a MEMS figure)
+    bias_walk : float or None, m/s^2/sqrt(s), bias random walk (None: the drive's class figure,
+        ``drive.json``'s ``accel.bias_walk_ms2_rts``, where it has one, else 1e-5)
     gyro_bias_walk : float or None, rad/s/sqrt(s), a gyro axis's bias random walk (None:
         :data:`GYRO_BIAS_WALK`)
     steering : float, rad/s^3/sqrt(Hz), the road model's yaw angular jerk about its driver's
@@ -684,6 +685,9 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     level-road bank prior (:attr:`ProblemConfig.co_located_bank_hz`); the aiding channels
     asked for (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
+    if config.noise.bias_walk is None and drive.bias_walk_ms2_rts:     # the sensors' class
+        config = replace(config, noise=replace(config.noise,
+                                               bias_walk=float(drive.bias_walk_ms2_rts)))
     if co_located(usable.positions()) and config.parameters.bank_reversion_hz == 0:
         config = replace(config, parameters=replace(
             config.parameters, bank_reversion_hz=float(config.co_located_bank_hz)))

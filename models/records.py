@@ -198,6 +198,8 @@ class Drive:
     noise_density_ms2_rthz, range_ms2 : float or None, the accelerometers' class; a white-noise
         density ``d`` (m/s^2/sqrt(Hz)) means a per-sample standard deviation ``d * sqrt(rate_hz)``
         (the discrete equivalent of continuous white noise over one sample interval)
+    bias_walk_ms2_rts : float or None, m/s^2/sqrt(s), the class's bias instability as a random
+        walk (a datasheet figure; the estimator's own default where absent)
     gps, reference, truth : optional records
     swarm_truth : Swarm or None (simulated drives)
     gyro : GyroSamples or None;  odometry : OdometrySamples or None (optional aiding)
@@ -213,6 +215,7 @@ class Drive:
     noise_density_ms2_rthz: float | None = None
     range_ms2: float | None = None
     gps: GpsFixes | None = None
+    bias_walk_ms2_rts: float | None = None
     reference: NavTrack | None = None
     truth: NavTrack | None = None
     swarm_truth: Swarm | None = None

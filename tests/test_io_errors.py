@@ -211,6 +211,9 @@ CASES = [
     ("drive.json rate not a number", lambda d: edit_json(d / "drive.json", lambda doc:
      doc["accel"].update(rate_hz="100")), "drive.json", ("accel", "rate_hz"), None,
      "must be a finite number"),
+    ("drive.json bias walk not positive", lambda d: edit_json(d / "drive.json", lambda doc:
+     doc["accel"].update(bias_walk_ms2_rts=0.0)), "drive.json", ("accel", "bias_walk_ms2_rts"),
+     None, "accel.bias_walk_ms2_rts must be positive"),
 ]
 
 

@@ -76,7 +76,7 @@ def make_drive(seed: int = 0, sensors: int = 12, duration_s: float = 20.0, rate_
     drive = Drive(origin_deg=ORIGIN_DEG, sensor_ids=swarm.ids, accel_t=t,
                   accel=make_accel(rng, len(t), swarm.axes()), accel_rate_hz=rate_hz,
                   antenna_b=np.array([0.3, 0.0, 1.9]), epoch_gpst="2025-07-08T19:34:21.854",
-                  noise_density_ms2_rthz=2.45e-4, range_ms2=19.6,
+                  noise_density_ms2_rthz=2.45e-4, range_ms2=19.6, bias_walk_ms2_rts=2e-5,
                   gps=make_gps(rng, tg, velocity=full))
     if full:
         drive.reference = make_navtrack(rng, t[::2])

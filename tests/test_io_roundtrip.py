@@ -58,8 +58,10 @@ def test_drive_round_trip_every_part(tmp_path):
     back = io.read_drive(tmp_path / "d")
     assert back.origin_deg == drive.origin_deg
     assert back.sensor_ids == drive.sensor_ids
-    assert (back.accel_rate_hz, back.epoch_gpst, back.noise_density_ms2_rthz, back.range_ms2) == \
-        (drive.accel_rate_hz, drive.epoch_gpst, drive.noise_density_ms2_rthz, drive.range_ms2)
+    assert (back.accel_rate_hz, back.epoch_gpst, back.noise_density_ms2_rthz, back.range_ms2,
+            back.bias_walk_ms2_rts) == (drive.accel_rate_hz, drive.epoch_gpst,
+                                        drive.noise_density_ms2_rthz, drive.range_ms2,
+                                        drive.bias_walk_ms2_rts)
     np.testing.assert_array_equal(back.antenna_b, drive.antenna_b)
     np.testing.assert_allclose(back.accel_t, drive.accel_t, rtol=0, atol=TIME_ATOL_S)
     np.testing.assert_allclose(back.accel, drive.accel, rtol=0, atol=FORCE_ATOL_MS2)
@@ -76,10 +78,12 @@ def test_drive_round_trip_minimal_parts(tmp_path):
     drive = make_drive(seed=12, full=False)
     drive.gps = None
     drive.epoch_gpst = drive.noise_density_ms2_rthz = drive.range_ms2 = None
+    drive.bias_walk_ms2_rts = None
     io.write_drive(drive, tmp_path / "d")
     assert sorted(p.name for p in (tmp_path / "d").iterdir()) == ["accel.csv", "drive.json"]
     meta = json.loads((tmp_path / "d" / "drive.json").read_text())
     assert "epoch_gpst" not in meta and "range_ms2" not in meta["accel"]
+    assert "bias_walk_ms2_rts" not in meta["accel"]
     back = io.read_drive(tmp_path / "d")
     assert back.gps is None and back.reference is None and back.truth is None
     assert back.swarm_truth is None and back.epoch_gpst is None

@@ -395,7 +395,8 @@ def simulate(cfg: SimConfig, progress=None) -> Drive:
     return Drive(origin_deg=tuple(float(x) for x in motion.origin_deg), sensor_ids=list(ids),
                  accel_t=t_acc, accel=accel, accel_rate_hz=float(cfg.accel_rate_hz),
                  antenna_b=antenna_b, noise_density_ms2_rthz=float(spec.noise_density_ms2_rthz),
-                 range_ms2=float(spec.range_ms2), gps=fixes, reference=reference, truth=truth,
+                 range_ms2=float(spec.range_ms2), bias_walk_ms2_rts=float(spec.bias_walk_ms2_rts),
+                 gps=fixes, reference=reference, truth=truth,
                  swarm_truth=swarm_truth, gyro=gyro, odometry=odometry)
 
 

@@ -87,6 +87,8 @@ def _read_drive_json(path):
     out["noise_density_ms2_rthz"] = doc.number(accel, "noise_density_ms2_rthz", "accel",
                                                required=False, positive=True)
     out["range_ms2"] = doc.number(accel, "range_ms2", "accel", required=False, positive=True)
+    out["bias_walk_ms2_rts"] = doc.number(accel, "bias_walk_ms2_rts", "accel", required=False,
+                                          positive=True)
     out["antenna_m"] = np.zeros(3)
     if top.get("gps") is not None:
         gps = doc.obj(top["gps"], "gps")
@@ -200,7 +202,8 @@ def read_drive(path) -> Drive:
                  accel_t=accel_t, accel=accel, accel_rate_hz=meta["rate_hz"],
                  antenna_b=meta["antenna_m"], epoch_gpst=meta["epoch_gpst"],
                  noise_density_ms2_rthz=meta["noise_density_ms2_rthz"],
-                 range_ms2=meta["range_ms2"], gps=gps, reference=reference, truth=truth,
+                 range_ms2=meta["range_ms2"], bias_walk_ms2_rts=meta["bias_walk_ms2_rts"],
+                 gps=gps, reference=reference, truth=truth,
                  swarm_truth=swarm_truth, gyro=gyro, odometry=odometry)
 
 
@@ -212,6 +215,8 @@ def drive_json(drive: Drive) -> dict:
         accel["noise_density_ms2_rthz"] = float(drive.noise_density_ms2_rthz)
     if drive.range_ms2 is not None:
         accel["range_ms2"] = float(drive.range_ms2)
+    if drive.bias_walk_ms2_rts is not None:
+        accel["bias_walk_ms2_rts"] = float(drive.bias_walk_ms2_rts)
     doc = {"format": names.DRIVE_FORMAT,
            "origin": {"lat_deg": lat, "lon_deg": lon, "alt_m": alt}}
     if drive.epoch_gpst is not None:
