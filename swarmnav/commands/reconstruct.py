@@ -152,7 +152,7 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
     Raises :class:`InputError` / :class:`UsageError` for input it cannot use.
     """
     drive_path = Path(drive_path)
-    drive = read_drive(drive_path)
+    drive = read_drive(drive_path, tracks=False)
     if drive.gps is None or len(drive.gps) == 0:
         raise InputError(drive_path / "gps.csv", "missing or empty; reconstruction needs GPS fixes")
     swarm = read_swarm(swarm_path)

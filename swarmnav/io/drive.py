@@ -150,13 +150,15 @@ def _first_lla(path: Path):
     return tuple(float(table[c][0]) for c in ("lat_deg", "lon_deg", "alt_m"))
 
 
-def read_drive(path) -> Drive:
+def read_drive(path, tracks: bool = True) -> Drive:
     """Read a drive directory.
 
     Parameters
     ----------
     path : str or Path
         The directory (a path to its ``drive.json`` is accepted too).
+    tracks : bool, also ``reference.csv`` and ``truth.csv`` (False: left unread and None, for
+        a reconstruction, which uses neither; ``check`` still reads them)
 
     Returns
     -------
@@ -188,8 +190,9 @@ def read_drive(path) -> Drive:
                              "to take it from; add an origin")
     gps = read_gps_csv(path / GPS_CSV, origin) if (path / GPS_CSV).exists() else None
     reference = (read_navtrack(path / REFERENCE_CSV, origin)
-                 if (path / REFERENCE_CSV).exists() else None)
-    truth = read_navtrack(path / TRUTH_CSV, origin) if (path / TRUTH_CSV).exists() else None
+                 if tracks and (path / REFERENCE_CSV).exists() else None)
+    truth = (read_navtrack(path / TRUTH_CSV, origin)
+             if tracks and (path / TRUTH_CSV).exists() else None)
     swarm_truth = None
     if (path / SWARM_TRUTH_JSON).exists():
         swarm_truth = read_swarm(path / SWARM_TRUTH_JSON)
