@@ -174,56 +174,72 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
     return reinitialise
 
 
-GIVE_UP = (4, 1.0)      # a start not the last: given up when its 4th step is still > 1 sigma
+GIVE_UP = (4, 1.0)      # a start is set aside when its 4th step is still > 1 sigma
 
 
 def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
                 ) -> Estimate:
-    """The full-horizon smoother from the first of ``starts`` it converges from.
+    """The full-horizon smoother from the first of ``starts`` it converges from quickly, else
+    from the most advanced of them, iterated on to the limit.
 
     A filter pass that went astray (windows recovered by prediction through a long outage, a
     yaw flipped where the estimated speed crossed zero) can be a start the Gauss-Newton
-    iteration does not leave, or leaves slowly; another, independent pass is then tried. A
-    start that is not the last is given up after :data:`GIVE_UP` (iterations, step in sigmas):
-    from a usable start the step is below 0.3 sigma by the third iteration (Table I runs:
-    steps of 400-1500, 1-100, under 0.3, converged), and an iteration still moving by sigmas
-    at the fourth has taken up to 8 to converge, or 12 without converging, where the next start
-    converged in 3.
+    iteration does not leave, or leaves slowly; another, independent pass is then tried. Each
+    start is set aside after :data:`GIVE_UP` (iterations, step in sigmas): from a usable start
+    the step is below 0.3 sigma by the third iteration (Table I runs: steps of 400-1500,
+    1-100, under 0.3, converged). Where no start converged that quickly, the iteration goes on
+    from where the one with the smallest last step stopped, up to
+    :data:`mhe.smoother.SMOOTHER_MAX_ITER` more iterations (a one-IMU drive through a 120-s
+    outage: the MHE's start at 1.5 sigma after 4 iterations, converging slowly along the
+    weakly seen yaw, where the RTS start still moved by hundreds of sigmas after 12).
 
     Parameters
     ----------
     starts : sequence of ``(name, callable() -> Estimate)``, tried in order (each made only
         when needed)
 
-    A start named like one already iterated to the limit (:data:`mhe.smoother.SMOOTHER_MAX_ITER`
-    without the early give-up) is skipped.
-
     Returns
     -------
     Estimate
-        The first converged solve, else the last one (its status says it did not converge);
-        ``info["start"]`` names the start, ``info["failed_starts"]`` lists the others' status.
+        The first converged solve, else the resumed one (its status says whether it
+        converged); ``info["start"]`` names the start (``"... resumed"`` where it was iterated
+        on), ``info["failed_starts"]`` lists the others' status, ``info["steps"]`` all the
+        steps from that start.
     """
     from mhe.smoother import smooth_full
-    from mhe.smoother import SMOOTHER_MAX_ITER
-    failed, exhausted, est = [], set(), None
-    for i, (name, make) in enumerate(starts):
-        if name in exhausted:       # iterated to the limit already: the same again is no use
-            continue
-        last = i == len(starts) - 1
-        est = smooth_full(problem, bundle, x0, p0, make(), progress=progress,
-                          give_up=None if last else GIVE_UP)
+    failed, set_aside = [], []
+    for name, make in starts:
+        est = smooth_full(problem, bundle, x0, p0, make(), progress=progress, give_up=GIVE_UP)
         est.info["start"] = name
         est.info["failed_starts"] = list(failed)
-        if est.info["status"] == "ok" or last:
+        if est.info["status"] == "ok":
             return est
-        log.warning("the smoother from the %s pass did not converge (%s); trying the next "
-                    "start", name, est.info["status"])
+        log.warning("the smoother from the %s pass did not converge quickly (%s)", name,
+                    est.info["status"])
         failed.append((name, est.info["status"]))
-        if est.info.get("iterations", 0) >= SMOOTHER_MAX_ITER:
-            exhausted.add(name)
-    if est is None:
+        set_aside.append((name, est))
+    if not set_aside:
         raise ValueError("no start for the smoother")
+
+    def last_step(item):
+        steps = item[1].info.get("steps") or [np.inf]
+        return steps[-1] if np.isfinite(steps[-1]) else np.inf
+
+    name, best = min(set_aside, key=last_step)
+    if "last_iterate" not in best.info:
+        return best
+    x, ws = best.info["last_iterate"]
+    log.info("iterating on from the %s pass (step %.3g)", name, last_step((name, best)))
+    start = replace(best, x=x)
+    est = smooth_full(problem, bundle, x0, p0, start, progress=progress, ws0=ws)
+    est.info["start"] = f"{name} resumed"
+    est.info["failed_starts"] = [f for f in failed if f[0] != name]
+    est.info["steps"] = list(best.info["steps"]) + list(est.info["steps"])
+    est.info["iterations"] = len(est.info["steps"])
+    if est.info["status"] != "ok":
+        est.info["status"] = (f"not converged: step {est.info['steps'][-1]:.3g} after "
+                              f"{est.info['iterations']} iterations")
+        est.status[:] = est.info["status"]
     return est
 
 
@@ -305,10 +321,9 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     else:
         tic = time.perf_counter()
         # the RTS pass first (the cheap one), the MHE's where it is slow to converge from it,
-        # and the RTS pass again, iterated to the limit, where neither is quick
+        # and the more advanced of the two iterated on where neither is quick
         smooth = smooth_from(problem, bundle, x0, p0, [
-            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass),
-            ("ekf+rts", lambda: ekf_pass()[1])], progress=phase("smoother"))
+            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)], progress=phase("smoother"))
         timing["smoother_s"] = (time.perf_counter() - tic - timing.get("ekf_s", 0.0)
                                 - timing.get("mhe_s", 0.0))
         filt = mhe_pass() if filtered else passes.get("mhe")

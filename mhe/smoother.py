@@ -109,6 +109,8 @@ def smooth_full(problem, bundle: Bundle, x0, p0, initial: Estimate, progress=Non
     rec = WindowRecord(0, status, converged, len(steps), elapsed)
     info = {"iterations": len(steps), "steps": steps, "solve_s": elapsed, "status": status,
             **bounds}
+    if not converged:
+        info["last_iterate"] = (x, ws)      # where the iteration stopped, to resume from
     return Estimate("smoother", bundle.t_nodes.copy(), x_out, var,
                     np.full(bundle.n_stages + 1, status, dtype=object),
                     problem.model.state_names, [rec], info)

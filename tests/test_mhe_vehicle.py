@@ -1,6 +1,8 @@
 """The vehicle reconstruction on the simulator's drives (an independent model of the van): EKF
 and RTS through an outage within their reported uncertainty, the Gauss-Newton smoother against
 IPOPT on the same full-horizon NLP, recovery from failed window solves, an outlier GPS fix."""
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -228,42 +230,58 @@ def test_smoother_tries_the_next_start_when_the_first_does_not_converge(drive):
         np.abs(z).max(), _rms(z))
 
 
-def test_smoother_gives_up_early_on_a_start_only_where_another_follows(monkeypatch):
-    """Every start but the last gets the early give-up (mhe.reconstruct.GIVE_UP); the last
-    is iterated to the full limit, and its result is returned even when not converged."""
-    from mhe import reconstruct, smoother
+@dataclasses.dataclass
+class _Solve:
+    """What the policy tests' stand-in for ``smooth_full`` returns."""
+    x: object
+    info: dict
+    status: np.ndarray = dataclasses.field(default_factory=lambda: np.array(["?"], object))
+
+
+def _fake_solves(monkeypatch, last_steps):
+    """``smooth_full`` replaced by a record of its calls ``(start nodes, give_up, ws0)``: the
+    start ``s`` stops unconverged after the steps ``last_steps[s]``; a resumed one converges."""
+    from mhe import smoother
     seen = []
 
-    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None):
-        seen.append((initial, give_up))
-        return type("E", (), {"info": {"status": "not converged: step 9 after 4 iterations"}})()
+    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None, ws0=None):
+        x = initial.x if isinstance(initial, _Solve) else initial
+        seen.append((x, give_up, ws0))
+        if ws0 is not None:
+            return _Solve(x, {"status": "ok", "steps": [0.05], "iterations": 1})
+        steps = last_steps[x]
+        return _Solve(x, {"status": f"not converged: step {steps[-1]} after {len(steps)} "
+                                    "iterations", "steps": steps, "iterations": len(steps),
+                          "last_iterate": (f"x after {x}", f"ws after {x}")})
 
     monkeypatch.setattr(smoother, "smooth_full", fake)
+    return seen
+
+
+def test_smoother_sets_starts_aside_and_iterates_on_from_the_most_advanced(monkeypatch):
+    """Every start gets the early give-up (mhe.reconstruct.GIVE_UP); where none converged, the
+    one whose last step was smallest is iterated on from where it stopped, without it."""
+    from mhe import reconstruct
+    seen = _fake_solves(monkeypatch, {"a": [900.0, 600.0, 550.0, 607.0],
+                                      "b": [1000.0, 30.0, 2.6, 1.5]})
     est = reconstruct.smooth_from(None, None, None, None,
-                                  [("mhe", lambda: "a"), ("ekf+rts", lambda: "b")])
-    assert seen == [("a", reconstruct.GIVE_UP), ("b", None)]
-    assert est.info["start"] == "ekf+rts"
-    assert est.info["failed_starts"] == [("mhe", "not converged: step 9 after 4 iterations")]
+                                  [("ekf+rts", lambda: "a"), ("mhe", lambda: "b")])
+    assert seen == [("a", reconstruct.GIVE_UP, None), ("b", reconstruct.GIVE_UP, None),
+                    ("x after b", None, "ws after b")]
+    assert est.info["status"] == "ok" and est.info["start"] == "mhe resumed"
+    assert est.info["steps"] == [1000.0, 30.0, 2.6, 1.5, 0.05]
+    assert est.info["failed_starts"] == [
+        ("ekf+rts", "not converged: step 607.0 after 4 iterations")]
 
 
-def test_smoother_does_not_repeat_a_start_already_iterated_to_the_limit(monkeypatch):
-    """The product's starts are the RTS pass, the MHE's, the RTS pass again without the early
-    give-up: where the first already ran to the iteration limit (its step fell below the
-    give-up's but not to the tolerance), the repeat is skipped and the last solve returned."""
-    from mhe import reconstruct, smoother
-    seen = []
-
-    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None):
-        seen.append((initial, give_up))
-        n = 4 if initial == "b" else smoother.SMOOTHER_MAX_ITER
-        return type("E", (), {"info": {"status": f"not converged: step 0.3 after {n} "
-                                                 "iterations", "iterations": n}})()
-
-    monkeypatch.setattr(smoother, "smooth_full", fake)
-    est = reconstruct.smooth_from(None, None, None, None, [
-        ("ekf+rts", lambda: "a"), ("mhe", lambda: "b"), ("ekf+rts", lambda: "a")])
-    assert seen == [("a", reconstruct.GIVE_UP), ("b", reconstruct.GIVE_UP)]
-    assert est.info["start"] == "mhe"
+def test_smoother_resumes_the_first_start_where_it_is_the_more_advanced(monkeypatch):
+    from mhe import reconstruct
+    seen = _fake_solves(monkeypatch, {"a": [900.0, 20.0, 4.0, 1.2],
+                                      "b": [1000.0, 300.0, float("nan")]})
+    est = reconstruct.smooth_from(None, None, None, None,
+                                  [("ekf+rts", lambda: "a"), ("mhe", lambda: "b")])
+    assert seen[-1] == ("x after a", None, "ws after a")
+    assert est.info["start"] == "ekf+rts resumed"
 
 
 def test_gps_reinitialiser_acts_only_on_a_prior_the_fixes_contradict(sim_drive, ekf_rec):
