@@ -92,6 +92,9 @@ class AlignmentResult:
         full band (the body's motion included): the fit's starting weights
     residual_rms_ms2 : (S,) m/s^2, the low-passed fit's residual
     n_samples : int, fitted samples per sensor;  success : bool;  message : str
+    common_bias_ms2, common_bias_std_ms2 : (S,) m/s^2, the biases of the fit with every axis
+        nominal about the common mounting (before the per-axis tilts, which trade against
+        the biases), what :func:`agreement_p_value` tests
     swarm : Swarm, the whole swarm aligned: the accelerometers with the rotated axes, the
         biases and their sigmas (first, in the order of the other arrays), the gyros turned by
         the same rotation, the rejected sensors as they were, and the clock offset. The noise
@@ -112,6 +115,8 @@ class AlignmentResult:
     success: bool
     message: str
     swarm: Swarm = field(repr=False, default=None)
+    common_bias_ms2: np.ndarray | None = None
+    common_bias_std_ms2: np.ndarray | None = None
 
     def summary(self) -> str:
         """One line per finding."""
@@ -381,6 +386,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     z, sol = solve(base, z, sig2)
     sd = np.zeros(n_z)
     sd[base] = np.sqrt(np.diag(covariance(sol)))
+    common_b, common_sd = z[3:3 + n_s].copy(), sd[3:3 + n_s].copy()
     if n_axis:
         # then each axis's own tilt about it, with the biases (the common mounting
         # held: the two are told apart only by their priors)
@@ -411,7 +417,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     return AlignmentResult(np.asarray(ang), sd[:3], mat, np.asarray(b), sd[3:3 + n_s],
                            float(dt), float(sd[5 + n_s]) if use_dt else 0.0, noise, rms,
                            int(m.sum()), bool(sol.success), str(sol.message),
-                           Swarm(out, swarm.odometry, float(dt)))
+                           Swarm(out, swarm.odometry, float(dt)), common_b, common_sd)
 
 
 def agreement_p_value(swarm: Swarm, result: AlignmentResult) -> float:
@@ -424,8 +430,9 @@ def agreement_p_value(swarm: Swarm, result: AlignmentResult) -> float:
     sensors = swarm.of_kind("accel").usable().sensors
     sb = np.array([float((s.std or {}).get("bias_ms2", 0.0)) for s in sensors])
     sa = np.array([np.mean((s.std or {}).get("axis_rad", [0.0, 0.0])) for s in sensors])
-    d_b = (result.bias_ms2 - np.array([s.bias_ms2 for s in sensors])) / np.hypot(
-        result.bias_std_ms2, sb)
+    b, b_sd = ((result.bias_ms2, result.bias_std_ms2) if result.common_bias_ms2 is None
+               else (result.common_bias_ms2, result.common_bias_std_ms2))
+    d_b = (b - np.array([s.bias_ms2 for s in sensors])) / np.hypot(b_sd, sb)
     d_a = result.angles_rad / np.hypot(result.angles_std_rad, float(np.median(sa)))
     stat = float(np.sum(d_b ** 2) + np.sum(d_a ** 2))
     return float(chi2.sf(stat, d_b.size + d_a.size))

@@ -234,3 +234,17 @@ def test_swarm_json_nominal_must_be_a_boolean(tmp_path):
     (tmp_path / "s.json").write_text(text)
     with pytest.raises(InputError, match="nominal must be true or false"):
         read_swarm(tmp_path / "s.json")
+
+
+def test_a_swarm_with_unknown_turn_on_biases_disagrees_despite_the_per_axis_tilts():
+    """Six spread MPU6050-class axes with their true geometry but their turn-on biases unknown
+    (0 in the swarm, 0.3 m/s^2 in truth): the tilts trade against the biases, so the agreement
+    test reads the common-mounting fit's biases, which reject the swarm."""
+    drive = simulate(SimConfig(scenario="plain", duration_s=120.0, n_sensors=6, accel="mpu6050",
+                               gps="rtk", seed=3, reference=None))
+    guess = Swarm([replace(s, bias_ms2=0.0, std=None) for s in drive.swarm_truth.sensors])
+    res = align_to_gnss(drive, guess)
+    assert agreement_p_value(guess, res) < 1e-3
+    truth = drive.swarm_truth.biases()
+    z = (res.common_bias_ms2 - truth) / res.common_bias_std_ms2
+    assert np.all(np.abs(z) < K_SIGMA), z
