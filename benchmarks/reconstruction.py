@@ -46,6 +46,7 @@ from models.vehicle import VEHICLE_MODELS
 from mhe.reconstruct import (SpecOnly, gps_reinitialiser, outage_mask, smooth_from,
                              window_solver)
 from mhe.result import to_trajectory
+from models import names
 from models.sim import SimConfig, simulate
 from swarmnav import metrics
 from swarmnav.commands.simulate import parse_outage
@@ -116,15 +117,7 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
                              {"nis_per_row": est.info["nis_per_row"]}))
     # the product's paths (mhe.reconstruct): the MHE re-initialised from GPS where a window
     # lost the track, the smoother from the RTS pass where it does not converge from the MHE's
-    win = (window_solver(problem) if mhe_solver == "ipopt"
-           else SpecOnly(problem.spec(config.window_stages)))
-    tic = time.perf_counter()
-    fc = FilterConfig(shift=config.shift, solver=mhe_solver)
-    mhe = SlidingWindow(win, fc, stage_model(problem)).run(
-        bundle, x0, p0, reinitialise=gps_reinitialiser(problem, drive, bundle, keep,
-                                                       InitialisationConfig()))
-    wall = time.perf_counter() - tic
-    mhe.state_names = problem.model.state_names
+    mhe, wall, fc = run_mhe(problem, drive, bundle, keep, x0, p0, mhe_solver)
     info = mhe.info
     rows.append(_row(seed, mhe, drive, outage, wall, duration,
                      {"windows": info["windows"], "failed": info["failed"],
@@ -140,6 +133,41 @@ def run_one(seed, scenario, duration, outage, sensors, accel, mhe_solver, sample
                      {k: sm.info[k] for k in ("iterations", "steps", "state_bound_nodes",
                                               "nonholonomic_bound_nodes", "start")}))
     return rows
+
+
+def run_mhe(problem, drive, bundle, keep, x0, p0, mhe_solver: str = "gauss-newton"):
+    """The product's sliding-window MHE (re-initialised from GPS where a window lost the
+    track): ``(estimate, wall s, FilterConfig)``."""
+    config = problem.config
+    win = (window_solver(problem) if mhe_solver == "ipopt"
+           else SpecOnly(problem.spec(config.window_stages)))
+    tic = time.perf_counter()
+    fc = FilterConfig(shift=config.shift, solver=mhe_solver)
+    mhe = SlidingWindow(win, fc, stage_model(problem)).run(
+        bundle, x0, p0, reinitialise=gps_reinitialiser(problem, drive, bundle, keep,
+                                                       InitialisationConfig()))
+    mhe.state_names = problem.model.state_names
+    return mhe, time.perf_counter() - tic, fc
+
+
+def run_filters(problem, drive, outage) -> dict:
+    """The EKF's and the MHE's max planimetric error in an outage, their normalised errors and
+    their own largest planimetric sigma there (``ekf_planimetric_m``, ``ekf_nees_e``, ...
+    ``mhe_max_sigma_m``)."""
+    keep = outage_mask(drive.gps.t, [outage])
+    bundle = problem.bundle(drive, keep)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
+    ekf, _ = ekf_rts(problem, bundle, x0, p0)
+    mhe, _, _ = run_mhe(problem, drive, bundle, keep, x0, p0)
+    out = {}
+    for name, est in (("ekf", ekf), ("mhe", mhe)):
+        o = metrics.evaluate(to_trajectory(est), drive.truth, [outage])["outages"][0]
+        out[f"{name}_planimetric_m"] = float(o["planimetric_m"]["max"])
+        out[f"{name}_nees_e"], out[f"{name}_nees_n"] = (float(o["nees_rms"][c]) for c in "en")
+        sel = (est.t >= outage[0]) & (est.t <= outage[0] + outage[1])
+        i, j = names.index(est.state_names, "e", "n")
+        out[f"{name}_max_sigma_m"] = float(np.sqrt(est.var[sel, i] + est.var[sel, j]).max())
+    return out
 
 
 def show(rows) -> None:

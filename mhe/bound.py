@@ -523,3 +523,42 @@ def drive_bound(problem, drive: Drive, outages=(), sim=None, fallback=None,
                             state_names=problem.model.state_names, progress=progress)
     info = {"source": source, "outages": [outage_figures(bound, o) for o in outages]}
     return bound, info
+
+
+def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None
+                 ) -> tuple[Bound, dict]:
+    """The filtering bound of a simulated drive: the Kalman forward pass about the truth.
+
+    What the posterior bound is to the smoother, the forward pass's covariances at the truth
+    (the same linearised model and data, Huber off) are to any causal estimator (the EKF, the
+    MHE's filtered estimate): node ``k`` given the stages up to ``k`` only.
+
+    Returns
+    -------
+    (Bound, info) : the bound at every node (no samples); ``info["outages"]`` has, per outage,
+    :func:`outage_figures` and ``expected_max_lower`` for the planimetric error:
+    ``sqrt(2 / pi) * max_sigma``, below which no causal estimator's mean max error can lie (the
+    mean norm of a 2-D Gaussian error is at least that of its whole variance on one axis, and
+    the mean of a maximum at least the maximum of the means)
+    """
+    from mhe.ekf import stage_model
+    from mhe.initialise import initialise
+    from mhe.kalman import forward_backward
+    from mhe.reconstruct import check_outages, outage_mask
+    check_outages(drive, outages)
+    keep = outage_mask(drive.gps.t, outages)
+    bundle = replace(problem.bundle(drive, keep), huber_k=NO_HUBER)
+    _, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
+    x, source = truth_states(problem, drive, bundle.t_nodes, sim=sim, fallback=fallback)
+    model = stage_model(problem)
+    res = forward_backward(model, bundle, x[0], p0, x, np.zeros((bundle.n_stages, model.nw)),
+                           smooth=False)
+    nodes = np.arange(bundle.n_stages + 1)
+    bound = Bound(bundle.t_nodes.copy(), nodes, res.var_filt, problem.model.state_names)
+    figures = []
+    for o in outages:
+        f = outage_figures(bound, o)
+        f["planimetric_m"]["expected_max_lower"] = float(
+            np.sqrt(2 / np.pi) * f["planimetric_m"]["max_sigma"])
+        figures.append(f)
+    return bound, {"source": source, "outages": figures}

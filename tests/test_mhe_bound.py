@@ -157,3 +157,19 @@ def test_smoother_sigmas_sit_on_the_bound(vehicle):
     for name in ("e", "n", "u", "yaw", "pitch", "roll"):
         ratio = sm.sigma(name)[b.nodes] / b.sigma(name)
         assert SMOOTHER_RATIO[0] < ratio.min() and ratio.max() < SMOOTHER_RATIO[1], name
+
+
+def test_causal_bound_lies_above_the_smoothing_bound_and_meets_it_at_the_end(vehicle):
+    """The filtering bound conditions node k on the stages up to k only: never below the
+    posterior (smoothing) bound, equal to it at the last node, and in the outage far above."""
+    sim, drive, problem = vehicle
+    outage = (3.0, 3.0)
+    smooth, _ = bound.drive_bound(problem, drive, [outage], sim=sim, step=1)
+    causal, info = bound.causal_bound(problem, drive, [outage], sim=sim)
+    np.testing.assert_array_equal(causal.t, smooth.t)
+    assert np.all(causal.var >= smooth.var * (1 - MONOTONE_REL))
+    np.testing.assert_allclose(causal.var[-1], smooth.var[-1], rtol=MONOTONE_REL)
+    inside = (causal.t > outage[0] + 1) & (causal.t < outage[0] + outage[1])
+    assert np.max(causal.planimetric_sigma()[inside] / smooth.planimetric_sigma()[inside]) > 1.5
+    fig = info["outages"][0]["planimetric_m"]
+    assert fig["expected_max_lower"] == pytest.approx(np.sqrt(2 / np.pi) * fig["max_sigma"])
