@@ -135,19 +135,30 @@ def main():
     ap.add_argument("--quick", action="store_true", help="short drives (a smoke run)")
     ap.add_argument("--growth", default="300,900,1800,3600", help="drive lengths, s")
     ap.add_argument("--out", default="speed_targets")
+    ap.add_argument("--parts", default="smoother,mhe,growth,montecarlo",
+                    help="comma-separated, of smoother, mhe, growth, montecarlo")
     args = ap.parse_args()
+    parts = args.parts.split(",")
+    unknown = set(parts) - {"smoother", "mhe", "growth", "montecarlo"}
+    if unknown:
+        ap.error(f"unknown --parts {sorted(unknown)}")
     load = os.getloadavg()
+    figs = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        print("smoother, 600-s drive:", flush=True)
-        figs = {"smoother": smoother(tmp, 120.0 if args.quick else 600.0)}
-        print("mhe, 300-s drive:", flush=True)
-        figs["mhe"] = mhe(tmp, 60.0 if args.quick else 300.0)
-        print("growth:", flush=True)
-        figs["growth"] = growth(tmp, [60.0, 120.0] if args.quick
-                                else [float(v) for v in args.growth.split(",")])
-        print("Monte Carlo:", flush=True)
-        figs["montecarlo"] = montecarlo()
+        if "smoother" in parts:
+            print("smoother, 600-s drive:", flush=True)
+            figs["smoother"] = smoother(tmp, 120.0 if args.quick else 600.0)
+        if "mhe" in parts:
+            print("mhe, 300-s drive:", flush=True)
+            figs["mhe"] = mhe(tmp, 60.0 if args.quick else 300.0)
+        if "growth" in parts:
+            print("growth:", flush=True)
+            figs["growth"] = growth(tmp, [60.0, 120.0] if args.quick
+                                    else [float(v) for v in args.growth.split(",")])
+        if "montecarlo" in parts:
+            print("Monte Carlo:", flush=True)
+            figs["montecarlo"] = montecarlo()
     figs["targets"] = TARGETS
     figs["load_average_before_after"] = [load, os.getloadavg()]
     save(args.out, figs)
