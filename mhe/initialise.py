@@ -47,6 +47,7 @@ SIGMA = {"e": 0.05, "n": 0.05, "u": 0.05, "s": 0.01, "yaw": 0.05, "pitch": 0.01,
          "road_pitch_rate": 0.01, "kappa": 2e-3, "dkappa": 1e-4, "d": 0.5,
          "bank_gain": 10.0}
 BANK_GAIN_PRIOR_M = 10.0    # the road model's K = e_max R_min: 0.07 x 140 m, a 20-m/s road
+MAX_CLIMB = 0.3             # |climb / speed| of the initial pitch at most: a road's grade
 
 
 def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
@@ -77,7 +78,7 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
     sig["u"] = max(sig["u"], 2 * float(np.median(gps.sigma_v[keep][:max(1, sel.sum())])))
     if speed > config.moving_ms:
         yaw = float(np.arctan2(v_n[1], v_n[0]))
-        pitch = float(-np.arcsin(np.clip(v_n[2] / speed, -0.3, 0.3)))   # a road's climb
+        pitch = float(-np.arcsin(np.clip(v_n[2] / speed, -MAX_CLIMB, MAX_CLIMB)))
         sig["yaw"] = max(0.02, 3 * h_sig / max(speed * config.fit_s, 1e-3))
         mode = "in motion"
     else:

@@ -6,7 +6,10 @@ variances, a thin create/step/destroy API), the program ``mhe_run`` (a drive's C
 
 The drive sizes the window: how many samples of each channel one stage holds comes from its
 sampling, and its origin, antenna lever arm and GPS sigmas give the parameters baked into
-``mhe_default_params`` (all replaceable from C before ``mhe_create``)."""
+``mhe_default_params`` (all replaceable from C before ``mhe_create``). The model and channel
+options are ``reconstruct``'s (``--aiding``, ``--vehicle-model``, ``--gnss-velocity``,
+``--nonholonomic``): the exported window is built from the same problem, and ``mhe_run`` then
+reads the aiding channels' ``gyro.csv`` and ``odometry.csv`` too."""
 from __future__ import annotations
 
 import logging
@@ -16,8 +19,9 @@ from mhe.export.functions import SOLVERS
 from mhe.export.gauss_newton import GN
 from mhe.export.vehicle import export_vehicle
 from mhe.problem import ProblemConfig, vehicle_problem
+from swarmnav.commands.reconstruct import (add_model_options, aiding_note, model_options,
+                                           read_inputs)
 from swarmnav.errors import InputError, UsageError
-from swarmnav.io import read_drive, read_swarm
 
 log = logging.getLogger(__name__)
 
@@ -35,12 +39,15 @@ def add_parser(subparsers):
                     "create/step/destroy API, the program mhe_run (DRIVE_DIR trajectory.csv "
                     "[--origin LAT,LON,ALT]), a Makefile, a CMakeLists.txt and a README. "
                     "--drive sizes the window (samples per stage) and gives the baked-in "
-                    "rig constants (sensors, noise, antenna, origin); build with `make -C DIR`.")
+                    "rig constants (sensors, noise, antenna, origin); --aiding, "
+                    "--vehicle-model, --gnss-velocity and --nonholonomic choose the problem "
+                    "as in `swarmnav reconstruct`, and mhe_run then also reads the drive's "
+                    "gyro.csv and odometry.csv; build with `make -C DIR`.")
     p.add_argument("--swarm", required=True, help="swarm.json (calibration); rejected sensors "
                                                   "are left out")
     p.add_argument("--drive", required=True, metavar="DRIVE",
-                   help="a drive directory of the same rig (accel.csv, gps.csv): its sampling "
-                        "sizes the stages")
+                   help="a drive directory of the same rig (accel.csv, gps.csv, and the "
+                        "aiding sensors' files): its sampling sizes the stages")
     p.add_argument("--out", required=True, help="folder to write (created)")
     p.add_argument("--solver", choices=(*SOLVERS, GN), default="sqp",
                    help="solver of the window: the NLP by sqpmethod+qrqp or IPOPT, or gn, "
@@ -51,7 +58,7 @@ def add_parser(subparsers):
                    help="window length in stages (default %(default)s)")
     p.add_argument("--shift", type=int, default=DEFAULT_SHIFT,
                    help="stages per step; must divide --window (default %(default)s)")
-    p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
+    add_model_options(p)
     p.add_argument("--build", action="store_true", help="also run make in the folder")
     p.set_defaults(run=run)
 
@@ -64,28 +71,24 @@ def run(args) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
     drive_path = Path(args.drive)
-    drive = read_drive(drive_path)
-    if drive.gps is None or len(drive.gps) == 0:
-        raise InputError(drive_path / "gps.csv", "missing or empty; the export needs GPS fixes "
-                                                 "to size the window")
-    swarm = read_swarm(args.swarm)
-    missing = [s.id for s in swarm.of_kind("accel").sensors if s.id not in drive.sensor_ids]
-    if missing:
-        raise InputError(args.swarm, f"sensors {missing} are not columns of the drive's "
-                                     f"accel.csv (it has {', '.join(drive.sensor_ids)})")
-    if not swarm.usable().sensors:
-        raise InputError(args.swarm, "every sensor is rejected; nothing to export")
-    config = ProblemConfig(nonholonomic=args.nonholonomic, window_stages=args.window,
-                           shift=args.shift, compile=False)
+    config = ProblemConfig(window_stages=args.window, shift=args.shift, compile=False,
+                           **model_options(args))
+    drive, swarm = read_inputs(drive_path, args.swarm, config, "the export")
+    if "standstill" in config.aiding and drive.odometry is None:
+        raise InputError(drive_path / "odometry.csv", "missing; the exported program detects "
+                                                      "standstills (--aiding standstill) from "
+                                                      "the CAN speed only")
     try:
         problem = vehicle_problem(drive, swarm, config)
         bundle = problem.bundle(drive)
+        ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver,
+                            drive=drive)
     except ValueError as err:
         raise InputError(drive_path, str(err)) from None
-    ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver, drive=drive)
     size = (out / "mhe_casadi.c").stat().st_size
     lines = [f"exported the {args.window}-stage window (shift {args.shift}, "
-             f"{len(problem.sensor_ids)} sensors, solver {args.solver}) -> {out}",
+             f"{len(problem.sensor_ids)} sensors{aiding_note(problem)}, {config.vehicle_model} "
+             f"vehicle model, solver {args.solver}) -> {out}",
              f"  mhe_casadi.c: {size / 1e6:.1f} MB; hash {ex.generated.digest[:16]}"]
     if args.build:
         from mhe.export.build import build

@@ -57,9 +57,6 @@ def add_parser(subparsers):
                    help="the node rate the accelerometer samples are averaged to, in blocks of "
                         "round(rate / HZ) samples with a node at each block's mean time "
                         "(default %(default)s Hz; 0: a node at every sample, as before)")
-    p.add_argument("--gnss-velocity", action="store_true",
-                   help="use the fixes' velocities too, where gps.csv has the ve_ms, vn_ms, "
-                        "vu_ms columns (sigma 0.05 m/s per axis)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
                    help="a uniform node grid at this rate, Hz, every sample at its own time "
                         "(default: the averaged nodes of --accel-average)")
@@ -67,6 +64,19 @@ def add_parser(subparsers):
                    help="how each MHE window's NLP is solved: IPOPT (the exportable step "
                         "Function) or Gauss-Newton with Kalman passes (the same optimum where "
                         "the bounds are inactive, faster); default %(default)s")
+    add_model_options(p)
+    p.add_argument("--align", choices=ALIGN_MODES, default="auto",
+                   help="align the swarm against the GNSS fixes it may use (mounting "
+                        "rotation, biases, clock offset) before reconstructing: auto (the "
+                        "default) when an uncalibrated swarm (no std, a nominal placement) "
+                        "disagrees with the fixes, gnss always, none never")
+    p.set_defaults(run=run)
+
+
+def add_model_options(p) -> None:
+    """The options that choose the problem's model and channels (``--nonholonomic``,
+    ``--vehicle-model``, ``--aiding``, ``--gnss-velocity``), shared with ``export-c``; read
+    back with :func:`model_options`."""
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
     p.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default=ProblemConfig.vehicle_model,
                    help="the yaw line of the vehicle model: kinematic (a random walk on the yaw "
@@ -82,12 +92,16 @@ def add_parser(subparsers):
                         "standstill (zero velocity and rate where the vehicle stands: from a "
                         "zero CAN speed, else from the accelerometers' variance); default "
                         "none, the accelerometer swarm alone")
-    p.add_argument("--align", choices=ALIGN_MODES, default="auto",
-                   help="align the swarm against the GNSS fixes it may use (mounting "
-                        "rotation, biases, clock offset) before reconstructing: auto (the "
-                        "default) when an uncalibrated swarm (no std, a nominal placement) "
-                        "disagrees with the fixes, gnss always, none never")
-    p.set_defaults(run=run)
+    p.add_argument("--gnss-velocity", action="store_true",
+                   help="use the fixes' velocities too, where gps.csv has the ve_ms, vn_ms, "
+                        "vu_ms columns (sigma 0.05 m/s per axis)")
+
+
+def model_options(args) -> dict:
+    """The :class:`ProblemConfig` fields of :func:`add_model_options`' options (UsageError for
+    an unknown aiding sensor)."""
+    return dict(nonholonomic=args.nonholonomic, vehicle_model=args.vehicle_model,
+                aiding=parse_aiding(args.aiding), gnss_velocity=args.gnss_velocity)
 
 
 GAP_S = 1.0     # s without a fix that the summary counts as a GPS gap
@@ -137,6 +151,29 @@ def gps_gaps(t_fix: np.ndarray, t0: float, t1: float) -> list[tuple[float, float
     return [(float(edges[i]), float(d[i])) for i in np.flatnonzero(d >= GAP_S)]
 
 
+def read_inputs(drive_path, swarm_path, config: ProblemConfig, purpose: str):
+    """Read a drive and a swarm.json and check that ``config`` can use them (GPS fixes, the
+    swarm's sensors among the drive's columns, a usable sensor, the aiding sensors' and the
+    fixes' velocities' data): ``(drive, swarm)``, or :class:`InputError` naming the file;
+    ``purpose`` ends the messages ("reconstruction", "the export")."""
+    drive_path = Path(drive_path)
+    drive = read_drive(drive_path)
+    if drive.gps is None or len(drive.gps) == 0:
+        raise InputError(drive_path / "gps.csv", f"missing or empty; {purpose} needs GPS fixes")
+    swarm = read_swarm(swarm_path)
+    missing = [s.id for s in swarm.of_kind("accel").sensors if s.id not in drive.sensor_ids]
+    if missing:
+        raise InputError(swarm_path, f"sensors {missing} are not columns of the drive's "
+                                     f"accel.csv (it has {', '.join(drive.sensor_ids)})")
+    if not swarm.usable().sensors:
+        raise InputError(swarm_path, f"every sensor is rejected; {purpose} has none to use")
+    check_aiding(config.aiding, drive, drive_path, swarm, swarm_path)
+    if config.gnss_velocity and drive.gps.v_n is None:
+        raise InputError(drive_path / "gps.csv", "has no ve_ms, vn_ms, vu_ms columns; "
+                                                 "--gnss-velocity needs the fixes' velocities")
+    return drive, swarm
+
+
 def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=(),
                       config: ProblemConfig = ProblemConfig(),
                       filter_config: FilterConfig | None = None, filtered_out=None,
@@ -152,20 +189,7 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
     Raises :class:`InputError` / :class:`UsageError` for input it cannot use.
     """
     drive_path = Path(drive_path)
-    drive = read_drive(drive_path)
-    if drive.gps is None or len(drive.gps) == 0:
-        raise InputError(drive_path / "gps.csv", "missing or empty; reconstruction needs GPS fixes")
-    swarm = read_swarm(swarm_path)
-    missing = [s.id for s in swarm.of_kind("accel").sensors if s.id not in drive.sensor_ids]
-    if missing:
-        raise InputError(swarm_path, f"sensors {missing} are not columns of the drive's "
-                                     f"accel.csv (it has {', '.join(drive.sensor_ids)})")
-    if not swarm.usable().sensors:
-        raise InputError(swarm_path, "every sensor is rejected; nothing to reconstruct with")
-    check_aiding(config.aiding, drive, drive_path, swarm, swarm_path)
-    if config.gnss_velocity and drive.gps.v_n is None:
-        raise InputError(drive_path / "gps.csv", "has no ve_ms, vn_ms, vu_ms columns; "
-                                                 "--gnss-velocity needs the fixes' velocities")
+    drive, swarm = read_inputs(drive_path, swarm_path, config, "reconstruction")
     t0, t1 = float(drive.accel_t[0]), float(drive.accel_t[-1])
     for start, length in outages:
         if start < t0 or start + length > t1:
@@ -190,7 +214,7 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
 
 def run(args) -> int:
     outages = [parse_outage(o) for o in args.outage]
-    aiding = parse_aiding(args.aiding)
+    model = model_options(args)
     drive_path = Path(args.drive)
     if args.shift < 1 or args.window < args.shift:
         raise UsageError(f"--shift {args.shift} --window {args.window}: need 1 <= shift <= window")
@@ -199,11 +223,9 @@ def run(args) -> int:
     if args.accel_average < 0:
         raise UsageError(f"--accel-average {args.accel_average:g}: must be positive, or 0 for a "
                          "node at every sample")
-    config = ProblemConfig(nonholonomic=args.nonholonomic, node_rate_hz=args.node_rate,
+    config = ProblemConfig(node_rate_hz=args.node_rate,
                            accel_average_hz=args.accel_average or None,
-                           gnss_velocity=args.gnss_velocity,
-                           window_stages=args.window, shift=args.shift, aiding=aiding,
-                           vehicle_model=args.vehicle_model)
+                           window_stages=args.window, shift=args.shift, **model)
     filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
     bars = {}
 
