@@ -77,3 +77,27 @@ def test_export_gn_writes_the_kalman_pass(rig, capsys):
     assert '#define MHE_SOLVER "gn"' in config and "#define MHE_GAUSS_NEWTON 1" in config
     assert "mhe_kalman_pass.o" in (out / "Makefile").read_text()
     assert "BLAS_LIBS" in (out / "CMakeLists.txt").read_text()
+
+
+@pytest.mark.parametrize("extra, where, needle", [
+    (("--aiding", "gyro"), "gyro.csv", "--aiding gyro"),
+    (("--aiding", "odometry"), "odometry.csv", "--aiding odometry"),
+    (("--aiding", "standstill"), "odometry.csv", "CAN speed only"),
+    (("--gnss-velocity",), "gps.csv", "--gnss-velocity"),
+])
+def test_aiding_without_its_data_is_refused(rig, capsys, extra, where, needle):
+    """The drive has no gyro.csv, no odometry.csv and no velocities in gps.csv: each option that
+    needs one is one line naming the file, exit 2, nothing written."""
+    out = rig / "c_aided"
+    code, _, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "drive",
+                        "--out", out, "--window", 4, "--shift", 2, "--solver", "gn", *extra)
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert where in err and needle in err, err
+    assert not (out / "mhe_casadi.c").exists()
+
+
+def test_unknown_aiding_sensor_is_refused(rig, capsys):
+    code, _, err = _run(capsys, "--swarm", rig / "swarm.json", "--drive", rig / "drive",
+                        "--out", rig / "c_unknown", "--aiding", "gyro,lidar")
+    assert code == 2 and "lidar" in err and len(err.strip().splitlines()) == 1
