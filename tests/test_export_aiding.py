@@ -8,6 +8,7 @@ Bad aiding input gives one line naming the file, line and column and exit 2. Eac
 built once per module at -O0 with its Makefile; the Python MHE runs on the uncompiled stage
 Functions (the same ones the export generates; no compile of its own). Skipped without
 gcc/make."""
+import dataclasses
 import json
 import shutil
 import subprocess
@@ -20,6 +21,7 @@ from mhe.export.vehicle import export_window
 from mhe.filter import FilterConfig, SlidingWindow, SpecOnly
 from mhe.initialise import initialise
 from mhe.problem import ProblemConfig, vehicle_problem
+from models import names
 from models.sim import OdometrySpec, SimConfig, simulate
 from swarmnav.cli import main
 from swarmnav.io import read_drive, read_swarm, write_drive, write_swarm
@@ -31,6 +33,7 @@ N_STAGES, SHIFT = 10, 5          # 0.5-s windows of 20-Hz nodes
 TOL_SIGMA = 1e-8                 # program vs Python, in the Python pass's posterior sigmas
 RTOL_VAR = 1e-8                  # their marginal variances, relative
 PIECE_FROM_S, PIECE_S = 9.0, 1.0  # the IPOPT export's drive: a 1-s piece in motion
+MOVED_DEG = 5.0                  # the drive moved north by this much (the gyros' Earth rate)
 STAND_FROM_S, STAND_S = 3.0, 2.5  # valgrind's: standing throughout (zero CAN speed)
 # (aiding, vehicle model, --gnss-velocity) of each Gauss-Newton export
 CASES = {"gyro+can": ("gyro,odometry", "kinematic", False),
@@ -91,20 +94,23 @@ def programs(rig):
     return {name: _export(rig, name, "drive", "gn", *case) for name, case in CASES.items()}
 
 
+def _gn_mhe(folder, swarm, config):
+    """The Python Gauss-Newton MHE of a drive: ``(problem, estimate)``."""
+    drive = read_drive(folder)
+    problem = vehicle_problem(drive, swarm, config)
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    return problem, SlidingWindow(SpecOnly(problem.spec(N_STAGES)),
+                                  FilterConfig(shift=SHIFT, solver="gauss-newton"),
+                                  stage_model(problem, compile_=False)).run(bundle, x0, p0)
+
+
 @pytest.fixture(scope="module", params=list(CASES))
 def gn_case(request, rig, programs):
     """A Gauss-Newton export's program and the Python Gauss-Newton MHE of the same problem."""
-    aiding, vehicle_model, vel = CASES[request.param]
-    prog = programs[request.param]
-    drive = read_drive(rig / "drive")
-    problem = vehicle_problem(drive, read_swarm(rig / "swarm.json"),
-                              _config(aiding, vehicle_model, vel))
-    bundle = problem.bundle(drive)
-    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
-    est = SlidingWindow(SpecOnly(problem.spec(N_STAGES)),
-                        FilterConfig(shift=SHIFT, solver="gauss-newton"),
-                        stage_model(problem, compile_=False)).run(bundle, x0, p0)
-    return request.param, prog, problem, est
+    problem, est = _gn_mhe(rig / "drive", read_swarm(rig / "swarm.json"),
+                           _config(*CASES[request.param]))
+    return request.param, programs[request.param], problem, est
 
 
 def _run(prog, folder, out, *extra, wrapper=()):
@@ -144,24 +150,38 @@ def test_the_aiding_moves_the_estimate(gn_case, rig, tmp_path):
     """The Python MHE without the aiding channels (the same vehicle model) is far beyond the
     tolerance of the aided program, in the states both have."""
     name, prog, problem, est = gn_case
-    aiding, vehicle_model, _ = CASES[name]
-    drive = read_drive(rig / "drive")
-    plain = vehicle_problem(drive, read_swarm(rig / "swarm.json"),
-                            ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT,
-                                          vehicle_model=vehicle_model))
-    bundle = plain.bundle(drive)
-    x0, p0 = initialise(plain, drive, float(bundle.t_nodes[0]))
-    ref = SlidingWindow(SpecOnly(plain.spec(N_STAGES)),
-                        FilterConfig(shift=SHIFT, solver="gauss-newton"),
-                        stage_model(plain, compile_=False)).run(bundle, x0, p0)
+    plain, ref = _gn_mhe(rig / "drive", read_swarm(rig / "swarm.json"),
+                         ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT,
+                                       vehicle_model=CASES[name][1]))
     proc = _run(prog, rig / "drive", tmp_path / "t.csv", "--states", tmp_path / "s.csv")
     assert proc.returncode == 0, proc.stderr
     _, x, _ = _states(tmp_path / "s.csv", problem.model.nx)
-    names = problem.model.state_names
-    common = [i for i, k in enumerate(plain.model.state_names) if k in names]
-    mine = [names.index(plain.model.state_names[i]) for i in common]
+    sn = problem.model.state_names
+    common = [i for i, k in enumerate(plain.model.state_names) if k in sn]
+    mine = [sn.index(plain.model.state_names[i]) for i in common]
     diff = np.abs(x[:, mine] - ref.x[:, common]) / np.sqrt(est.var[:, mine])
     assert diff.max() > 1e3 * TOL_SIGMA
+
+
+def test_the_program_takes_the_drives_origin(programs, rig, tmp_path):
+    """A drive 5 deg further north, given with --origin: the program's gyro channel sees the
+    Earth's rate there, as the Python MHE of that drive does (and not the export drive's)."""
+    drive = read_drive(rig / "drive")
+    lat, lon, alt = drive.origin_deg
+    write_drive(dataclasses.replace(drive, origin_deg=(lat + MOVED_DEG, lon, alt)),
+                tmp_path / "north")
+    swarm = read_swarm(rig / "swarm.json")
+    config = _config(*CASES["gyro+can"])
+    problem, est = _gn_mhe(tmp_path / "north", swarm, config)
+    proc = _run(programs["gyro+can"], tmp_path / "north", tmp_path / "t.csv", "--states",
+                tmp_path / "s.csv")
+    assert proc.returncode == 0, proc.stderr
+    _, x, _ = _states(tmp_path / "s.csv", est.x.shape[1])
+    err = np.abs(x - est.x) / np.sqrt(est.var)
+    assert err.max() < TOL_SIGMA, err.max()
+    _, home = _gn_mhe(rig / "drive", swarm, config)
+    i = problem.model.index(*names.gyro_bias_names(1))[0]
+    assert (np.abs(home.x[:, i] - est.x[:, i]) / np.sqrt(est.var[:, i])).max() > 1e3 * TOL_SIGMA
 
 
 def test_ipopt_program_reproduces_the_aided_python_mhe(rig, tmp_path):
