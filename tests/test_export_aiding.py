@@ -3,11 +3,11 @@
 its ``mhe_run`` reads ``gyro.csv`` and ``odometry.csv`` into the same stages, so that it gives
 the Python MHE's states to 1e-8 posterior sigmas: the Gauss-Newton export with the gyro and the
 CAN speed, and with the road model, the rear wheels, the standstills of zero CAN speed and the
-fixes' velocities; the IPOPT export with the gyro and the CAN speed on a 1-s piece in motion.
-Bad aiding input gives one line naming the file, line and column and exit 2. Each export is
-built once per module at -O0 with its Makefile; the Python MHE runs on the uncompiled stage
-Functions (the same ones the export generates; no compile of its own). Skipped without
-gcc/make."""
+fixes' velocities; the IPOPT export with the gyro, the CAN speed and the road model on a 1-s
+piece in motion. Bad aiding input gives one line naming the file, line and column and exit 2.
+Each export is built once per module at -O0 with its Makefile; the Python MHE runs on the
+uncompiled stage Functions (the same ones the export generates; no compile of its own).
+Skipped without gcc/make."""
 import dataclasses
 import json
 import shutil
@@ -38,6 +38,7 @@ STAND_FROM_S, STAND_S = 3.0, 2.5  # valgrind's: standing throughout (zero CAN sp
 # (aiding, vehicle model, --gnss-velocity) of each Gauss-Newton export
 CASES = {"gyro+can": ("gyro,odometry", "kinematic", False),
          "road+wheels+standstill": ("odometry,wheels,standstill", "road", True)}
+IPOPT_CASE = ("gyro,odometry", "road", False)     # in motion: the road's initial curvature
 DRIVE_FILES = ("accel.csv", "gps.csv", "gyro.csv", "odometry.csv")
 
 
@@ -185,12 +186,12 @@ def test_the_program_takes_the_drives_origin(programs, rig, tmp_path):
 
 
 def test_ipopt_program_reproduces_the_aided_python_mhe(rig, tmp_path):
-    """The IPOPT export with the gyro and the CAN speed, against the Python sliding window
-    with IPOPT on the same window NLP (one piece in motion, three windows)."""
-    prog = _export(rig, "ipopt", "piece", "ipopt", "gyro,odometry", "kinematic", False)
+    """The IPOPT export with the gyro, the CAN speed and the road model, against the Python
+    sliding window with IPOPT on the same window NLP (one piece in motion, three windows)."""
+    prog = _export(rig, "ipopt", "piece", "ipopt", *IPOPT_CASE)
     drive = read_drive(rig / "piece")
     problem = vehicle_problem(drive, read_swarm(rig / "swarm.json"),
-                              _config("gyro,odometry", "kinematic", False))
+                              _config(*IPOPT_CASE))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
     est = SlidingWindow(export_window(problem, N_STAGES),
