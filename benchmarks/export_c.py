@@ -10,10 +10,13 @@ machine; JSON to benchmarks/results/export_c.json.
 The Gauss-Newton export (``gn``: the structured path) runs on its own drive, 300 s, 12 sensors
 at 100 Hz, with the MHE's default window and shift, against the Python Gauss-Newton MHE
 (``reconstruct --method mhe``'s solver, without its GPS re-initialisation) in the same run:
-real-time factor, run-time ratio and the largest difference in posterior sigmas.
+real-time factor, run-time ratio and the largest difference in posterior sigmas. ``gn-aiding``
+does the same on that drive with one consumer z gyro and the CAN speed (``simulate --gyro z
+--gyro-class consumer --odometry``), exported without and with ``--aiding gyro,odometry``.
 
-    python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp,gn]"""
+    python benchmarks/export_c.py [--opt=-O2] [--skip-linear] [--solvers ipopt,sqp,gn,gn-aiding]"""
 import argparse
+import functools
 import json
 import os
 import platform
@@ -54,9 +57,14 @@ def main():
     if not args.skip_linear:
         out = linear()
     solvers = args.solvers.split(",")
-    out["vehicle"] = vehicle(args.opt, [s for s in solvers if s != "gn"])
+    out["vehicle"] = vehicle(args.opt, [s for s in solvers if s in ("ipopt", "sqp")])
     if "gn" in solvers:
         out["vehicle"]["gn"] = gauss_newton(args.opt)
+    if "gn-aiding" in solvers:
+        aided = dict(GN_DRIVE, **GN_AIDING_DRIVE)
+        out["vehicle"]["gn-aiding"] = {
+            label: gauss_newton(args.opt, aided, aiding)
+            for label, aiding in (("without", ()), ("gyro,odometry", ("gyro", "odometry")))}
     os.makedirs("benchmarks/results", exist_ok=True)
     with open("benchmarks/results/export_c.json", "w") as f:
         json.dump(out, f, indent=2)
@@ -225,29 +233,39 @@ def vehicle(opt="-O2", solvers=("sqp", "ipopt")):
 
 
 GN_DRIVE = dict(scenario="plain", duration_s=300.0, n_sensors=12, seed=1)
+GN_AIDING_DRIVE = dict(gyro="z", gyro_class="consumer", odometry=True)
 
 
-def gauss_newton(opt="-O2"):
+@functools.lru_cache(maxsize=None)
+def _gn_drive(items: tuple):
+    """The simulated drive of ``dict(items)`` written to a temporary folder: ``(root, swarm)``
+    (one simulation for the runs without and with the aiding channels)."""
+    from models.sim import SimConfig, simulate
+    from swarmnav.io import write_drive
+    root = tempfile.mkdtemp(prefix="export_c_gn_")
+    sim = simulate(SimConfig(**dict(items)))
+    write_drive(sim, os.path.join(root, "drive"))
+    return root, sim.swarm_truth
+
+
+def gauss_newton(opt="-O2", drive_config=GN_DRIVE, aiding=()):
     """The gn program against the Python Gauss-Newton MHE on a 300-s, 12-sensor, 100-Hz drive
-    (CPU times of each; the default window and shift of ProblemConfig)."""
+    (CPU times of each; the default window and shift of ProblemConfig), with the aiding
+    channels ``aiding``."""
     from _machine import machine
     from mhe.ekf import stage_model
     from mhe.export.vehicle import export_vehicle
     from mhe.filter import FilterConfig, SlidingWindow, SpecOnly
     from mhe.initialise import initialise
     from mhe.problem import ProblemConfig, vehicle_problem
-    from models.sim import SimConfig, simulate
-    from swarmnav.io import read_drive, write_drive
-    root = tempfile.mkdtemp(prefix="export_c_gn_")
-    sim = simulate(SimConfig(**GN_DRIVE))
-    write_drive(sim, os.path.join(root, "drive"))
+    from swarmnav.io import read_drive
+    root, swarm = _gn_drive(tuple(sorted(drive_config.items())))
     drive = read_drive(os.path.join(root, "drive"))      # what the program reads
-    swarm = sim.swarm_truth
-    cfg = ProblemConfig(compile=False)
+    cfg = ProblemConfig(compile=False, aiding=tuple(aiding))
     problem = vehicle_problem(drive, swarm, cfg)
     bundle = problem.bundle(drive)
     n, shift = cfg.window_stages, cfg.shift
-    folder = os.path.join(root, "export")
+    folder = os.path.join(root, "export_" + ("_".join(aiding) or "swarm"))
     tic = time.perf_counter()
     ex = export_vehicle(problem, bundle, folder, n, shift, "gn", drive=drive)
     t_gen = time.perf_counter() - tic
@@ -256,9 +274,9 @@ def gauss_newton(opt="-O2"):
     t_build = time.perf_counter() - tic
     with open(os.path.join(root, "drive", "drive.json")) as f:
         o = json.load(f)["origin"]
-    states = os.path.join(root, "states.csv")
+    states = os.path.join(folder, "states.csv")
     proc = subprocess.run([str(built.program), os.path.join(root, "drive"),
-                           os.path.join(root, "c.csv"), "--origin",
+                           os.path.join(folder, "c.csv"), "--origin",
                            f"{o['lat_deg']!r},{o['lon_deg']!r},{o['alt_m']!r}",
                            "--states", states], capture_output=True, text=True, check=True)
     m = re.search(r"(\d+) windows .* ([\d.]+) s solving \(([\d.]+) s CPU\), ([\d.]+)x real "
@@ -273,15 +291,17 @@ def gauss_newton(opt="-O2"):
     a = np.loadtxt(states, delimiter=",", skiprows=1)
     diff = float(np.max(np.abs(a[:, 1:1 + nx] - est.x) / np.sqrt(est.var)))
     span = float(bundle.t_nodes[-1] - bundle.t_nodes[0])
-    r = dict(drive=GN_DRIVE, window_stages=n, shift=shift, nodes=int(bundle.t_nodes.size),
-             windows=int(m.group(1)), generate_s=t_gen, build_s=t_build, build_opt=opt,
+    r = dict(drive=drive_config, aiding=list(aiding), window_stages=n, shift=shift,
+             nodes=int(bundle.t_nodes.size), windows=int(m.group(1)), generate_s=t_gen,
+             build_s=t_build, build_opt=opt,
              program_solve_cpu_s=c_cpu, program_solve_wall_s=c_wall,
              real_time_factor_cpu=span / c_cpu, real_time_factor_wall=span / c_wall,
              python_solve_cpu_s=py_cpu, python_real_time_factor_cpu=span / py_cpu,
              run_ratio=py_cpu / c_cpu, max_diff_sigma=diff, goal_real_time_factor=50.0,
              goal_diff_sigma=1e-8, machine=machine(),
              python_failed_windows=int(est.info["failed"]))
-    print(f"vehicle gn: {span:.0f} s, {GN_DRIVE['n_sensors']} sensors, window {n}, shift "
+    print(f"vehicle gn{' --aiding ' + ','.join(aiding) if aiding else ''}: {span:.0f} s, "
+          f"{drive_config['n_sensors']} sensors, window {n}, shift "
           f"{shift}, {r['windows']} windows: program {c_cpu:.2f} s CPU ({c_wall:.2f} s wall), "
           f"{r['real_time_factor_cpu']:.1f}x real time on the CPU time "
           f"({r['real_time_factor_wall']:.1f}x wall; goal >= 50x); Python Gauss-Newton "
