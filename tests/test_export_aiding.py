@@ -25,6 +25,7 @@ from models import names
 from models.sim import OdometrySpec, SimConfig, simulate
 from swarmnav.cli import main
 from swarmnav.io import read_drive, read_swarm, write_drive, write_swarm
+from test_io_factories import cut_drive, program_error
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
                                 reason="needs gcc and make")
@@ -39,19 +40,6 @@ STAND_FROM_S, STAND_S = 3.0, 2.5  # valgrind's: standing throughout (zero CAN sp
 CASES = {"gyro+can": ("gyro,odometry", "kinematic", False),
          "road+wheels+standstill": ("odometry,wheels,standstill", "road", True)}
 IPOPT_CASE = ("gyro,odometry", "road", False)     # in motion: the road's initial curvature
-DRIVE_FILES = ("accel.csv", "gps.csv", "gyro.csv", "odometry.csv")
-
-
-def _cut(src, dst, t_from, length):
-    """A drive folder with the rows of every CSV in [t_from, t_from+length]."""
-    dst.mkdir()
-    shutil.copy(src / "drive.json", dst / "drive.json")
-    for name in DRIVE_FILES:
-        lines = (src / name).read_text().splitlines()
-        head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
-        rows = [ln for ln in lines[len(head):]
-                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + length + 1e-9]
-        (dst / name).write_text("\n".join(head + rows) + "\n")
 
 
 @pytest.fixture(scope="module")
@@ -65,8 +53,8 @@ def rig(tmp_path_factory):
     root = tmp_path_factory.mktemp("export_aiding")
     write_drive(sim, root / "drive")
     write_swarm(sim.swarm_truth, root / "swarm.json")
-    _cut(root / "drive", root / "piece", PIECE_FROM_S, PIECE_S)
-    _cut(root / "drive", root / "stand", STAND_FROM_S, STAND_S)
+    cut_drive(root / "drive", root / "piece", PIECE_FROM_S, PIECE_S)
+    cut_drive(root / "drive", root / "stand", STAND_FROM_S, STAND_S)
     return root
 
 
@@ -253,13 +241,7 @@ def test_program_refuses_bad_aiding_input(programs, rig, tmp_path, case):
     folder, name, line, col, words = _defect(rig, tmp_path, case)
     out = tmp_path / "t.csv"
     proc = _run(programs["gyro+can"], folder, out, "--states", tmp_path / "s.csv")
-    assert proc.returncode == 2, proc.stderr
-    msg = proc.stderr.strip()
-    assert "\n" not in msg and msg.startswith("mhe_run: error: ") and name in msg, msg
-    if line is not None:
-        assert f"{name}:{line}:" in msg, msg
-    if col is not None:
-        assert f"column '{col}'" in msg, msg
+    msg = program_error(proc, name, line, col)
     assert all(w in msg for w in words), msg
     assert not out.exists() and not (tmp_path / "s.csv").exists()
 

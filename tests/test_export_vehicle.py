@@ -30,6 +30,7 @@ from mhe.stages import stage_index
 from models.sim import SimConfig, simulate
 from swarmnav.io import read_drive, write_drive, write_trajectory
 from swarmnav.io.trajectory import read_trajectory
+from test_io_factories import cut_drive, program_error
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None or shutil.which("make") is None,
                                 reason="needs gcc and make")
@@ -185,26 +186,13 @@ def test_unchanged_vehicle_problem_is_not_rebuilt(exported):
 
 
 # --- the program ----------------------------------------------------------------------------
-def _cut(src, dst, t_from, length, gps_length=None):
-    """A drive folder with the rows of ``accel.csv`` in [t_from, t_from+length] and of
-    ``gps.csv`` in [t_from, t_from+gps_length] (the headers and drive.json as they are)."""
-    dst.mkdir()
-    shutil.copy(src / "drive.json", dst / "drive.json")
-    for name, span in (("accel.csv", length), ("gps.csv", gps_length or length)):
-        lines = (src / name).read_text().splitlines()
-        head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
-        rows = [ln for ln in lines[len(head):]
-                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + span + 1e-9]
-        (dst / name).write_text("\n".join(head + rows) + "\n")
-
-
 @pytest.fixture(scope="module")
 def drives(drive_problem, tmp_path_factory):
     """The full drive on disk, the program's 1-s piece and its one-window piece."""
     root = tmp_path_factory.mktemp("program")
     write_drive(drive_problem[0], root / "full")
-    _cut(root / "full", root / "short", SHORT_FROM_S, SHORT_S)
-    _cut(root / "full", root / "tiny", SHORT_FROM_S, ONE_S)
+    cut_drive(root / "full", root / "short", SHORT_FROM_S, SHORT_S)
+    cut_drive(root / "full", root / "tiny", SHORT_FROM_S, ONE_S)
     return root
 
 
@@ -323,13 +311,7 @@ def test_program_refuses_bad_input(sqp_program, drives, tmp_path, case):
     folder, name, line, col = _bad(drives, tmp_path, case)
     out = tmp_path / "trajectory.csv"
     proc = _run_program(prog, folder, out)
-    assert proc.returncode == 2, proc.stderr
-    msg = proc.stderr.strip()
-    assert "\n" not in msg and msg.startswith("mhe_run: error: ") and name in msg, msg
-    if line is not None:
-        assert f"{name}:{line}:" in msg, msg
-    if col is not None:
-        assert f"column '{col}'" in msg, msg
+    program_error(proc, name, line, col)
     assert not out.exists() and not (tmp_path / "trajectory.csv.tmp").exists()
 
 

@@ -5,6 +5,9 @@ m/s^2, so they pass the g-units rule exactly as a real swarm does.
 """
 from __future__ import annotations
 
+import shutil
+from pathlib import Path
+
 import numpy as np
 
 from models.records import Drive, GpsFixes, NavTrack, SensorCalibration, Swarm, Trajectory
@@ -99,6 +102,41 @@ def make_trajectory(rng: np.random.Generator, n: int = 500) -> Trajectory:
                       speed=rng.uniform(0, 30, n), omega_b=rng.normal(0, 0.1, (n, 3)),
                       sigma_p=sigma_p, sigma_euler=rng.uniform(1e-4, 1e-2, (n, 3)),
                       gps_used=rng.uniform(size=n) > 0.3, status=status)
+
+
+CUT_FILES = ("accel.csv", "gps.csv", "gyro.csv", "odometry.csv")
+
+
+def cut_drive(src, dst, t_from: float, length: float, gps_length: float | None = None) -> None:
+    """A drive folder ``dst`` with the rows of each of :data:`CUT_FILES` that ``src`` has in
+    ``[t_from, t_from + length]`` s (``gps.csv``'s in ``[t_from, t_from + gps_length]``), the
+    headers and ``drive.json`` as they are."""
+    src, dst = Path(src), Path(dst)
+    dst.mkdir()
+    shutil.copy(src / "drive.json", dst / "drive.json")
+    for name in CUT_FILES:
+        if not (src / name).exists():
+            continue
+        span = gps_length if name == "gps.csv" and gps_length is not None else length
+        lines = (src / name).read_text().splitlines()
+        head = [ln for ln in lines if ln.startswith("#") or ln.startswith("t_s")]
+        rows = [ln for ln in lines[len(head):]
+                if t_from - 1e-9 <= float(ln.split(",")[0]) <= t_from + span + 1e-9]
+        (dst / name).write_text("\n".join(head + rows) + "\n")
+
+
+def program_error(proc, name: str, line: int | None = None, column: str | None = None) -> str:
+    """The one-line message of an exported program (``mhe_run``) that refused bad input (exit
+    2), after checking that it names the file ``name``, its ``line`` and ``column`` (where
+    given)."""
+    assert proc.returncode == 2, proc.stderr
+    msg = proc.stderr.strip()
+    assert "\n" not in msg and msg.startswith("mhe_run: error: ") and name in msg, msg
+    if line is not None:
+        assert f"{name}:{line}:" in msg, msg
+    if column is not None:
+        assert f"column '{column}'" in msg, msg
+    return msg
 
 
 def test_factory_accel_is_gravity_scale():

@@ -213,8 +213,10 @@ def export_vehicle(problem: VehicleProblem, bundle: Bundle, out_dir, n_stages: i
     prefix : str, C name prefix
     drive : Drive or None
         The drive of ``bundle``: with it the folder also gets the program ``<prefix>_run``
-        (reads a drive's ``accel.csv`` and ``gps.csv`` of the same rig, writes
-        ``trajectory.csv``), its rig constants taken from this drive.
+        (reads a drive's ``accel.csv`` and ``gps.csv`` of the same rig, and the ``gyro.csv``
+        and ``odometry.csv`` of the problem's aiding channels, writes ``trajectory.csv``), its
+        rig constants taken from this drive (ValueError for a channel the program cannot
+        fill: the standstills of the accelerometers' variance).
     filter_config : FilterConfig
         The Gauss-Newton options (``gn_*``, ``retry``, ``inflate``) of ``solver="gn"``.
     """
