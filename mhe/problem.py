@@ -65,7 +65,13 @@ class NoiseIntensities:
     ``sqrt(q) = std(residual over a lag h) * sqrt(h)`` taken at the lag (0.01 .. 5 s) and
     scenario (plain, mountain) where it is largest, with a margin of about 1.25. Measured
     (plain / mountain, worst lag): jerk x 0.31 / 0.16 (at 5 s: the driver's slow
-    accelerations), y 0.017 / 0.031, z (heave, about the vertical equilibrium of
+    accelerations), y 0.017 / 0.030 at one sample, 0.13 / 0.16 at 5 s (the soft lateral
+    mode about its side-slip equilibrium, with the driver's lane keeping and lane changes:
+    taken at 5 s, 0.2, since at the one-sample figure, 0.04, the EKF's and the RTS pass's
+    normalised errors through the 5-min outage of Table I's plain drives with the driver were
+    2.7 / 2.2 e/n and the RTS's max error 44 m, at 0.2 about 1.1 / 0.9 and 15 m; without the
+    driver, on the road's reference line, the RTS's 21 m became about 31 m), z (heave, about
+    the vertical equilibrium of
     :mod:`models.vehicle`, at one sample) 1.19 / 1.53; angular jerk x 1.38 / 1.82,
     y 0.90 / 1.18 (road roughness, content up to ~20 Hz), z 0.012 / 0.024; suspension-law
     residual at one sample x 1.26 / 1.67, y 0.82 / 1.10; road curvature 0.0028 / 0.0085
@@ -93,7 +99,7 @@ class NoiseIntensities:
     """
 
     jerk_x: float = 0.4
-    jerk_y: float = 0.04
+    jerk_y: float = 0.2
     jerk_z: float = 2.0
     alpha_x: float = 2.3
     alpha_y: float = 1.5
