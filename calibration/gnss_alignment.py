@@ -143,13 +143,6 @@ def mat_mount(angles) -> np.ndarray:
     return frames.mat_nb_np(yaw, pitch, roll)
 
 
-def replace_status(first, second):
-    """The first fit, failed where either of two fits failed."""
-    if not second.success:
-        first.success, first.message = False, second.message
-    return first
-
-
 def tangent_basis(axes: np.ndarray) -> np.ndarray:
     """(S, 2, 3): two unit vectors normal to each unit axis (S, 3) and to each other."""
     axes = np.asarray(axes, float)
@@ -395,12 +388,12 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
         sd_free = np.sqrt(np.diag(covariance(sol_axes)))
         sd[n_base:] = sd_free[n_s:]
         sd[3:3 + n_s] = np.maximum(sd[3:3 + n_s], sd_free[:n_s])
-        sol = replace_status(sol, sol_axes)
+        if not sol_axes.success:
+            sol = sol_axes                  # its failure is the one to report
     x, model = model_of(z)
     rms = np.sqrt(np.mean((x - model) ** 2, axis=0))
     m = moving
-    sol.x = z
-    ang, b, _, dt = unpack(sol.x)
+    ang, b, _, dt = unpack(z)
     mat = mat_mount(ang)
     own_axes = axes_of(z)
     own_sd = sd[n_base:].reshape(n_s, 2) if n_axis else np.zeros((n_s, 2))
