@@ -226,12 +226,16 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
         return steps[-1] if np.isfinite(steps[-1]) else np.inf
 
     name, best = min(set_aside, key=last_step)
-    if "last_iterate" not in best.info:
+    resume = best.info.get("last_iterate")
+    for _, e in set_aside:      # the iterates are for resuming here, not for the caller
+        e.info.pop("last_iterate", None)
+    if resume is None:
         return best
-    x, ws = best.info["last_iterate"]
+    x, ws = resume
     log.info("iterating on from the %s pass (step %.3g)", name, last_step((name, best)))
     start = replace(best, x=x)
     est = smooth_full(problem, bundle, x0, p0, start, progress=progress, ws0=ws)
+    est.info.pop("last_iterate", None)
     est.info["start"] = f"{name} resumed"
     est.info["failed_starts"] = [f for f in failed if f[0] != name]
     est.info["steps"] = list(best.info["steps"]) + list(est.info["steps"])
