@@ -33,6 +33,23 @@ def test_curvature_is_continuous_with_bounded_slope():
         assert np.abs(road.superelevation).max() <= design.e_max + 1e-12, name
 
 
+def test_superelevation_has_no_corner_where_it_reaches_its_cap():
+    """Off the centre line a corner in the superelevation is a step in the surface's grade
+    (``e' d``): at a mountain hairpin, 3.9 m off, a 1.6-deg pitch step within 5 cm. Where e
+    reaches e_max it is rounded like the curvature: its slope changes by no more per grid step
+    than a clothoid's does anywhere else."""
+    road = ROAD_BUILDERS["mountain"](road_length_for("mountain", 600.0),
+                                     np.random.default_rng(SEED), VanParameters())
+    design = roads.MOUNTAIN_DESIGN
+    slope = np.diff(road.superelevation) / roads.ROAD_GRID_M
+    capped = np.abs(road.superelevation[1:]) > design.e_max - 1e-9
+    assert capped.any(), "the road never reaches e_max: the test sees no cap"
+    turn = np.abs(np.diff(slope))          # change of the slope per grid step
+    # the largest change of e' anywhere but at the caps: the clothoids' own rounded corners
+    near_cap = np.convolve(capped, np.ones(41), mode="same")[1:] > 0
+    assert turn[near_cap].max() <= 1.5 * turn[~near_cap].max() + 1e-12
+
+
 def test_plain_radii_respect_the_design_speed():
     road = ROAD_BUILDERS["plain"](8000.0, np.random.default_rng(SEED), VanParameters())
     assert np.abs(road.curvature).max() <= 1.0 / roads.PLAIN_DESIGN.min_radius_m + 1e-12
