@@ -7,9 +7,9 @@ superelevation proportional to curvature (so it runs linearly through the clotho
 ``e_max``, and ISO 8608 roughness on the two wheel tracks. The corners of the piecewise-linear
 curvature and grade (where a clothoid meets an arc, say), and of the superelevation where it
 reaches ``e_max``, are rounded over :data:`ROUNDING_M` (two passes of a moving average), as a
-built road is: so curvature and grade have continuous
-slopes and the yaw and pitch accelerations of a vehicle driving along them are continuous. :class:`Road` samples all of it on a
-fine grid and interpolates.
+built road is: so curvature, grade and superelevation have continuous slopes, and the yaw and
+pitch accelerations of a vehicle driving along them, on the centre line or off it, are
+continuous. :class:`Road` samples all of it on a fine grid and interpolates.
 
 Design rules (:class:`RoadDesign`)::
 
@@ -286,8 +286,10 @@ def build_road(curv_knots, grade_knots, *, start_heading: float, design: RoadDes
     # elevation: grade is rise per horizontal length; s is along the road (cos(grade) ~ 1)
     u = start_u + np.concatenate([[0.0], np.cumsum(0.5 * (grade[1:] + grade[:-1]) * ds)])
     sup = np.clip(design.e_max * design.min_radius_m * kappa, -design.e_max, design.e_max)
-    for _ in range(2):      # where it reaches e_max, the same rounding (off the centre line a
-        sup = uniform_filter1d(sup, width, mode="nearest")   # kink in e is one in the grade)
+    # where e reaches e_max, the same rounding: off the centre line (d) a corner in e is a step
+    # in the surface's grade, e' d
+    for _ in range(2):
+        sup = uniform_filter1d(sup, width, mode="nearest")
     tracks = iso8608_tracks(len(s), ROAD_GRID_M, design.roughness_class, track_m, rng)
     if bumps is not None:
         tracks = tracks + bumps(s)[None, :]
