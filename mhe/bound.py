@@ -300,7 +300,8 @@ def _sqrt_psd(s):
 def posterior_bound(model, bundle, x_true: np.ndarray, p0: np.ndarray,
                     ws_true: np.ndarray | None = None, step: int | None = None,
                     n_samples: int = 0, seed: int = 0, sample_states=names.POSITION + names.EULER,
-                    state_names: tuple | None = None, progress=None) -> Bound:
+                    state_names: tuple | None = None, progress=None,
+                    n_stages: int | None = None) -> Bound:
     """The posterior Cramer-Rao bound about a true trajectory (module docstring).
 
     Parameters
@@ -318,6 +319,8 @@ def posterior_bound(model, bundle, x_true: np.ndarray, p0: np.ndarray,
     sample_states : tuple of str, the states whose samples are kept
     state_names : tuple of str or None, the model's state names (needed for ``n_samples``)
     progress : callable(done, total) or None
+    n_stages : int or None, the data of the first ``n_stages`` stages only (default all): the
+        bound given the drive up to node ``n_stages`` (``x_true`` still covers every node)
 
     Returns
     -------
@@ -338,10 +341,13 @@ def posterior_bound(model, bundle, x_true: np.ndarray, p0: np.ndarray,
         raise ValueError(f"step must be at least 1, got {step}")
     if n_samples and state_names is None:
         raise ValueError("state_names is needed to keep samples")
+    stop = k_total if n_stages is None else int(n_stages)
+    if not 1 <= stop <= k_total:
+        raise ValueError(f"n_stages must be in 1 .. {k_total}, got {n_stages}")
     # one BLAS thread: the matrices are small, and spinning pools make each op far slower
     with threadpool_limits(limits=1):
         return _pass(model, bundle, x_true, p0, ws, step, n_samples, seed, sample_states,
-                     state_names, progress)
+                     state_names, progress, stop)
 
 
 def _linearise(model, bundle, x, ws, k, block):
@@ -356,8 +362,7 @@ def _linearise(model, bundle, x, ws, k, block):
 
 
 def _pass(model, bundle, x_true, p0, ws, step, n_samples, seed, sample_states, state_names,
-          progress) -> Bound:
-    k_total = bundle.n_stages
+          progress, k_total) -> Bound:
     nx, nw = model.nx, model.nw
     gauss = replace(bundle, huber_k=NO_HUBER)
     anchors = list(range(0, k_total, step)) + [k_total]
@@ -525,21 +530,27 @@ def drive_bound(problem, drive: Drive, outages=(), sim=None, fallback=None,
     return bound, info
 
 
-def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None
-                 ) -> tuple[Bound, dict]:
+def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None,
+                 n_samples: int = 200, seed: int = 0) -> tuple[Bound, dict]:
     """The filtering bound of a simulated drive: the Kalman forward pass about the truth.
 
     What the posterior bound is to the smoother, the forward pass's covariances at the truth
     (the same linearised model and data, Huber off) are to any causal estimator (the EKF, the
     MHE's filtered estimate): node ``k`` given the stages up to ``k`` only.
 
+    Its floor under the Table I figure, the mean max planimetric error in an outage, comes from
+    the posterior of the whole outage given the data up to the outage's end (the posterior pass
+    stopped there, ``n_samples`` draws). Every causal estimate in the outage is a function of
+    those data, and the max of the horizontal error norms is symmetric and quasi-convex in the
+    joint error, so by Anderson's lemma no such estimate's mean max error lies below the
+    posterior draws' (in the linearised, Gaussian problem).
+
     Returns
     -------
-    (Bound, info) : the bound at every node (no samples); ``info["outages"]`` has, per outage,
-    :func:`outage_figures` and ``expected_max_lower`` for the planimetric error:
-    ``sqrt(2 / pi) * max_sigma``, below which no causal estimator's mean max error can lie (the
-    mean norm of a 2-D Gaussian error is at least that of its whole variance on one axis, and
-    the mean of a maximum at least the maximum of the means)
+    (Bound, info) : the filtering bound at every node (no samples); ``info["outages"]`` has,
+    per outage, :func:`outage_figures` and for the planimetric error ``expected_max_lower``
+    (m, the floor above; ``sqrt(2 / pi) * max_sigma``, the floor from the marginals alone, when
+    ``n_samples`` is 0) and ``marginal_floor`` (m, that ``sqrt(2 / pi) * max_sigma``)
     """
     from mhe.ekf import stage_model
     from mhe.initialise import initialise
@@ -558,7 +569,15 @@ def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None
     figures = []
     for o in outages:
         f = outage_figures(bound, o)
-        f["planimetric_m"]["expected_max_lower"] = float(
-            np.sqrt(2 / np.pi) * f["planimetric_m"]["max_sigma"])
+        plan = f["planimetric_m"]
+        plan["marginal_floor"] = float(np.sqrt(2 / np.pi) * plan["max_sigma"])
+        plan["expected_max_lower"] = plan["marginal_floor"]
+        if n_samples:
+            end = int(np.searchsorted(bundle.t_nodes, o[0] + o[1], side="right")) - 1
+            upto = posterior_bound(model, bundle, x, p0, n_stages=max(end, 1),
+                                   n_samples=n_samples, seed=seed,
+                                   state_names=problem.model.state_names)
+            plan["expected_max_lower"] = outage_figures(upto, o)["planimetric_m"][
+                "expected_max"]
         figures.append(f)
     return bound, {"source": source, "outages": figures}

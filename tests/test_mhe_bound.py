@@ -73,6 +73,22 @@ def test_linear_bound_is_the_kalman_smoother_covariance(linear):
     assert coarse.nodes[-1] == K
 
 
+def test_linear_bound_up_to_a_node_is_the_smoother_of_the_data_before_it(linear):
+    """``n_stages`` stops the data: the bound given the first 60 stages (the middle of the
+    outage) is the textbook RTS of those stages alone, and far above the whole drive's."""
+    case, t, y, bundle, model = linear
+    stop = 60
+    x_true = np.zeros((K + 1, case.nx))
+    b = bound.posterior_bound(model, bundle, x_true, P0, step=1, n_stages=stop)
+    np.testing.assert_array_equal(b.nodes, np.arange(stop + 1))
+    np.testing.assert_allclose(b.var, _textbook_rts(case, t[:stop + 1], y[:stop + 1]),
+                               rtol=CLOSED_FORM_REL)
+    whole = bound.posterior_bound(model, bundle, x_true, P0, step=1)
+    assert b.var[stop, 0] > OUTAGE_GROWTH * whole.var[stop, 0]
+    with pytest.raises(ValueError, match="n_stages"):
+        bound.posterior_bound(model, bundle, x_true, P0, n_stages=K + 1)
+
+
 def test_linear_posterior_samples_have_the_smoothed_variance(linear):
     case, t, y, bundle, model = linear
     names = ("e", "n", "ve", "vn")
@@ -172,4 +188,9 @@ def test_causal_bound_lies_above_the_smoothing_bound_and_meets_it_at_the_end(veh
     inside = (causal.t > outage[0] + 1) & (causal.t < outage[0] + outage[1])
     assert np.max(causal.planimetric_sigma()[inside] / smooth.planimetric_sigma()[inside]) > 1.5
     fig = info["outages"][0]["planimetric_m"]
-    assert fig["expected_max_lower"] == pytest.approx(np.sqrt(2 / np.pi) * fig["max_sigma"])
+    assert fig["marginal_floor"] == pytest.approx(np.sqrt(2 / np.pi) * fig["max_sigma"])
+    # the floor from the outage's joint posterior: the mean max norm of 2-D errors whose
+    # largest RMS is max_sigma lies above the marginal floor and below the worst-case
+    # sqrt(pi/2) * max_sigma of an isotropic error that grows to its end (x 1.25 for the max)
+    assert fig["marginal_floor"] < fig["expected_max_lower"] < 1.25 * np.sqrt(
+        np.pi / 2) * fig["max_sigma"]
