@@ -4,7 +4,9 @@ estimate sit above what any causal estimator with the same model and data can re
 Realisations of the Table I protocol (``reconstruction.py``: 420-s drive, 12 x ADXL355, RTK,
 the 300-s outage from 60 s), with the driver (the default) or without it (``--no-driver``).
 Per realisation: the max planimetric error in the outage of the EKF and of the sliding-window
-MHE, their own largest planimetric sigma there and their normalised errors, and the filtering
+MHE, their own largest planimetric sigma there and their normalised errors, that of the Kalman
+filter linearised about the truth (the EKF with a perfect linearisation: the most a
+re-linearising filter such as the MHE can gain over the EKF with this model), and the filtering
 bound (:func:`mhe.bound.causal_bound`): its largest planimetric sigma, ``sqrt(2/pi)`` of it (the
 marginal floor), and the floor under any causal estimator's mean max error from the outage's
 posterior given the data up to its end (Anderson's lemma). An EKF whose sigma is the bound's and
@@ -34,7 +36,9 @@ from _machine import RESULTS, append_row, read_rows, save  # noqa: E402
 from reconstruction import run_filters  # noqa: E402
 from mhe.bound import causal_bound  # noqa: E402
 from mhe.problem import ProblemConfig, vehicle_problem  # noqa: E402
+from mhe.result import to_trajectory  # noqa: E402
 from models.sim import SimConfig, simulate  # noqa: E402
+from swarmnav import metrics  # noqa: E402
 
 OUTAGE = (60.0, 300.0)
 DURATION_S = 420.0
@@ -54,6 +58,9 @@ def run_one(seed: int, scenario: str, driver: bool, filters: dict | None = None)
            "bound_max_sigma_m": fig["max_sigma"], "bound_floor_m": fig["expected_max_lower"],
            "bound_marginal_floor_m": fig["marginal_floor"],
            "bound_s": time.perf_counter() - tic}
+    o = metrics.evaluate(to_trajectory(info["filtered"]), drive.truth, [OUTAGE])["outages"][0]
+    row["truth_kf_planimetric_m"] = float(o["planimetric_m"]["max"])
+    row["truth_kf_nees_e"], row["truth_kf_nees_n"] = (float(o["nees_rms"][c]) for c in "en")
     row.update(run_filters(problem, drive, OUTAGE) if filters is None else filters)
     return row
 
@@ -85,11 +92,16 @@ def _median_text(v: np.ndarray) -> str:
     return f"{np.median(v):.2f}" if v.size else "n/a"
 
 
+def _mean_text(v: np.ndarray) -> str:
+    v = v[np.isfinite(v)]
+    return f"{v.mean():.1f}" if v.size else "n/a"
+
+
 def summarise(rows: list[dict]) -> str:
     lines = ["| road | driver | runs | EKF m | MHE m | median MHE/EKF | bound sigma m | "
              "EKF sigma / bound sigma | floor m | marginal floor m | EKF / floor | MHE / floor | "
-             "NEES e/n EKF | NEES e/n MHE |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "KF at truth m | median KF at truth / EKF | NEES e/n EKF | NEES e/n MHE |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for key in sorted({(r["scenario"], r["driver"]) for r in rows}):
         sel = [r for r in rows if (r["scenario"], r["driver"]) == key
                and np.isfinite(r["ekf_planimetric_m"]) and np.isfinite(r["mhe_planimetric_m"])]
@@ -102,6 +114,7 @@ def summarise(rows: list[dict]) -> str:
                                    * r["bound_max_sigma_m"]) for r in sel])
         sig = np.array([r["bound_max_sigma_m"] for r in sel])
         own = np.array([r["ekf_max_sigma_m"] for r in sel])
+        oracle = np.array([r.get("truth_kf_planimetric_m", np.nan) for r in sel])
 
         def nees(m):
             return "/".join(f"{np.sqrt(np.mean([r[f'{m}_nees_{c}'] ** 2 for r in sel])):.2f}"
@@ -110,7 +123,8 @@ def summarise(rows: list[dict]) -> str:
                      f"{ekf.mean():.1f} | {mhe.mean():.1f} | {np.median(mhe / ekf):.3f} | "
                      f"{sig.mean():.1f} | {_median_text(own / sig)} | {floor.mean():.1f} | "
                      f"{marginal.mean():.1f} | {ekf.mean() / floor.mean():.2f} | "
-                     f"{mhe.mean() / floor.mean():.2f} | {nees('ekf')} | {nees('mhe')} |")
+                     f"{mhe.mean() / floor.mean():.2f} | {_mean_text(oracle)} | "
+                     f"{_median_text(oracle / ekf)} | {nees('ekf')} | {nees('mhe')} |")
     return "\n".join(lines)
 
 

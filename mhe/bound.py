@@ -545,27 +545,37 @@ def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None,
     joint error, so by Anderson's lemma no such estimate's mean max error lies below the
     posterior draws' (in the linearised, Gaussian problem).
 
+    The same pass, started from the estimators' own initial prior (``x0`` of
+    :func:`mhe.initialise.initialise`), is the Kalman filter linearised about the truth: the
+    best causal estimate of the linearised problem, which is what the EKF would give with a
+    perfect linearisation and the most any re-linearising filter (the MHE) can gain over it.
+
     Returns
     -------
     (Bound, info) : the filtering bound at every node (no samples); ``info["outages"]`` has,
     per outage, :func:`outage_figures` and for the planimetric error ``expected_max_lower``
     (m, the floor above; ``sqrt(2 / pi) * max_sigma``, the floor from the marginals alone, when
-    ``n_samples`` is 0) and ``marginal_floor`` (m, that ``sqrt(2 / pi) * max_sigma``)
+    ``n_samples`` is 0) and ``marginal_floor`` (m, that ``sqrt(2 / pi) * max_sigma``);
+    ``info["filtered"]`` is the filter about the truth (an ``Estimate``, method ``"ekf"``)
     """
     from mhe.ekf import stage_model
     from mhe.initialise import initialise
     from mhe.kalman import forward_backward
     from mhe.reconstruct import check_outages, outage_mask
+    from mhe.result import Estimate
     check_outages(drive, outages)
     keep = outage_mask(drive.gps.t, outages)
     bundle = replace(problem.bundle(drive, keep), huber_k=NO_HUBER)
-    _, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep)
     x, source = truth_states(problem, drive, bundle.t_nodes, sim=sim, fallback=fallback)
     model = stage_model(problem)
-    res = forward_backward(model, bundle, x[0], p0, x, np.zeros((bundle.n_stages, model.nw)),
+    res = forward_backward(model, bundle, x0, p0, x, np.zeros((bundle.n_stages, model.nw)),
                            smooth=False)
     nodes = np.arange(bundle.n_stages + 1)
     bound = Bound(bundle.t_nodes.copy(), nodes, res.var_filt, problem.model.state_names)
+    filtered = Estimate("ekf", bundle.t_nodes.copy(), res.x_filt, res.var_filt,
+                        np.full(nodes.size, "ok", dtype=object), problem.model.state_names,
+                        info={"linearised_at": "truth"})
     figures = []
     for o in outages:
         f = outage_figures(bound, o)
@@ -580,4 +590,4 @@ def causal_bound(problem, drive: Drive, outages=(), sim=None, fallback=None,
             plan["expected_max_lower"] = outage_figures(upto, o)["planimetric_m"][
                 "expected_max"]
         figures.append(f)
-    return bound, {"source": source, "outages": figures}
+    return bound, {"source": source, "outages": figures, "filtered": filtered}

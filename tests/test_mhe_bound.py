@@ -22,6 +22,8 @@ N_SAMPLES = 4000
 SAMPLE_VAR_REL = 6 * np.sqrt(2.0 / N_SAMPLES)   # 6 sigma of a sample variance's spread
 MONOTONE_REL = 1e-9               # more data never raises a variance (up to rounding)
 SMOOTHER_RATIO = (0.9, 1.1)       # smoother sigma / bound sigma (measured 0.99-1.04)
+FLOOR_PER_SIGMA_MAX = 1.6         # mean max error / largest RMS (measured 0.82 on this drive)
+FILTER_Z_MAX = 5.0                # largest |error| / sigma of a consistent filter over a drive
 OUTAGE_GROWTH = 1.2               # 3 s without GPS: the planimetric sigma grows by > 20 %
 
 
@@ -189,8 +191,13 @@ def test_causal_bound_lies_above_the_smoothing_bound_and_meets_it_at_the_end(veh
     assert np.max(causal.planimetric_sigma()[inside] / smooth.planimetric_sigma()[inside]) > 1.5
     fig = info["outages"][0]["planimetric_m"]
     assert fig["marginal_floor"] == pytest.approx(np.sqrt(2 / np.pi) * fig["max_sigma"])
-    # the floor from the outage's joint posterior: the mean max norm of 2-D errors whose
-    # largest RMS is max_sigma lies above the marginal floor and below the worst-case
-    # sqrt(pi/2) * max_sigma of an isotropic error that grows to its end (x 1.25 for the max)
-    assert fig["marginal_floor"] < fig["expected_max_lower"] < 1.25 * np.sqrt(
-        np.pi / 2) * fig["max_sigma"]
+    # the floor from the outage's joint posterior lies above the marginal floor (it also counts
+    # the max over time and the second axis) and is of the size of the error's largest RMS
+    assert (fig["marginal_floor"] < fig["expected_max_lower"]
+            < FLOOR_PER_SIGMA_MAX * fig["max_sigma"])
+    # the filter about the truth: an estimate of the drive whose errors its own sigmas cover
+    est, truth = info["filtered"], drive.truth
+    within = est.t <= truth.t[-1]                 # the last node lies past the truth's end
+    for i, name in enumerate(("e", "n")):
+        err = est.column(name) - np.interp(est.t, truth.t, truth.p_n[:, i])
+        assert np.max(np.abs(err[within]) / est.sigma(name)[within]) < FILTER_Z_MAX, name
