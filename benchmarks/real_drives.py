@@ -22,8 +22,11 @@ against the held-back fixes (of the antenna) and against the recording's own fus
 With the rows per status of both outputs and the timings. Prints Markdown tables and writes
 ``benchmarks/results/real_drives.json`` and ``.md``. As ``reconstruct`` does, the swarm is first
 aligned against the kept fixes where they reject it (``--align``, :mod:`swarmnav.alignment`);
-``--aiding gyro,odometry`` adds the aiding channels (the drive's gyro axes and CAN speed), so
-that running it with and without gives both.
+``--aiding gyro,odometry`` adds the aiding channels (the drive's gyro axes and CAN speed);
+repeated (``--aiding none --aiding gyro --aiding gyro,odometry``) every case runs once per set,
+so that one run gives them side by side. ``--sweep LEN`` adds one case per window of ``LEN`` s
+hidden every ``--sweep-step`` s (default 5) along each drive; a summary table gives, per
+aiding set and window length, the mean and median over the windows of the max error vs fixes.
 
 ``--calibrate`` measures what the GNSS spline's sigmas cover instead: windows of 10, 20 and 30
 s hidden every 2 s, and for each intensity ``q`` of a grid the RMS of the normalised
@@ -33,6 +36,8 @@ default :data:`mhe.gps_interpolation.GNSS_Q` is the smallest ``q`` with every RM
     python benchmarks/real_drives.py [--drive DIR ...] [--case 15:10,40:10 --case 15:30]
                                      [--aiding gyro,odometry] [--align auto|gnss|none]
                                      [--vehicle-model kinematic|road]
+    python benchmarks/real_drives.py --sweep 10 --sweep 20 --sweep 30 \
+                                     --aiding none --aiding gyro --aiding gyro,odometry
     python benchmarks/real_drives.py --calibrate
 """
 from __future__ import annotations
@@ -221,6 +226,48 @@ def markdown(cases: list[dict]) -> str:
     return "\n".join(lines)
 
 
+SWEEP_MARGIN_S = 5.0                # fixes kept before the first and after the last window
+SWEEP_ESTIMATORS = ("smoothed", "filtered", "gps spline", "cubic interpolation",
+                    "constant velocity")
+
+
+def sweep_cases(t0: float, t1: float, lengths, step: float) -> list[list[tuple]]:
+    """One single-window case per ``length`` s window starting every ``step`` s, with
+    :data:`SWEEP_MARGIN_S` of fixes kept at either end of the drive."""
+    out = []
+    for length in lengths:
+        start = t0 + SWEEP_MARGIN_S
+        while start + length <= t1 - SWEEP_MARGIN_S:
+            out.append([(round(start, 3), float(length))])
+            start += step
+    return out
+
+
+def sweep_markdown(cases: list[dict]) -> str:
+    """Per drive, aiding set and window length (single-window cases only): the mean and median
+    over the windows of each estimator's max horizontal error vs the held-back fixes."""
+    groups: dict = {}
+    for c in cases:
+        if len(c["windows"]) == 1:
+            w = c["windows"][0]
+            key = (c["drive"], "+".join(c.get("aiding") or ()) or "none", w["length_s"])
+            groups.setdefault(key, []).append(w)
+    if not groups:
+        return ""
+    lines = ["## Windows hidden one at a time: max error vs fixes over the windows", "",
+             "mean / median (m) over the windows; `fail`: some estimate not finite", "",
+             "| drive | aiding | window s | windows | " + " | ".join(SWEEP_ESTIMATORS) + " |",
+             "|" + "---|" * (4 + len(SWEEP_ESTIMATORS))]
+    for (drive, aid, length), wins in sorted(groups.items()):
+        cells = [drive, aid, f"{length:g}", str(len(wins))]
+        for est in SWEEP_ESTIMATORS:
+            v = [w[est]["fixes"]["max"] if w.get(est, {}).get("fixes") else None for w in wins]
+            cells.append("fail" if any(x is None for x in v) else
+                         f"{np.mean(v):.2f} / {np.median(v):.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def _counts(c: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in c.items())
 
@@ -281,8 +328,13 @@ def main() -> None:
                          f"{' and '.join(CASES)})")
     ap.add_argument("--calibrate", action="store_true",
                     help="measure the GNSS spline's sigma coverage instead (module notes)")
-    ap.add_argument("--aiding", default="", metavar="SENSORS",
-                    help="aiding channels, as reconstruct --aiding (gyro, odometry)")
+    ap.add_argument("--sweep", action="append", type=float, default=[], metavar="LEN",
+                    help="one case per LEN-s window hidden every --sweep-step s (repeatable)")
+    ap.add_argument("--sweep-step", type=float, default=5.0, metavar="S",
+                    help="spacing of the swept windows' starts (default %(default)g s)")
+    ap.add_argument("--aiding", action="append", default=None, metavar="SENSORS",
+                    help="aiding channels, as reconstruct --aiding (gyro, odometry; none: "
+                         "without); repeatable: every case once per set")
     ap.add_argument("--align", choices=ALIGN_MODES, default="auto",
                     help="the swarm's GNSS alignment, as reconstruct --align (default "
                          "%(default)s)")
@@ -294,11 +346,14 @@ def main() -> None:
     if args.comma2k19 is None:
         args.comma2k19 = [str(SEGMENT)] if SEGMENT.is_dir() else []
     try:
-        cases = [[parse_outage(w) for w in c.split(",")] for c in (args.case or CASES)]
-        aiding = parse_aiding(args.aiding)
+        cases = [[parse_outage(w) for w in c.split(",")]
+                 for c in (args.case or ([] if args.sweep else CASES))]
+        aiding_sets = [parse_aiding("" if a == "none" else a) for a in (args.aiding or [""])]
         drives = load_drives(args)
     except UsageError as err:
         ap.error(str(err))
+    if any(n <= 0 for n in args.sweep) or args.sweep_step <= 0:
+        ap.error("--sweep and --sweep-step need positive lengths")
     print(f"machine: {machine()}", flush=True)
     if args.calibrate:
         results = [calibrate(name, drive) for name, drive, _ in drives]
@@ -310,15 +365,17 @@ def main() -> None:
     results = []
     for name, drive, swarm in drives:
         t0, t1 = float(drive.accel_t[0]), float(drive.accel_t[-1])
-        for case in cases:
-            if any(s < t0 or s + n > t1 for s, n in case):
-                print(f"{name}: windows {case} are not inside the drive ({t0:.1f} .. "
-                      f"{t1:.1f} s); skipped", flush=True)
-                continue
-            print(f"{name}: windows {case} ...", flush=True)
-            results.append(run_case(name, drive, swarm, case, aiding, args.align,
-                                    args.vehicle_model))
-    table = markdown(results)
+        for aiding in aiding_sets:
+            for case in cases + sweep_cases(t0, t1, args.sweep, args.sweep_step):
+                if any(s < t0 or s + n > t1 for s, n in case):
+                    print(f"{name}: windows {case} are not inside the drive ({t0:.1f} .. "
+                          f"{t1:.1f} s); skipped", flush=True)
+                    continue
+                print(f"{name}: windows {case}" + (f", {'+'.join(aiding)}" if aiding else "")
+                      + " ...", flush=True)
+                results.append(run_case(name, drive, swarm, case, aiding, args.align,
+                                        args.vehicle_model))
+    table = markdown(results) + "\n" + sweep_markdown(results)
     print(table)
     save(args.out, {"cases": json.loads(json.dumps(results, default=float).replace("NaN",
                                                                                "null"))})
