@@ -62,7 +62,7 @@ from models import frames
 from swarmnav.alignment import ALIGN_MODES, align
 from swarmnav.commands.reconstruct import parse_aiding
 from swarmnav.commands.simulate import parse_outage
-from swarmnav.errors import UsageError
+from swarmnav.errors import InputError, UsageError
 from swarmnav.io import read_drive, read_swarm
 
 SEGMENT = Path(__file__).resolve().parents[2] / "shared" / "data" / "comma2k19-rav4-seg40"
@@ -350,7 +350,7 @@ def main() -> None:
                  for c in (args.case or ([] if args.sweep else CASES))]
         aiding_sets = [parse_aiding("" if a == "none" else a) for a in (args.aiding or [""])]
         drives = load_drives(args)
-    except UsageError as err:
+    except (UsageError, InputError) as err:
         ap.error(str(err))
     if any(n <= 0 for n in args.sweep) or args.sweep_step <= 0:
         ap.error("--sweep and --sweep-step need positive lengths")
