@@ -175,6 +175,8 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
 
 
 GIVE_UP = (4, 1.0)      # a start is set aside when its 4th step is still > 1 sigma
+RESUME_MAX_ITER = 24    # iterations of the start resumed: twice the smoother's own limit, for
+                        # iterations that converge linearly (steps x0.6-0.9 an iteration)
 
 
 def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
@@ -189,7 +191,7 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
     the step is below 0.3 sigma by the third iteration (Table I runs: steps of 400-1500,
     1-100, under 0.3, converged). Where no start converged that quickly, the iteration goes on
     from where the one with the smallest last step stopped, up to
-    :data:`mhe.smoother.SMOOTHER_MAX_ITER` more iterations (a one-IMU drive through a 120-s
+    :data:`RESUME_MAX_ITER` more iterations (a one-IMU drive through a 120-s
     outage: the MHE's start at 1.5 sigma after 4 iterations, converging slowly along the
     weakly seen yaw, where the RTS start still moved by hundreds of sigmas after 12).
 
@@ -234,7 +236,8 @@ def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progres
     x, ws = resume
     log.info("iterating on from the %s pass (step %.3g)", name, last_step((name, best)))
     start = replace(best, x=x)
-    est = smooth_full(problem, bundle, x0, p0, start, progress=progress, ws0=ws)
+    est = smooth_full(problem, bundle, x0, p0, start, progress=progress, ws0=ws,
+                      max_iter=RESUME_MAX_ITER)
     est.info.pop("last_iterate", None)
     est.info["start"] = f"{name} resumed"
     est.info["failed_starts"] = [f for f in failed if f[0] != name]

@@ -241,13 +241,15 @@ class _Solve:
 def _fake_solves(monkeypatch, last_steps):
     """``smooth_full`` replaced by a record of its calls ``(start nodes, give_up, ws0)``: the
     start ``s`` stops unconverged after the steps ``last_steps[s]``; a resumed one converges."""
-    from mhe import smoother
+    from mhe import reconstruct, smoother
     seen = []
 
-    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None, ws0=None):
+    def fake(problem, bundle, x0, p0, initial, progress=None, give_up=None, ws0=None,
+             max_iter=None):
         x = initial.x if isinstance(initial, _Solve) else initial
         seen.append((x, give_up, ws0))
         if ws0 is not None:
+            assert max_iter == reconstruct.RESUME_MAX_ITER     # the resumed start's budget
             return _Solve(x, {"status": "ok", "steps": [0.05], "iterations": 1})
         steps = last_steps[x]
         return _Solve(x, {"status": f"not converged: step {steps[-1]} after {len(steps)} "
