@@ -39,6 +39,7 @@ from mhe.problem import ProblemConfig, vehicle_problem  # noqa: E402
 from mhe.result import to_trajectory  # noqa: E402
 from models.sim import SimConfig, simulate  # noqa: E402
 from swarmnav import metrics  # noqa: E402
+from swarmnav.errors import InputError  # noqa: E402
 
 OUTAGE = (60.0, 300.0)
 DURATION_S = 420.0
@@ -144,8 +145,11 @@ def main() -> None:
     path = RESULTS / f"{args.out}.jsonl"
     driver = not args.no_driver
     have = {(r["scenario"], r["driver"], r["seed"]) for r in read_rows(path)}
-    table = (table_filters(args.filters_from, args.scenario, driver)
-             if args.filters_from else None)
+    try:
+        table = (table_filters(args.filters_from, args.scenario, driver)
+                 if args.filters_from else None)
+    except InputError as err:
+        ap.error(str(err))
     for seed in range(args.seed, args.seed + args.runs):
         if (args.scenario, driver, seed) in have:
             continue
