@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _machine import RESULTS, append_row, read_rows, save  # noqa: E402
-from reconstruction import run_filters  # noqa: E402
+from reconstruction import read_rows as table_rows, run_filters  # noqa: E402
 from mhe.bound import causal_bound  # noqa: E402
 from mhe.problem import ProblemConfig, vehicle_problem  # noqa: E402
 from mhe.result import to_trajectory  # noqa: E402
@@ -70,9 +70,9 @@ def table_filters(name: str, scenario: str, driver: bool) -> dict[int, dict]:
     """Per seed, the EKF's and the MHE's outage errors of ``reconstruction.py --out NAME``
     rows, in :func:`reconstruction.run_filters` keys (their own sigma is not in those rows:
     NaN). SystemExit when that run's protocol is not this one."""
-    from reconstruction import read_rows as table_rows
     protocol, rows = table_rows(RESULTS / f"{name}.jsonl")
-    want = {"scenario": scenario, "duration": DURATION_S, "outage": "60:300", "sensors": 12,
+    want = {"scenario": scenario, "duration": DURATION_S,
+            "outage": f"{OUTAGE[0]:g}:{OUTAGE[1]:g}", "sensors": 12,
             "accel": "adxl355", "no_driver": not driver, "vehicle_model": "kinematic"}
     diff = {k: (protocol or {}).get(k) for k, v in want.items() if (protocol or {}).get(k) != v}
     if diff:
