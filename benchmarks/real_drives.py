@@ -60,7 +60,7 @@ from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
 from mhe.result import to_trajectory
 from models import frames
 from swarmnav.alignment import ALIGN_MODES, align
-from swarmnav.commands.reconstruct import parse_aiding
+from swarmnav.commands.reconstruct import parse_aiding, parse_axis_errors
 from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import InputError, UsageError
 from swarmnav.io import read_drive, read_swarm
@@ -115,14 +115,15 @@ def horizontal(t_est, p_est, t_ref, p_ref) -> dict | None:
 
 
 def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
-             vehicle_model="kinematic") -> dict:
+             vehicle_model="kinematic", axis_error_sigma=None) -> dict:
     """One reconstruction of a drive with these windows hidden (the swarm aligned as
     ``reconstruct --align`` does, the aiding channels asked for, the estimator's vehicle
-    model), and every estimator scored."""
+    model and axis-error states), and every estimator scored."""
     tic = time.perf_counter()
     aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages,
-                      ProblemConfig(aiding=aiding, vehicle_model=vehicle_model))
+                      ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
+                                    axis_error_sigma=axis_error_sigma))
     wall = time.perf_counter() - tic
     t = rec.bundle.t_nodes
     kept = drive.gps.slice(rec.gps_keep)
@@ -340,6 +341,9 @@ def main() -> None:
                          "%(default)s)")
     ap.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default="kinematic",
                     help="the estimator's vehicle model, as reconstruct --vehicle-model")
+    ap.add_argument("--axis-errors", default=None, metavar="CLASS|SCALE,DEG",
+                    help="the accelerometers' scale errors and misalignments as states, as "
+                         "reconstruct --axis-errors")
     ap.add_argument("--out", default="real_drives", help="results name (default %(default)s)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
@@ -349,6 +353,7 @@ def main() -> None:
         cases = [[parse_outage(w) for w in c.split(",")]
                  for c in (args.case or ([] if args.sweep else CASES))]
         aiding_sets = [parse_aiding("" if a == "none" else a) for a in (args.aiding or [""])]
+        axis_error_sigma = parse_axis_errors(args.axis_errors)
         drives = load_drives(args)
     except (UsageError, InputError) as err:
         ap.error(str(err))
@@ -374,7 +379,7 @@ def main() -> None:
                 print(f"{name}: windows {case}" + (f", {'+'.join(aiding)}" if aiding else "")
                       + " ...", flush=True)
                 results.append(run_case(name, drive, swarm, case, aiding, args.align,
-                                        args.vehicle_model))
+                                        args.vehicle_model, axis_error_sigma))
     table = markdown(results) + "\n" + sweep_markdown(results)
     print(table)
     save(args.out, {"cases": json.loads(json.dumps(results, default=float).replace("NaN",

@@ -11,7 +11,8 @@ baselines, which follow the antenna, against the truth's antenna):
 
 * filtered against a constant-velocity extrapolation from the last 2 s of fixes;
 * smoothed against the cubic smoothing spline through the fixes around the gap;
-* both against the posterior Cramer-Rao bound (:func:`mhe.bound.drive_bound`);
+* both against the posterior Cramer-Rao bound (:func:`mhe.bound.drive_bound`), and the
+  filtered estimate against the floor under any causal estimator (:func:`mhe.bound.causal_bound`);
 * the normalised errors (error / reported sigma, RMS over the outage, goal 0.7-1.5);
 * what ``reconstruct`` writes (the smoother down its fallback chain) and its rows per status.
 
@@ -28,12 +29,14 @@ from dataclasses import replace
 import numpy as np
 
 from _machine import RESULTS, append_row, read_rows, save
-from mhe.bound import drive_bound
+from mhe.bound import causal_bound, drive_bound
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
+from mhe.problem import ProblemConfig
 from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
+from models.sim.sensors import ACCEL_PRESETS
 from models.sim.simulator import SimConfig, simulate
 from swarmnav import metrics
 from swarmnav.alignment import align
@@ -56,9 +59,11 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
     return float(np.max(np.linalg.norm(pe - truth.p_n[sel, :2], axis=1)))
 
 
-def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int
-            ) -> dict:
-    """One realisation: every figure of the study as a dict."""
+def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
+            axis_errors: bool = False) -> dict:
+    """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
+    carries each sensor's scale error and misalignment as states, with the class's sigmas
+    (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`)."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
@@ -76,10 +81,13 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
-    rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage])
+    spec = ACCEL_PRESETS[accel]
+    pc = ProblemConfig(axis_error_sigma=(spec.scale_sigma, spec.misalignment_sigma_rad)
+                       if axis_errors else None)
+    rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
-           "alignment": aligned.decision, "wall_s": wall}
+           "axis_errors": axis_errors, "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
     fixes = drive.gps.slice(keep)
@@ -103,27 +111,35 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     tic = time.perf_counter()
     _, binfo = drive_bound(problem, drive, [outage], sim=sim, n_samples=samples, seed=seed)
     row["bound_max_m"] = float(binfo["outages"][0]["planimetric_m"]["expected_max"])
+    _, cinfo = causal_bound(problem, drive, [outage], sim=sim, n_samples=samples, seed=seed)
+    row["filter_floor_m"] = float(cinfo["outages"][0]["planimetric_m"]["expected_max_lower"])
     row["bound_s"] = time.perf_counter() - tic
     return row
 
 
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
-    lines = ["| swarm | outage s | runs | filtered m | CV m | smoothed m | spline m | bound m | "
-             "smoothed / bound | NEES filtered | NEES smoothed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
-    keys = sorted({(r["config"], r["outage_s"]) for r in rows},
-                  key=lambda k: (list(CONFIGS).index(k[0]), k[1]))
-    for cfg, out in keys:
-        sel = [r for r in rows if r["config"] == cfg and r["outage_s"] == out]
+    lines = ["| swarm | axis errors | outage s | runs | filtered m | filter floor m | CV m | "
+             "smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
+             "NEES smoothed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False)) for r in rows},
+                  key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2]))
+    for cfg, out, axis in keys:
+        sel = [r for r in rows if r["config"] == cfg and r["outage_s"] == out
+               and r.get("axis_errors", False) == axis]
         mean = {k: float(np.mean([r[k] for r in sel])) for k in
                 ("filtered_max_m", "cv_max_m", "smoothed_max_m", "spline_max_m", "bound_max_m")}
+
+        floors = [r["filter_floor_m"] for r in sel if "filter_floor_m" in r]
+        floor = f"{np.mean(floors):.3g}" if len(floors) == len(sel) else "-"
 
         def nees(key):
             v = [np.sqrt(np.mean([x ** 2 for x in r[key].values()])) for r in sel]
             return f"{np.mean(v):.2f}"
         lines.append(
-            f"| {cfg} | {out:g} | {len(sel)} | {mean['filtered_max_m']:.3g} | "
+            f"| {cfg} | {'states' if axis else 'nominal'} | {out:g} | {len(sel)} | "
+            f"{mean['filtered_max_m']:.3g} | {floor} | "
             f"{mean['cv_max_m']:.3g} | {mean['smoothed_max_m']:.3g} | "
             f"{mean['spline_max_m']:.3g} | {mean['bound_max_m']:.3g} | "
             f"{mean['smoothed_max_m'] / mean['bound_max_m']:.2f} | "
@@ -140,6 +156,8 @@ def main() -> None:
     ap.add_argument("--accel", default="mpu6050", help="accelerometer class (a consumer IMU)")
     ap.add_argument("--gps", default="rtk")
     ap.add_argument("--samples", type=int, default=100, help="posterior samples of the bound")
+    ap.add_argument("--axis-errors", action="store_true",
+                    help="each sensor's scale error and misalignment as estimator states")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -149,13 +167,15 @@ def main() -> None:
     rows_path = RESULTS / args.rows if "/" not in args.rows else args.rows
     done = read_rows(rows_path)
     if not args.summarise:
-        have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"]) for r in done}
+        have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
+                 r.get("axis_errors", False)) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
-                    if (cfg, out, seed, args.accel, args.gps) in have:
+                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors) in have:
                         continue
-                    row = run_one(cfg, out, seed, args.accel, args.gps, args.samples)
+                    row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
+                                  args.axis_errors)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)

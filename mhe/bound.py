@@ -229,6 +229,10 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
             else:
                 source[key] = "zero"
     _aiding_truth(problem, drive, t, sim, put, source)
+    if problem.vehicle.axis_errors:
+        put(names.axis_error_names(len(s_ids)),
+            np.repeat(axis_error_truth(problem, drive)[None, :], t.size, axis=0))
+        source["axis_errors"] = "swarm_truth against the problem's nominal scales and axes"
     if names.ROAD_MODEL_STATE[0] in sn:
         _road_model_truth(x, sn, t, motion if sim is not None else None, fallback, put, source)
     if "s" in sn:                     # arclength: s' = vx from the first node
@@ -236,6 +240,17 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
         x[:, sn.index("s")] = np.concatenate([[0.0], np.cumsum(0.5 * (vx[1:] + vx[:-1])
                                                                * np.diff(t))])
     return x, source
+
+
+def axis_error_truth(problem, drive: Drive) -> np.ndarray:
+    """The true axis-error states (3S,) of a simulated drive: each sensor's scale error
+    ``s_true / s - 1`` against the problem's scale, then its axis' departures along the
+    problem's tangents (:meth:`mhe.problem.VehicleProblem.tangents`), rad."""
+    true = [drive.swarm_truth.by_id(i) for i in problem.sensor_ids]
+    t_a, t_b = problem.tangents()
+    d_axis = np.array([c.axis for c in true]) - problem.axes
+    return np.concatenate([np.array([c.scale for c in true]) / problem.scales - 1,
+                           np.sum(d_axis * t_a, axis=1), np.sum(d_axis * t_b, axis=1)])
 
 
 def _aiding_truth(problem, drive: Drive, t: np.ndarray, sim, put, source: dict) -> None:

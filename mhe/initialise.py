@@ -127,8 +127,9 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
 
 
 def aiding_prior(problem: VehicleProblem) -> tuple[list[int], np.ndarray, np.ndarray]:
-    """State indices, prior means and sigmas of the aiding states (gyro biases, the
-    odometer's scale; empty without them): the calibration's values and sigmas."""
+    """State indices, prior means and sigmas of the optional sensor states (gyro biases, the
+    odometer's scale: the calibration's values and sigmas; the accelerometers' axis errors:
+    zero, with :attr:`ProblemConfig.axis_error_sigma`; empty without them)."""
     idx, cal, sig = [], [], []
     if problem.gyro is not None:
         idx += problem.model.index(*names.gyro_bias_names(len(problem.gyro.ids)))
@@ -138,6 +139,12 @@ def aiding_prior(problem: VehicleProblem) -> tuple[list[int], np.ndarray, np.nda
         idx += problem.model.index(*names.ODOMETER_STATE)
         cal.append(problem.odometer.scale_cal)
         sig.append(problem.odometer.scale_sigma)
+    if problem.vehicle.axis_errors:     # scale errors, then the two misalignments
+        n = problem.vehicle.n_sensors
+        scale_sigma, tilt_sigma = problem.config.axis_error_sigma
+        idx += problem.model.index(*names.axis_error_names(n))
+        cal += [0.0] * (3 * n)
+        sig += [scale_sigma] * n + [tilt_sigma] * (2 * n)
     return idx, np.array(cal, float), np.array(sig, float)
 
 
@@ -154,11 +161,13 @@ def _level(problem: VehicleProblem, drive: Drive, t0: float, x0: np.ndarray,
                        drive.origin_deg[2]])
     ip, ir = model.index("pitch", "roll")
     pos, axes = problem.positions.T, problem.axes.T
+    tangents = [t.T for t in problem.tangents()]
 
     def resid(angles):
         x = x0.copy()
         x[ip], x[ir] = angles
-        return (np.array(model.accel(x, origin, pos, axes, problem.scales)).ravel() - xi)[ok]
+        return (np.array(model.accel(x, origin, pos, axes, problem.scales, *tangents)).ravel()
+                - xi)[ok]
 
     if ok.sum() < 3:
         return x0

@@ -38,6 +38,7 @@ import numpy as np
 from models import names
 from models.aiding import odometer_times, state_aiding_functions
 from models.records import Drive, Swarm
+from models.swarm import axis_tangents
 from models.vehicle import (VEHICLE_MODELS, VehicleConfig, VehicleParameters, VehicleModel,
                             vehicle_model)
 from mhe.aiding_channels import (GyroAiding, OdometerAiding, StandstillAiding, WheelAiding,
@@ -258,6 +259,11 @@ class ProblemConfig:
     standstill_sigma_ms, standstill_sigma_rads : float, m/s and rad/s, eq. (Z)'s sigmas per
         pseudo-measurement (at :data:`mhe.aiding_channels.STANDSTILL_RATE_HZ`): a standing vehicle still rocks by
         millimetres per second
+    axis_error_sigma : (float, float) or None, the prior sigmas of each accelerometer's scale
+        error (fraction) and misalignment (rad, per tangent) as states
+        (:class:`models.vehicle.VehicleConfig` ``axis_errors``), for a swarm known only by its
+        nominal scales and axes: the sensor class's figures (an MPU6050, 0.01 and 1 deg); None
+        (the default): the swarm's scales and axes are taken as exact
     """
 
     nonholonomic: str = "soft"
@@ -288,6 +294,7 @@ class ProblemConfig:
     standstill_sigma_ms: float = 0.01
     standstill_sigma_rads: float = 1e-3
     vehicle_model: str = "kinematic"
+    axis_error_sigma: tuple | None = None
 
     def __post_init__(self):
         aid = (self.aiding,) if isinstance(self.aiding, str) else tuple(self.aiding)
@@ -311,6 +318,12 @@ class ProblemConfig:
                              f"got {self.vehicle_model!r}")
         if not self.odometry_sigma_ms > 0:
             raise ValueError(f"odometry_sigma_ms must be positive, got {self.odometry_sigma_ms}")
+        if self.axis_error_sigma is not None:
+            sig = tuple(float(v) for v in self.axis_error_sigma)
+            if len(sig) != 2 or not all(v > 0 for v in sig):
+                raise ValueError("axis_error_sigma must be None or (scale sigma, misalignment "
+                                 f"sigma rad), both positive, got {self.axis_error_sigma!r}")
+            object.__setattr__(self, "axis_error_sigma", sig)
         if self.node_rate_hz is not None and not self.node_rate_hz > 0:
             raise ValueError(f"node_rate_hz must be positive, got {self.node_rate_hz}")
         if self.accel_average_hz is not None and not self.accel_average_hz > 0:
@@ -341,7 +354,9 @@ def state_scale(model: VehicleModel) -> np.ndarray:
                "road_pitch_rate": 0.01, "gps_e": 0.01, "gps_n": 0.01, "gps_u": 0.01,
                "odo_scale": 0.01, "road_yaw": 0.1, "kappa": 1e-3, "dkappa": 1e-5, "d": 0.3,
                "bank_gain": 1.0}
-    return np.array([typical.get(n, 1e-3) for n in model.state_names])
+    axis = {"ks": 0.01, "ma": 0.01, "mb": 0.01}     # scale errors, misalignments (rad)
+    return np.array([typical.get(n, axis.get(n[:2], 1e-3) if n[2:].isdigit() else 1e-3)
+                     for n in model.state_names])
 
 
 @functools.lru_cache(maxsize=None)
@@ -350,12 +365,16 @@ def _channel_functions(config: VehicleConfig, gps_tau_s: float | None = None,
     model = estimator_model(config, gps_tau_s, slip)
     s = config.n_sensors
     x = ca.SX.sym("x", model.nx)
-    c = ca.SX.sym("c", 3 + 7 * s)
+    # c = [origin; positions; axes; scales], with axis errors also the axes' tangents
+    c = ca.SX.sym("c", 3 + (13 if config.axis_errors else 7) * s)
     origin = c[:3]
     positions = ca.reshape(c[3:3 + 3 * s], 3, s)
     axes = ca.reshape(c[3 + 3 * s:3 + 6 * s], 3, s)
-    scale = c[3 + 6 * s:]
-    accel = ca.Function("swarm_channel", [x, c], [model.accel(x, origin, positions, axes, scale)])
+    scale = c[3 + 6 * s:3 + 7 * s]
+    tangents = ([ca.reshape(c[3 + 7 * s:3 + 10 * s], 3, s),
+                 ca.reshape(c[3 + 10 * s:3 + 13 * s], 3, s)] if config.axis_errors else [])
+    accel = ca.Function("swarm_channel", [x, c],
+                        [model.accel(x, origin, positions, axes, scale, *tangents)])
     # the fix at tau after the node: the noise-free step there (against the simulator's true
     # motion within 2 mm over a 50-ms stage, a tenth of an RTK fix's sigma; the held noise
     # would enter every fix's rows); c = [theta; antenna_b]
@@ -434,6 +453,11 @@ class VehicleProblem:
         """The GPS error states' correlation time, None without them."""
         ge = self.config.gps_error
         return float(ge.tau_s) if ge.enabled else None
+
+    def tangents(self) -> tuple:
+        """The nominal axes' tangents ``(t_a, t_b)`` (S, 3) the misalignment states tilt them
+        along (:func:`models.swarm.axis_tangents`); empty without axis-error states."""
+        return axis_tangents(self.axes) if self.vehicle.axis_errors else ()
 
     @property
     def key(self) -> tuple:
@@ -557,6 +581,7 @@ class VehicleProblem:
                            drive.origin_deg[2]])
         cpar = np.concatenate([origin, self.positions.T.ravel(order="F"),
                                self.axes.T.ravel(order="F"), self.scales,
+                               *(t.T.ravel(order="F") for t in self.tangents()),
                                self.config.parameters.vector(),
                                np.asarray(drive.antenna_b, float)])
         cfg, model = self.config, self.model
@@ -706,7 +731,8 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
                 else None)
     vc = VehicleConfig(len(usable.sensors), config.nonholonomic, config.attitude,
                        config.earth_rotation, n_gyros=0 if gyro is None else len(gyro.ids),
-                       odometer=odometer is not None, vehicle_model=config.vehicle_model)
+                       odometer=odometer is not None, vehicle_model=config.vehicle_model,
+                       axis_errors=config.axis_error_sigma is not None)
     model = estimator_model(vc, float(config.gps_error.tau_s) if config.gps_error.enabled
                             else None, float(config.slip_gradient))
     sig = []

@@ -56,9 +56,17 @@ def gyro_bias_names(n_gyros: int) -> tuple[str, ...]:
     return tuple(f"bg{i:02d}" for i in range(n_gyros))
 
 
+def axis_error_names(n_sensors: int) -> tuple[str, ...]:
+    """Names of the per-sensor axis-error states: the scale errors ``('ks00', ...)`` (fraction),
+    then the misalignments along the two tangents of each nominal axis, ``('ma00', ...)`` and
+    ``('mb00', ...)`` (rad)."""
+    return tuple(f"{p}{i:02d}" for p in ("ks", "ma", "mb") for i in range(n_sensors))
+
+
 def state_names(n_sensors: int = 0, suspension: bool = False,
                 gps_error: bool = False, n_gyros: int = 0,
-                odometer: bool = False, road: bool = False) -> tuple[str, ...]:
+                odometer: bool = False, road: bool = False,
+                axis_errors: bool = False) -> tuple[str, ...]:
     """The full state vector's names for a vehicle model configuration.
 
     Parameters
@@ -76,10 +84,14 @@ def state_names(n_sensors: int = 0, suspension: bool = False,
     road : bool
         Whether the road vehicle model's states (:data:`ROAD_MODEL_STATE`) follow the
         suspension's road states.
+    axis_errors : bool
+        Whether each accelerometer's scale error and misalignment are states
+        (:func:`axis_error_names`, after the aiding states).
     """
     return (KINEMATIC_STATE + (ROAD_STATE if suspension else ())
             + (ROAD_MODEL_STATE if road else ()) + bias_names(n_sensors)
             + gyro_bias_names(n_gyros) + (ODOMETER_STATE if odometer else ())
+            + (axis_error_names(n_sensors) if axis_errors else ())
             + (GPS_ERROR_STATE if gps_error else ()))
 
 

@@ -119,3 +119,15 @@ def readings_np(f_o, m, positions, axes, bias, scale):
     positions, axes = np.asarray(positions, float), np.asarray(axes, float)
     along = f_o @ axes.T + np.einsum("nij,sj,si->ns", m, positions, axes)
     return along * np.asarray(scale, float) + np.asarray(bias, float)
+
+
+def axis_tangents(axes) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit tangents ``(t_a, t_b)`` (S, 3) of unit axes ``axes`` (S, 3), orthogonal to the
+    axis and to each other: the directions a small misalignment tilts an axis in
+    (``t_a = axis x e``, ``e`` the x unit vector, or y for an axis near x; ``t_b = axis x t_a``)."""
+    axes = np.asarray(axes, float)
+    axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
+    helper = np.where(np.abs(axes[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    t_a = np.cross(axes, helper)
+    t_a /= np.linalg.norm(t_a, axis=1, keepdims=True)
+    return t_a, np.cross(axes, t_a)

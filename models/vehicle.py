@@ -36,6 +36,13 @@ The optional aiding states (``n_gyros``, ``odometer``) are the gyro axes' biases
 walks) and the odometer's scale factor (a random constant); their measurements are
 :mod:`models.aiding`'s, with the biases and the scale taken from the state.
 
+The optional axis-error states (``axis_errors``: a swarm known only by its nominal scales and
+axes, one consumer IMU say) are each accelerometer's scale error ``k_i`` and its misalignment
+``(m_a, m_b)_i`` along the two tangents of its nominal axis (:func:`models.swarm.axis_tangents`),
+random constants that eq. (7) takes as (to first order in the misalignment)::
+
+    s_i -> s_i (1 + k_i),   beta_i -> beta_i + m_a t_a + m_b t_b                       (E)
+
 With ``nonholonomic="hard"`` the lateral line is a plain jerk input and the estimator imposes
 ``v_by = v_eq`` as an equality constraint (read from :attr:`VehicleModel.nonholonomic`); the
 vertical line keeps its heave mode in both modes, since the body's heave is real motion that the
@@ -143,6 +150,9 @@ class VehicleConfig:
     vehicle_model : {"kinematic", "road"}
         The yaw line: a random walk on the yaw acceleration, or the road's geometry in the
         arclength and the driver's offset from it (module docstring).
+    axis_errors : bool
+        Each accelerometer's scale error and misalignment as states (random constants), for a
+        swarm whose scales and axes are nominal only (module docstring).
     """
 
     n_sensors: int = 12
@@ -154,6 +164,7 @@ class VehicleConfig:
     n_gyros: int = 0
     odometer: bool = False
     vehicle_model: str = "kinematic"
+    axis_errors: bool = False
 
     def __post_init__(self):
         if not isinstance(self.n_sensors, (int, np.integer)) or self.n_sensors < 0:
@@ -168,6 +179,8 @@ class VehicleConfig:
         if self.vehicle_model not in VEHICLE_MODELS:
             raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, "
                              f"got {self.vehicle_model!r}")
+        if self.axis_errors and not self.n_sensors:
+            raise ValueError("axis_errors needs accelerometers (n_sensors > 0)")
         if self.gps_error_tau_s is not None and not self.gps_error_tau_s > 0:
             raise ValueError(f"gps_error_tau_s must be positive or None, got {self.gps_error_tau_s!r}")
 
@@ -185,7 +198,7 @@ class VehicleConfig:
 
     def state_names(self) -> tuple[str, ...]:
         return names.state_names(self.n_sensors, self.suspension, self.gps_error,
-                                 self.n_gyros, self.odometer, self.road)
+                                 self.n_gyros, self.odometer, self.road, self.axis_errors)
 
 
 @dataclass(frozen=True)
@@ -237,7 +250,8 @@ class VehicleModel:
     step : ``(x[nx], w[nw], dt, theta[P]) -> x_next[nx]``, RK4 over ``dt`` seconds
     step_jacobian : ``(x, w, dt, theta) -> (jac_x[nx x nx], jac_w[nx x nw])``
     accel : ``(x, origin[3], positions[3xS], axes[3xS], scale[S]) -> xi[S]``, eq. (7) with the
-        biases taken from the state
+        biases taken from the state; with axis errors two more inputs, ``tangent_a[3xS],
+        tangent_b[3xS]``, and the scale errors and misalignments of the state (E)
     accel_jacobian : same inputs ``-> jac_x[S x nx]``
     gps : ``(x, antenna_b[3]) -> p_ant_n[3]``, the antenna position ``p_n + mat_nb antenna_b``
     gps_jacobian : same inputs ``-> jac_x[3 x nx]``
@@ -363,6 +377,8 @@ def _dynamics(config: VehicleConfig, x, w, theta):
         aiding_dot.append(w[first_gyro:first_gyro + config.n_gyros])     # random walks
     if config.odometer:
         aiding_dot.append(ca.SX.zeros(1))                                # a random constant
+    if config.axis_errors:
+        aiding_dot.append(ca.SX.zeros(3 * config.n_sensors))             # random constants
     gps_dot = []
     if config.gps_error:
         g = ca.vertcat(*(get[k] for k in names.GPS_ERROR_STATE))
@@ -450,9 +466,17 @@ def vehicle_model(config: VehicleConfig = VehicleConfig()) -> VehicleModel:
                                     origin, earth_rotation=config.earth_rotation)
     first_bias = sn.index(names.bias_names(1)[0]) if s else 0
     bias = x[first_bias:first_bias + s] if s else ca.SX(0, 1)
-    xi = swarm.readings_sym(f_o, m, positions, axes, bias, scale)
     accel_in = [x, origin, positions, axes, scale]
     accel_names = ["x", "origin", "positions", "axes", "scale"]
+    if config.axis_errors:                  # (7) with the axis errors of the state (E)
+        t_a, t_b = ca.SX.sym("tangent_a", 3, s), ca.SX.sym("tangent_b", 3, s)
+        err = x[names.block(sn, names.axis_error_names(s))]
+        ks, ma, mb = err[:s], err[s:2 * s], err[2 * s:]
+        axes = axes + t_a * ca.repmat(ma.T, 3, 1) + t_b * ca.repmat(mb.T, 3, 1)
+        scale = scale * (1 + ks)
+        accel_in += [t_a, t_b]
+        accel_names += ["tangent_a", "tangent_b"]
+    xi = swarm.readings_sym(f_o, m, positions, axes, bias, scale)
     accel = ca.Function("vehicle_accel", accel_in, [xi], accel_names, ["xi"])
     accel_jac = ca.Function("vehicle_accel_jacobian", accel_in, [ca.jacobian(xi, x)],
                             accel_names, ["jac_x"])

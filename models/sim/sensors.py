@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from models.swarm import axis_tangents
+
 G0 = 9.80665                                   # standard gravity, m/s^2 (datasheets' g)
 UG = 1e-6 * G0                                 # micro-g in m/s^2
 
@@ -163,10 +165,7 @@ def misaligned_axes(axes, sigma_rad: float, rng: np.random.Generator) -> np.ndar
     ``N(0, sigma_rad)``; returns unit vectors (S, 3)."""
     axes = np.asarray(axes, float)
     axes = axes / np.linalg.norm(axes, axis=1, keepdims=True)
-    helper = np.where(np.abs(axes[:, [0]]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    t1 = np.cross(axes, helper)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(axes, t1)
+    t1, t2 = axis_tangents(axes)
     a = rng.normal(0.0, sigma_rad, size=(len(axes), 2))
     ang = np.hypot(a[:, 0], a[:, 1])[:, None]
     direction = (a[:, [0]] * t1 + a[:, [1]] * t2) / np.maximum(ang, 1e-300)

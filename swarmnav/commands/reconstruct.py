@@ -13,6 +13,7 @@ from mhe.fallback import STATUS_OK, count_status
 from mhe.filter import SOLVERS, FilterConfig
 from mhe.problem import AIDING, ProblemConfig
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
+from models.sim.sensors import ACCEL_PRESETS
 from models.vehicle import VEHICLE_MODELS
 from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import EXIT_FALLBACK, InputError, UsageError
@@ -95,13 +96,38 @@ def add_model_options(p) -> None:
     p.add_argument("--gnss-velocity", action="store_true",
                    help="use the fixes' velocities too, where gps.csv has the ve_ms, vn_ms, "
                         "vu_ms columns (sigma 0.05 m/s per axis)")
+    p.add_argument("--axis-errors", default=None, metavar="CLASS|SCALE,DEG",
+                   help="estimate each accelerometer's scale error and misalignment, for a "
+                        "swarm known only by its nominal scales and axes (one consumer IMU): "
+                        f"the prior sigmas of a sensor class ({', '.join(ACCEL_PRESETS)}) or "
+                        "a scale sigma (fraction) and a misalignment sigma (deg), e.g. 0.01,1; "
+                        "default: the swarm's scales and axes are exact")
 
 
 def model_options(args) -> dict:
     """The :class:`ProblemConfig` fields of :func:`add_model_options`' options (UsageError for
-    an unknown aiding sensor)."""
+    an unknown aiding sensor or axis-error class)."""
     return dict(nonholonomic=args.nonholonomic, vehicle_model=args.vehicle_model,
-                aiding=parse_aiding(args.aiding), gnss_velocity=args.gnss_velocity)
+                aiding=parse_aiding(args.aiding), gnss_velocity=args.gnss_velocity,
+                axis_error_sigma=parse_axis_errors(args.axis_errors))
+
+
+def parse_axis_errors(text: str | None) -> tuple[float, float] | None:
+    """``--axis-errors mpu6050`` or ``0.01,1`` -> ``(scale sigma, misalignment sigma rad)``;
+    None without; UsageError for anything else."""
+    if text is None:
+        return None
+    if text in ACCEL_PRESETS:
+        spec = ACCEL_PRESETS[text]
+        return spec.scale_sigma, spec.misalignment_sigma_rad
+    try:
+        scale, deg = (float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"--axis-errors {text}: expected a sensor class "
+                         f"({', '.join(ACCEL_PRESETS)}) or SCALE,DEG such as 0.01,1") from None
+    if not (scale > 0 and deg > 0):
+        raise UsageError(f"--axis-errors {text}: both sigmas must be positive")
+    return scale, float(np.radians(deg))
 
 
 GAP_S = 1.0     # s without a fix that the summary counts as a GPS gap

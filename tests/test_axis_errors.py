@@ -1,0 +1,163 @@
+"""Each accelerometer's scale error and misalignment as states: eq. (E) of the vehicle model,
+its Jacobian, the prior, and the truth the bound compares against."""
+import numpy as np
+import pytest
+
+from models import names
+from models.swarm import axis_tangents
+from models.vehicle import VehicleConfig, vehicle_model
+
+ORIGIN = np.array([np.radians(45.4), np.radians(11.9), 12.0])
+RNG = np.random.default_rng(11)
+POSITIONS = RNG.normal(scale=0.5, size=(3, 4))
+AXES = RNG.normal(size=(4, 3))
+AXES = (AXES / np.linalg.norm(AXES, axis=1, keepdims=True)).T      # (3, S)
+SCALES = np.array([1.0, 0.99, 1.02, 1.0])
+FD_STEP = 1e-7
+
+
+def _moving_state(model):
+    x = np.zeros(model.nx)
+    for k, v in dict(yaw=0.3, pitch=0.02, roll=-0.01, vx=12.0, ax=0.5, ay=0.2, wz=0.05,
+                     alz=0.01, b00=0.01, b03=-0.02).items():
+        x[model.index(k)[0]] = v
+    return x
+
+
+def test_tangents_are_orthonormal_to_the_axis():
+    t_a, t_b = axis_tangents(AXES.T)
+    for a, u, v in zip(AXES.T, t_a, t_b):
+        np.testing.assert_allclose([a @ u, a @ v, u @ v], 0.0, atol=1e-12)
+        np.testing.assert_allclose([u @ u, v @ v], 1.0, atol=1e-12)
+
+
+def test_zero_axis_errors_give_the_nominal_readings_and_errors_enter_as_eq_e():
+    """At zero errors the readings are the plain model's; a scale error ``k`` multiplies the
+    sensor's reading by ``1 + k``, a misalignment ``m_a`` reads along ``axis + m_a t_a``."""
+    plain = vehicle_model(VehicleConfig(n_sensors=4))
+    model = vehicle_model(VehicleConfig(n_sensors=4, axis_errors=True))
+    t_a, t_b = (t.T for t in axis_tangents(AXES.T))
+    x = _moving_state(model)
+    xp = x[[model.state_names.index(n) for n in plain.state_names]]
+    nominal = np.array(plain.accel(xp, ORIGIN, POSITIONS, AXES, SCALES)).ravel()
+    np.testing.assert_allclose(
+        np.array(model.accel(x, ORIGIN, POSITIONS, AXES, SCALES, t_a, t_b)).ravel(), nominal,
+        atol=1e-12)
+    x2 = x.copy()
+    x2[model.index("ks01")[0]] = 0.02
+    x2[model.index("ma02")[0]] = 0.01
+    x2[model.index("mb03")[0]] = -0.015
+    axes2 = AXES.copy()
+    axes2[:, 2] += 0.01 * t_a[:, 2]
+    axes2[:, 3] += -0.015 * t_b[:, 3]
+    scales2 = SCALES * np.array([1.0, 1.02, 1.0, 1.0])
+    expected = np.array(plain.accel(xp, ORIGIN, POSITIONS, axes2, scales2)).ravel()
+    np.testing.assert_allclose(
+        np.array(model.accel(x2, ORIGIN, POSITIONS, AXES, SCALES, t_a, t_b)).ravel(), expected,
+        atol=1e-12)
+
+
+def test_accel_jacobian_matches_finite_differences_in_the_axis_errors():
+    model = vehicle_model(VehicleConfig(n_sensors=4, axis_errors=True))
+    t_a, t_b = (t.T for t in axis_tangents(AXES.T))
+    x = _moving_state(model)
+    cols = model.index(*names.axis_error_names(4))
+    jac = np.array(model.accel_jacobian(x, ORIGIN, POSITIONS, AXES, SCALES, t_a, t_b))
+    for j in cols:
+        hi, lo = x.copy(), x.copy()
+        hi[j] += FD_STEP
+        lo[j] -= FD_STEP
+        fd = (np.array(model.accel(hi, ORIGIN, POSITIONS, AXES, SCALES, t_a, t_b)).ravel()
+              - np.array(model.accel(lo, ORIGIN, POSITIONS, AXES, SCALES, t_a, t_b)).ravel()
+              ) / (2 * FD_STEP)
+        np.testing.assert_allclose(jac[:, j], fd, atol=1e-6)
+    assert np.abs(jac[:, cols]).max() > 0.1         # they are seen (gravity along the axes)
+
+
+def test_axis_errors_are_constants_of_the_dynamics():
+    model = vehicle_model(VehicleConfig(n_sensors=4, axis_errors=True))
+    x = _moving_state(model)
+    idx = model.index(*names.axis_error_names(4))
+    x[idx] = RNG.normal(scale=0.01, size=len(idx))
+    from models.vehicle import VehicleParameters
+    x1 = np.array(model.step(x, np.zeros(model.nw), 0.05, VehicleParameters().vector())).ravel()
+    np.testing.assert_array_equal(x1[idx], x[idx])
+
+
+@pytest.fixture(scope="module")
+def triad_drive():
+    from models.sim import SimConfig, simulate
+    return simulate(SimConfig(scenario="plain", duration_s=20.0, accel="mpu6050", seed=3,
+                              placement="triad"))
+
+
+def test_prior_and_truth_of_the_axis_errors(triad_drive):
+    """The prior has the configured sigmas about zero; the truth is the simulator's drawn
+    scale errors and the drawn axes' components along the nominal tangents."""
+    from mhe.bound import axis_error_truth
+    from mhe.initialise import initialise
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from models.records import Swarm
+    from dataclasses import replace
+    drive = triad_drive
+    nominal = Swarm([replace(s, axis=np.round(s.axis), scale=1.0, bias_ms2=0.0)
+                     for s in drive.swarm_truth.sensors])
+    sigma = (0.01, np.radians(1.0))
+    problem = vehicle_problem(drive, nominal, ProblemConfig(axis_error_sigma=sigma))
+    x0, p0 = initialise(problem, drive, float(drive.gps.t[0]))
+    idx = problem.model.index(*names.axis_error_names(3))
+    np.testing.assert_array_equal(x0[idx], 0.0)
+    np.testing.assert_allclose(np.sqrt(np.diag(p0)[idx]),
+                               np.repeat([sigma[0], sigma[1], sigma[1]], 3))
+    truth = axis_error_truth(problem, drive)
+    true = drive.swarm_truth.sensors
+    np.testing.assert_allclose(truth[:3], [s.scale - 1 for s in true], rtol=1e-12)
+    t_a, t_b = problem.tangents()
+    for i, s in enumerate(true):
+        # the drawn axis is the nominal one tilted in the tangent plane (first order)
+        recon = np.round(s.axis) + truth[3 + i] * t_a[i] + truth[6 + i] * t_b[i]
+        np.testing.assert_allclose(recon / np.linalg.norm(recon), s.axis, atol=1e-4)
+    assert np.all(np.abs(truth[3:]) < 5 * sigma[1])
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None
+                    or __import__("shutil").which("make") is None, reason="needs gcc and make")
+def test_the_c_export_carries_the_axis_errors(tmp_path):
+    """The structured C export of a problem with axis-error states gives the Python
+    Gauss-Newton MHE's states to 1e-8 posterior sigmas (the prior of the axis errors baked in
+    with the other optional states'; a 90-s triad drive failed every window before it was)."""
+    import json
+    import subprocess
+    from mhe.ekf import stage_model
+    from mhe.export.build import build
+    from mhe.export.vehicle import export_vehicle
+    from mhe.filter import FilterConfig, SlidingWindow, SpecOnly
+    from mhe.initialise import initialise
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from models.sim import SimConfig, simulate
+    from swarmnav.io import read_drive, write_drive
+    n_stages, shift = 10, 5
+    write_drive(simulate(SimConfig(scenario="plain", duration_s=12, accel="mpu6050",
+                                   placement="triad", seed=2)), tmp_path / "drive")
+    drive = read_drive(tmp_path / "drive")
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(
+        compile=False, window_stages=n_stages, shift=shift, axis_error_sigma=(0.01, 0.02)))
+    ex = export_vehicle(problem, problem.bundle(drive), tmp_path / "c", n_stages, shift, "gn",
+                        drive=drive)
+    program = build(ex.generated).program
+    bundle = problem.bundle(drive)
+    x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
+    est = SlidingWindow(SpecOnly(problem.spec(n_stages)),
+                        FilterConfig(shift=shift, solver="gauss-newton"),
+                        stage_model(problem)).run(bundle, x0, p0)
+    o = json.loads((tmp_path / "drive" / "drive.json").read_text())["origin"]
+    proc = subprocess.run([str(program), str(tmp_path / "drive"), str(tmp_path / "t.csv"),
+                           "--origin", f"{o['lat_deg']!r},{o['lon_deg']!r},{o['alt_m']!r}",
+                           "--states", str(tmp_path / "s.csv")],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert f"{est.info['windows']} windows (0 retried, 0 predicted)" in proc.stdout
+    a = np.loadtxt(tmp_path / "s.csv", delimiter=",", skiprows=1, ndmin=2)
+    nx = problem.model.nx
+    err = np.abs(a[:, 1:1 + nx] - est.x) / np.sqrt(est.var)
+    assert err.max() < 1e-8, err.max()
