@@ -175,8 +175,9 @@ def gps_reinitialiser(problem: VehicleProblem, drive: Drive, bundle: Bundle, kee
 
 
 GIVE_UP = (4, 1.0)      # a start is set aside when its 4th step is still > 1 sigma
-RESUME_MAX_ITER = 24    # iterations of the start resumed: twice the smoother's own limit, for
-                        # iterations that converge linearly (steps x0.6-0.9 an iteration)
+RESUME_MAX_ITER = 60    # iterations of the start resumed, for iterations that converge
+                        # linearly (steps x0.6-0.9 an iteration; the accelerometers' axis
+                        # errors on the shared segment: 0.11-0.17 sigma after 24)
 
 
 def smooth_from(problem: VehicleProblem, bundle: Bundle, x0, p0, starts, progress=None
