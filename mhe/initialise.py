@@ -123,7 +123,28 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
         sd[g_idx] = problem.gps_error_sigma(drive)
     log.info("initialised %s at t=%.2f s: speed %.2f m/s, yaw %.1f deg", mode, t0, speed,
              np.degrees(yaw))
-    return x0, np.diag(sd ** 2)
+    return x0, _bias_axis_correlation(problem, np.diag(sd ** 2))
+
+
+def _bias_axis_correlation(problem: VehicleProblem, p0: np.ndarray) -> np.ndarray:
+    """With axis-error states, the prior of each bias ``b = b_cal + e - L (k, m_a, m_b)``: the
+    calibration (a GNSS alignment with the nominal axes) fitted ``b + L (k, m_a, m_b)``, the
+    gravity the errors put into the reading (:meth:`VehicleProblem.gravity_loadings`), so the
+    bias and the errors are correlated a priori; the sum stays as tightly known as the
+    calibration says."""
+    if not problem.vehicle.axis_errors:
+        return p0
+    model, n = problem.model, problem.vehicle.n_sensors
+    b_idx = model.index(*names.bias_names(n))
+    e_idx = np.array(model.index(*names.axis_error_names(n))).reshape(3, n)
+    load = problem.gravity_loadings()
+    t = np.eye(model.nx)
+    for i in range(n):
+        t[b_idx[i], e_idx[:, i]] = -load[i]
+    p = p0.copy()
+    p[b_idx, b_idx] = problem.bias_sigma ** 2      # e: the calibration's own uncertainty
+    p = t @ p @ t.T
+    return 0.5 * (p + p.T)
 
 
 def aiding_prior(problem: VehicleProblem) -> tuple[list[int], np.ndarray, np.ndarray]:

@@ -341,6 +341,7 @@ class ProblemConfig:
 
 
 ACCEL_SIGMA_UNKNOWN = 2.5e-3    # m/s^2 per sample: ADXL355 class at 100 Hz
+GRAVITY_LEVEL_MS2 = 9.81       # m/s^2, the gravity a level sensor reads (axis-error priors)
 AIDING = ("gyro", "odometry", "wheels", "standstill")   # the optional aiding channels, in the
 #                                                       order of their states and channels
 
@@ -453,6 +454,27 @@ class VehicleProblem:
         """The GPS error states' correlation time, None without them."""
         ge = self.config.gps_error
         return float(ge.tau_s) if ge.enabled else None
+
+    def gravity_loadings(self) -> np.ndarray:
+        """``(S, 3)``: how much of gravity each sensor's scale error and two misalignments put
+        into its reading at a level attitude, m/s^2 per unit error, ``s g (a_u, t_a,u,
+        t_b,u)`` (``u`` the body's up axis): what a bias fitted with the nominal scales and
+        axes has absorbed (eq. (E)); zeros without axis-error states."""
+        if not self.vehicle.axis_errors:
+            return np.zeros((len(self.sensor_ids), 3))
+        t_a, t_b = self.tangents()
+        up = np.column_stack([self.axes[:, 2], t_a[:, 2], t_b[:, 2]])
+        return GRAVITY_LEVEL_MS2 * self.scales[:, None] * up
+
+    def bias_prior_sigma(self) -> np.ndarray:
+        """``(S,)`` m/s^2, each bias's prior sigma: the calibration's, widened with axis-error
+        states by what its bias holds of them (:meth:`gravity_loadings`, at the class sigmas
+        :attr:`ProblemConfig.axis_error_sigma`)."""
+        if not self.vehicle.axis_errors:
+            return self.bias_sigma
+        scale_sigma, tilt_sigma = self.config.axis_error_sigma
+        load = self.gravity_loadings() * np.array([scale_sigma, tilt_sigma, tilt_sigma])
+        return np.sqrt(self.bias_sigma ** 2 + np.sum(load ** 2, axis=1))
 
     def tangents(self) -> tuple:
         """The nominal axes' tangents ``(t_a, t_b)`` (S, 3) the misalignment states tilt them
@@ -591,7 +613,7 @@ class VehicleProblem:
         span = t_nodes[-1] - t_nodes[0]
         b_idx = model.index(*names.bias_names(self.vehicle.n_sensors))
         walk = cfg.noise.accel_walk if self.vehicle.n_sensors else 0.0
-        half = cfg.bias_k * np.sqrt(self.bias_sigma ** 2 + walk ** 2 * span) \
+        half = cfg.bias_k * np.sqrt(self.bias_prior_sigma() ** 2 + walk ** 2 * span) \
             if self.vehicle.n_sensors else np.zeros(0)
         x_lb[b_idx] = self.bias_cal - half
         x_ub[b_idx] = self.bias_cal + half

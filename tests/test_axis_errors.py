@@ -109,6 +109,17 @@ def test_prior_and_truth_of_the_axis_errors(triad_drive):
     np.testing.assert_array_equal(x0[idx], 0.0)
     np.testing.assert_allclose(np.sqrt(np.diag(p0)[idx]),
                                np.repeat([sigma[0], sigma[1], sigma[1]], 3))
+    # the bias and the errors are correlated a priori: what the calibration fitted, the bias
+    # plus the gravity the errors put into the reading, keeps the calibration's sigma
+    b_idx = problem.model.index(*names.bias_names(3))
+    load = problem.gravity_loadings()
+    for i in range(3):
+        row = np.zeros(problem.model.nx)
+        row[b_idx[i]] = 1.0
+        row[np.array(idx).reshape(3, 3)[:, i]] = load[i]
+        np.testing.assert_allclose(np.sqrt(row @ p0 @ row), problem.bias_sigma[i], rtol=1e-9)
+    np.testing.assert_allclose(np.sqrt(np.diag(p0)[b_idx]), problem.bias_prior_sigma())
+    assert np.all(problem.bias_prior_sigma() > problem.bias_sigma)
     truth = axis_error_truth(problem, drive)
     true = drive.swarm_truth.sensors
     np.testing.assert_allclose(truth[:3], [s.scale - 1 for s in true], rtol=1e-12)

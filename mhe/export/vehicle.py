@@ -153,6 +153,24 @@ def aiding_config(problem: VehicleProblem, drive: Drive) -> list[str]:
     return lines
 
 
+def _bias_loads(problem: VehicleProblem) -> list[str]:
+    """The prior's bias-axis-error transform ``T`` off its unit diagonal
+    (:func:`mhe.initialise._bias_axis_correlation`): ``MHE_RUN_N_LOAD`` entries at
+    ``(MHE_RUN_LOAD_ROW, MHE_RUN_LOAD_COL)`` with values ``MHE_RUN_LOAD_VAL``."""
+    rows, cols, vals = [], [], []
+    if problem.vehicle.axis_errors:
+        n = problem.vehicle.n_sensors
+        b_idx = problem.model.index(*names.bias_names(n))
+        e_idx = np.array(problem.model.index(*names.axis_error_names(n))).reshape(3, n)
+        for i, load in enumerate(problem.gravity_loadings()):
+            for j in range(3):
+                rows.append(b_idx[i]), cols.append(int(e_idx[j, i])), vals.append(-load[j])
+    return [f"#define MHE_RUN_N_LOAD {len(rows)}",
+            "#define MHE_RUN_LOAD_ROW {" + ", ".join(str(r) for r in rows or [0]) + "}",
+            "#define MHE_RUN_LOAD_COL {" + ", ".join(str(c) for c in cols or [0]) + "}",
+            f"#define MHE_RUN_LOAD_VAL {_c_array(vals or [0.0])}"]
+
+
 def program_config(problem: VehicleProblem, drive: Drive,
                    init: InitialisationConfig = InitialisationConfig()) -> str:
     """The ``MHE_RUN_*`` constants of the driver program: what :meth:`VehicleProblem.bundle` and
@@ -181,6 +199,7 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_BIAS_IDX {{{', '.join(str(i) for i in b_idx)}}}",
              f"#define MHE_RUN_BIAS_CAL {_c_array(problem.bias_cal)}",
              f"#define MHE_RUN_BIAS_SIGMA {_c_array(problem.bias_sigma)}",
+             f"#define MHE_RUN_BIAS_BOUND_SIGMA {_c_array(problem.bias_prior_sigma())}",
              f"#define MHE_RUN_BIAS_K {float(cfg.bias_k)!r}",
              f"#define MHE_RUN_BIAS_WALK {float(cfg.noise.accel_walk)!r}",
              f"#define MHE_RUN_SIGMA0 {_c_array([SIGMA.get(k, 0.0) for k in sn])}",
@@ -190,7 +209,7 @@ def program_config(problem: VehicleProblem, drive: Drive,
              f"#define MHE_RUN_DEPART_M {float(init.depart_m)!r}",
              f"#define MHE_RUN_MAX_CLIMB {float(MAX_CLIMB)!r}",
              f"#define MHE_RUN_BANK_GAIN_PRIOR {float(BANK_GAIN_PRIOR_M)!r}"]
-    lines += aiding_config(problem, drive)
+    lines += aiding_config(problem, drive) + _bias_loads(problem)
     lines += [f"#define MHE_RUN_I_{k.upper()} {v}" for k, v in idx.items()]
     lines += ["#define MHE_RUN_STATE_NAMES {" + ", ".join(f'"{k}"' for k in sn) + "}"]
     return "\n".join(lines) + "\n"

@@ -948,6 +948,40 @@ static int initialise(const drive* d, const double* cpar, double* x0, double* p0
     memset(p0, 0, NX * NX * sizeof(double));
     for (k = 0; k < NX; ++k) p0[k + k * NX] = sd[k] * sd[k];
     free(tt); free(yy); free(work);
+#if MHE_RUN_N_LOAD > 0
+    {   /* the biases correlated with the axis errors a priori: P = T P T'
+         * (mhe.initialise._bias_axis_correlation) */
+        static const int lr[MHE_RUN_N_LOAD] = MHE_RUN_LOAD_ROW, lc[MHE_RUN_N_LOAD] =
+            MHE_RUN_LOAD_COL;
+        static const double lv[MHE_RUN_N_LOAD] = MHE_RUN_LOAD_VAL;
+        double* t = (double*)calloc(NX * NX, sizeof(double));
+        double* m = (double*)calloc(NX * NX, sizeof(double));
+        int a, b, j;
+        if (!t || !m) {
+            free(t); free(m);
+            error_at(dir, 0, NULL, "out of memory");
+            return -1;
+        }
+        for (k = 0; k < NX; ++k) t[k + k * NX] = 1.0;
+        for (j = 0; j < MHE_RUN_N_LOAD; ++j) t[lr[j] + lc[j] * NX] = lv[j];
+        for (a = 0; a < NX; ++a)                    /* m = T P */
+            for (b = 0; b < NX; ++b) {
+                double acc = 0.0;
+                for (k = 0; k < NX; ++k) acc += t[a + k * NX] * p0[k + b * NX];
+                m[a + b * NX] = acc;
+            }
+        for (a = 0; a < NX; ++a)                    /* P = m T' */
+            for (b = 0; b < NX; ++b) {
+                double acc = 0.0;
+                for (k = 0; k < NX; ++k) acc += m[a + k * NX] * t[b + k * NX];
+                p0[a + b * NX] = acc;
+            }
+        for (a = 0; a < NX; ++a)
+            for (b = a + 1; b < NX; ++b)
+                p0[a + b * NX] = p0[b + a * NX] = 0.5 * (p0[a + b * NX] + p0[b + a * NX]);
+        free(t); free(m);
+    }
+#endif
     return 0;
 }
 
@@ -956,7 +990,8 @@ static int initialise(const drive* d, const double* cpar, double* x0, double* p0
  * median sigmas */
 static int drive_params(const drive* d, ${prefix}_params* prm) {
     static const int bias_idx[NS] = MHE_RUN_BIAS_IDX;
-    static const double bias_cal[NS] = MHE_RUN_BIAS_CAL, bias_sig[NS] = MHE_RUN_BIAS_SIGMA;
+    static const double bias_cal[NS] = MHE_RUN_BIAS_CAL, bias_sig[NS] =
+        MHE_RUN_BIAS_BOUND_SIGMA;
     double span = d->tn[d->k_nodes - 1] - d->tn[0];
     int k;
     for (k = 0; k < NS; ++k) {
