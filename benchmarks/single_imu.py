@@ -36,10 +36,10 @@ from mhe.problem import ProblemConfig
 from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
-from models.sim.sensors import ACCEL_PRESETS
 from models.sim.simulator import SimConfig, simulate
 from swarmnav import metrics
 from swarmnav.alignment import align
+from swarmnav.commands.reconstruct import parse_axis_errors
 
 TRIAD_SITES = ((1.5, 0.0, 0.8), (0.2, 0.6, 0.5), (2.8, -0.6, 0.9))     # m, body FLU
 CONFIGS = {"triad1": 1, "triad2": 2, "triad3": 3, "spread6": 6, "spread12": 12}
@@ -81,9 +81,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
-    spec = ACCEL_PRESETS[accel]
-    pc = ProblemConfig(axis_error_sigma=(spec.scale_sigma, spec.misalignment_sigma_rad)
-                       if axis_errors else None)
+    pc = ProblemConfig(axis_error_sigma=parse_axis_errors(accel) if axis_errors else None)
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,

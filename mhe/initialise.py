@@ -126,24 +126,32 @@ def initialise(problem: VehicleProblem, drive: Drive, t0: float, gps_keep=None,
     return x0, _bias_axis_correlation(problem, np.diag(sd ** 2))
 
 
+def bias_error_loads(problem: VehicleProblem) -> tuple[list[int], list[int], list[float]]:
+    """The off-diagonal entries ``(rows, cols, values)`` of the prior's transform ``T``: with
+    axis-error states, each bias is ``b = b_cal + e - L (k, m_a, m_b)``, since the calibration (a
+    GNSS alignment with the nominal axes) fitted ``b + L (k, m_a, m_b)``, the gravity the errors
+    put into the reading (:meth:`VehicleProblem.gravity_loadings`); empty without them."""
+    rows, cols, vals = [], [], []
+    if problem.vehicle.axis_errors:
+        n = problem.vehicle.n_sensors
+        b_idx = problem.model.index(*names.bias_names(n))
+        e_idx = np.array(problem.model.index(*names.axis_error_names(n))).reshape(3, n)
+        for i, load in enumerate(problem.gravity_loadings()):
+            for j in range(3):
+                rows.append(b_idx[i]), cols.append(int(e_idx[j, i])), vals.append(-load[j])
+    return rows, cols, vals
+
+
 def _bias_axis_correlation(problem: VehicleProblem, p0: np.ndarray) -> np.ndarray:
-    """With axis-error states, the prior of each bias ``b = b_cal + e - L (k, m_a, m_b)``: the
-    calibration (a GNSS alignment with the nominal axes) fitted ``b + L (k, m_a, m_b)``, the
-    gravity the errors put into the reading (:meth:`VehicleProblem.gravity_loadings`), so the
-    bias and the errors are correlated a priori; the sum stays as tightly known as the
-    calibration says."""
-    if not problem.vehicle.axis_errors:
+    """``T P0 T'`` (:func:`bias_error_loads`): the biases correlated with the axis errors a
+    priori, so that the sum the calibration fitted keeps its sigma (the biases' own entries of
+    ``P0``)."""
+    rows, cols, vals = bias_error_loads(problem)
+    if not rows:
         return p0
-    model, n = problem.model, problem.vehicle.n_sensors
-    b_idx = model.index(*names.bias_names(n))
-    e_idx = np.array(model.index(*names.axis_error_names(n))).reshape(3, n)
-    load = problem.gravity_loadings()
-    t = np.eye(model.nx)
-    for i in range(n):
-        t[b_idx[i], e_idx[:, i]] = -load[i]
-    p = p0.copy()
-    p[b_idx, b_idx] = problem.bias_sigma ** 2      # e: the calibration's own uncertainty
-    p = t @ p @ t.T
+    t = np.eye(len(p0))
+    t[rows, cols] = vals
+    p = t @ p0 @ t.T
     return 0.5 * (p + p.T)
 
 

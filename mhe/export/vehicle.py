@@ -24,7 +24,7 @@ from mhe.export.gauss_newton import GN, GNFunctions, gn_functions
 from mhe.export.generate import Defaults, Generated, _c_array, generate
 from mhe.filter import FilterConfig, SpecOnly
 from mhe.initialise import (BANK_GAIN_PRIOR_M, MAX_CLIMB, SIGMA, InitialisationConfig,
-                            aiding_prior)
+                            aiding_prior, bias_error_loads)
 from mhe.problem import VehicleProblem, with_config
 from mhe.stages import Bundle
 from mhe.window import WindowSolver, build_window
@@ -155,16 +155,9 @@ def aiding_config(problem: VehicleProblem, drive: Drive) -> list[str]:
 
 def _bias_loads(problem: VehicleProblem) -> list[str]:
     """The prior's bias-axis-error transform ``T`` off its unit diagonal
-    (:func:`mhe.initialise._bias_axis_correlation`): ``MHE_RUN_N_LOAD`` entries at
+    (:func:`mhe.initialise.bias_error_loads`): ``MHE_RUN_N_LOAD`` entries at
     ``(MHE_RUN_LOAD_ROW, MHE_RUN_LOAD_COL)`` with values ``MHE_RUN_LOAD_VAL``."""
-    rows, cols, vals = [], [], []
-    if problem.vehicle.axis_errors:
-        n = problem.vehicle.n_sensors
-        b_idx = problem.model.index(*names.bias_names(n))
-        e_idx = np.array(problem.model.index(*names.axis_error_names(n))).reshape(3, n)
-        for i, load in enumerate(problem.gravity_loadings()):
-            for j in range(3):
-                rows.append(b_idx[i]), cols.append(int(e_idx[j, i])), vals.append(-load[j])
+    rows, cols, vals = bias_error_loads(problem)
     return [f"#define MHE_RUN_N_LOAD {len(rows)}",
             "#define MHE_RUN_LOAD_ROW {" + ", ".join(str(r) for r in rows or [0]) + "}",
             "#define MHE_RUN_LOAD_COL {" + ", ".join(str(c) for c in cols or [0]) + "}",
