@@ -53,7 +53,7 @@ from scipy.interpolate import CubicSpline
 
 from _machine import RESULTS, machine, save
 from mhe.fallback import count_status
-from mhe.problem import ProblemConfig
+from mhe.problem import ProblemConfig, axis_error_nodes
 from models.vehicle import VEHICLE_MODELS
 from mhe.gps_interpolation import (GNSS_Q, constant_velocity, gnss_spline, gnss_trajectory)
 from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
@@ -121,9 +121,11 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
     model and axis-error states), and every estimator scored."""
     tic = time.perf_counter()
     aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
-    rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages,
-                      ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
-                                    axis_error_sigma=axis_error_sigma))
+    config = ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
+                           axis_error_sigma=axis_error_sigma)
+    if axis_error_sigma is not None:        # as reconstruct --axis-errors
+        config = axis_error_nodes(config)
+    rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages, config)
     wall = time.perf_counter() - tic
     t = rec.bundle.t_nodes
     kept = drive.gps.slice(rec.gps_keep)

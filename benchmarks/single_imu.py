@@ -12,7 +12,9 @@ baselines, which follow the antenna, against the truth's antenna):
 * filtered against a constant-velocity extrapolation from the last 2 s of fixes;
 * smoothed against the cubic smoothing spline through the fixes around the gap;
 * both against the posterior Cramer-Rao bound (:func:`mhe.bound.drive_bound`), and the
-  filtered estimate against the floor under any causal estimator (:func:`mhe.bound.causal_bound`);
+  filtered estimate against the floor under any causal estimator (:func:`mhe.bound.causal_bound`)
+  and against the Kalman filter linearised about the truth (the same pass: what the filter
+  would give with a perfect linearisation);
 * the normalised errors (error / reported sigma, RMS over the outage, goal 0.7-1.5);
 * what ``reconstruct`` writes (the smoother down its fallback chain) and its rows per status.
 
@@ -32,7 +34,7 @@ from _machine import RESULTS, append_row, read_rows, save
 from mhe.bound import causal_bound, drive_bound
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
-from mhe.problem import ProblemConfig
+from mhe.problem import ProblemConfig, axis_error_nodes
 from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
@@ -81,7 +83,9 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
-    pc = ProblemConfig(axis_error_sigma=parse_axis_errors(accel) if axis_errors else None)
+    pc = ProblemConfig()
+    if axis_errors:                         # as reconstruct --axis-errors
+        pc = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors(accel)))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
@@ -111,16 +115,19 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     row["bound_max_m"] = float(binfo["outages"][0]["planimetric_m"]["expected_max"])
     _, cinfo = causal_bound(problem, drive, [outage], sim=sim, n_samples=samples, seed=seed)
     row["filter_floor_m"] = float(cinfo["outages"][0]["planimetric_m"]["expected_max_lower"])
+    m = metrics.evaluate(to_trajectory(cinfo["filtered"]), truth, [outage])["outages"][0]
+    row["truth_kf_max_m"] = float(m["planimetric_m"]["max"])      # linearised about the truth
+    row["truth_kf_nees_outage"] = m["nees_rms"]
     row["bound_s"] = time.perf_counter() - tic
     return row
 
 
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
-    lines = ["| swarm | axis errors | outage s | runs | filtered m | filter floor m | CV m | "
-             "smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
-             "NEES smoothed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| swarm | axis errors | outage s | runs | filtered m | filter floor m | KF at truth m | "
+             "CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
+             "NEES KF at truth | NEES smoothed |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False)) for r in rows},
                   key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2]))
     for cfg, out, axis in keys:
@@ -131,17 +138,22 @@ def summarise(rows: list[dict]) -> str:
 
         floors = [r["filter_floor_m"] for r in sel if "filter_floor_m" in r]
         floor = f"{np.mean(floors):.3g}" if len(floors) == len(sel) else "-"
+        kfs = [r["truth_kf_max_m"] for r in sel if "truth_kf_max_m" in r]
+        kf = f"{np.mean(kfs):.3g}" if len(kfs) == len(sel) else "-"
 
         def nees(key):
+            if not all(key in r for r in sel):
+                return "-"
             v = [np.sqrt(np.mean([x ** 2 for x in r[key].values()])) for r in sel]
             return f"{np.mean(v):.2f}"
         lines.append(
             f"| {cfg} | {'states' if axis else 'nominal'} | {out:g} | {len(sel)} | "
-            f"{mean['filtered_max_m']:.3g} | {floor} | "
+            f"{mean['filtered_max_m']:.3g} | {floor} | {kf} | "
             f"{mean['cv_max_m']:.3g} | {mean['smoothed_max_m']:.3g} | "
             f"{mean['spline_max_m']:.3g} | {mean['bound_max_m']:.3g} | "
             f"{mean['smoothed_max_m'] / mean['bound_max_m']:.2f} | "
-            f"{nees('filtered_nees_outage')} | {nees('smoothed_nees_outage')} |")
+            f"{nees('filtered_nees_outage')} | {nees('truth_kf_nees_outage')} | "
+            f"{nees('smoothed_nees_outage')} |")
     return "\n".join(lines)
 
 

@@ -263,7 +263,8 @@ class ProblemConfig:
         error (fraction) and misalignment (rad, per tangent) as states
         (:class:`models.vehicle.VehicleConfig` ``axis_errors``), for a swarm known only by its
         nominal scales and axes: the sensor class's figures (an MPU6050, 0.01 and 1 deg); None
-        (the default): the swarm's scales and axes are taken as exact
+        (the default): the swarm's scales and axes are taken as exact. Run them on the
+        nodes of :func:`axis_error_nodes`
     """
 
     nonholonomic: str = "soft"
@@ -328,6 +329,9 @@ class ProblemConfig:
             raise ValueError(f"node_rate_hz must be positive, got {self.node_rate_hz}")
         if self.accel_average_hz is not None and not self.accel_average_hz > 0:
             raise ValueError(f"accel_average_hz must be positive, got {self.accel_average_hz}")
+        if self.window_stages < 1 or not 1 <= self.shift <= self.window_stages:
+            raise ValueError(f"need 1 <= shift <= window_stages, got shift={self.shift}, "
+                             f"window_stages={self.window_stages}")
 
     def accel_block(self, accel_rate_hz: float) -> int:
         """Accelerometer samples averaged per node (1: a node at every sample, or the
@@ -335,12 +339,10 @@ class ProblemConfig:
         if self.node_rate_hz is not None or self.accel_average_hz is None:
             return 1
         return max(1, int(round(float(accel_rate_hz) / self.accel_average_hz)))
-        if self.window_stages < 1 or not 1 <= self.shift <= self.window_stages:
-            raise ValueError(f"need 1 <= shift <= window_stages, got shift={self.shift}, "
-                             f"window_stages={self.window_stages}")
 
 
 ACCEL_SIGMA_UNKNOWN = 2.5e-3    # m/s^2 per sample: ADXL355 class at 100 Hz
+AXIS_ERROR_AVERAGE_HZ = 10.0    # Hz, the axis-error states' nodes (axis_error_nodes)
 GRAVITY_LEVEL_MS2 = 9.81       # m/s^2, the gravity a level sensor reads (axis-error priors)
 AIDING = ("gyro", "odometry", "wheels", "standstill")   # the optional aiding channels, in the
 #                                                       order of their states and channels
@@ -782,6 +784,28 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     if "standstill" in config.aiding:
         problem = replace(problem, standstill=standstill_aiding(drive, problem, t_grid))
     return problem
+
+
+def axis_error_nodes(config: ProblemConfig) -> ProblemConfig:
+    """``config`` on the node grid the axis-error states need: the accelerometer samples
+    averaged to :data:`AXIS_ERROR_AVERAGE_HZ`, the MHE window and shift kept as long in
+    seconds.
+
+    A scale state multiplies its sensor's whole reading, so the part of the reading the
+    model's states follow only in part, the body's vibration on the road, is fitted by a
+    scale above the true one (errors in the variables). A 0.1-s block holds one period of the
+    wheel hop (about 10 Hz) and averages it out: on two exact triads of the MPU6050 class, the
+    Kalman filter about the truth puts the vertical scales at +4.7 % (7.4 sigma) on 20-Hz
+    nodes and +1.1 % (1.9 sigma) on 10-Hz ones (``benchmarks/axis_error_bias.py``). The RK4
+    step of the 0.05-s suspension lag is stable to 0.14 s, so 10 Hz is as low as the model
+    goes. ``config`` unchanged with ``node_rate_hz`` set or a node at every sample.
+    """
+    if config.node_rate_hz is not None or config.accel_average_hz is None:
+        return config
+    f = AXIS_ERROR_AVERAGE_HZ / config.accel_average_hz
+    window = max(1, int(round(config.window_stages * f)))
+    return replace(config, accel_average_hz=AXIS_ERROR_AVERAGE_HZ, window_stages=window,
+                   shift=min(window, max(1, int(round(config.shift * f)))))
 
 
 def with_config(problem: VehicleProblem, **changes) -> VehicleProblem:

@@ -172,3 +172,48 @@ def test_the_c_export_carries_the_axis_errors(tmp_path):
     nx = problem.model.nx
     err = np.abs(a[:, 1:1 + nx] - est.x) / np.sqrt(est.var)
     assert err.max() < 1e-8, err.max()
+
+
+def test_axis_error_nodes_keep_the_windows_in_seconds():
+    from mhe.problem import AXIS_ERROR_AVERAGE_HZ, ProblemConfig, axis_error_nodes
+    c = axis_error_nodes(ProblemConfig(axis_error_sigma=(0.01, 0.02)))
+    f = AXIS_ERROR_AVERAGE_HZ / ProblemConfig.accel_average_hz
+    assert c.accel_average_hz == AXIS_ERROR_AVERAGE_HZ
+    assert (c.window_stages, c.shift) == (round(ProblemConfig.window_stages * f),
+                                          round(ProblemConfig.shift * f))
+    for fixed in (ProblemConfig(node_rate_hz=50.0), ProblemConfig(accel_average_hz=None)):
+        assert axis_error_nodes(fixed) == fixed             # no averaged nodes to move
+
+
+def test_cli_puts_the_axis_errors_on_their_nodes_unless_asked_otherwise():
+    from mhe.problem import AXIS_ERROR_AVERAGE_HZ, ProblemConfig
+    from swarmnav.commands.reconstruct import node_grid_config
+    from swarmnav.errors import UsageError
+    on = ProblemConfig(axis_error_sigma=(0.01, 0.02))
+    assert node_grid_config(on, None, None, True).accel_average_hz == AXIS_ERROR_AVERAGE_HZ
+    assert node_grid_config(on, 40, 8, True).window_stages == 40          # stages as asked
+    asked = ProblemConfig(axis_error_sigma=(0.01, 0.02), accel_average_hz=25.0)
+    assert node_grid_config(asked, None, None, False) == asked
+    assert node_grid_config(ProblemConfig(), None, None, True) == ProblemConfig()
+    with pytest.raises(UsageError, match="need 1 <= shift <= window"):
+        node_grid_config(on, 10, 20, True)
+
+
+def _scale_z_rms(rate_hz, seeds):
+    """RMS normalised error of every axis-error state of the Kalman filter about the truth,
+    180 s of GNSS, two triads of the MPU6050 class with exact scales and axes."""
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from axis_error_bias import run_one
+    z = np.concatenate([run_one(seed, rate_hz, "mpu6050", 180.0)["z"] for seed in seeds])
+    return float(np.sqrt(np.mean(z ** 2)))
+
+
+def test_vibration_does_not_bias_the_scale_states_on_their_nodes():
+    """Where nothing is to be learnt the states stay within their sigmas on the 10-Hz nodes;
+    on 20-Hz ones the wheel hop pushes the scales up by several sigmas (the reason for the
+    grid, :func:`mhe.problem.axis_error_nodes`)."""
+    from mhe.problem import AXIS_ERROR_AVERAGE_HZ
+    assert _scale_z_rms(AXIS_ERROR_AVERAGE_HZ, (1, 2)) < 2.0
+    assert _scale_z_rms(20.0, (1,)) > 2.5

@@ -20,7 +20,7 @@ from mhe.export.gauss_newton import GN
 from mhe.export.vehicle import export_vehicle
 from mhe.problem import ProblemConfig, vehicle_problem
 from swarmnav.commands.reconstruct import (add_model_options, aiding_note, model_options,
-                                           read_inputs)
+                                           node_grid_config, read_inputs)
 from swarmnav.errors import InputError, UsageError
 
 log = logging.getLogger(__name__)
@@ -54,25 +54,32 @@ def add_parser(subparsers):
                         "the Gauss-Newton window of `reconstruct --method mhe` (its C "
                         "Kalman/RTS passes, linked with the CasADi wheel's OpenBLAS) "
                         "(default %(default)s)")
-    p.add_argument("--window", type=int, default=DEFAULT_WINDOW,
-                   help="window length in stages (default %(default)s)")
-    p.add_argument("--shift", type=int, default=DEFAULT_SHIFT,
-                   help="stages per step; must divide --window (default %(default)s)")
+    p.add_argument("--window", type=int, default=None,
+                   help=f"window length in stages (default {DEFAULT_WINDOW}, the same "
+                        "seconds on the nodes of --axis-errors)")
+    p.add_argument("--shift", type=int, default=None,
+                   help=f"stages per step; must divide --window (default {DEFAULT_SHIFT}, "
+                        "likewise)")
     add_model_options(p)
     p.add_argument("--build", action="store_true", help="also run make in the folder")
     p.set_defaults(run=run)
 
 
 def run(args) -> int:
-    if args.window < 1 or not 1 <= args.shift <= args.window or args.window % args.shift:
-        raise UsageError(f"--window {args.window} --shift {args.shift}: need "
-                         f"1 <= shift <= window and window a multiple of shift")
+    for name in ("window", "shift"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise UsageError(f"--{name} {getattr(args, name)}: must be at least 1")
+    config = node_grid_config(
+        ProblemConfig(window_stages=DEFAULT_WINDOW, shift=DEFAULT_SHIFT, compile=False,
+                      **model_options(args)), args.window, args.shift, True)
+    window, shift = config.window_stages, config.shift
+    if window % shift:
+        raise UsageError(f"--window {window} --shift {shift}: need 1 <= shift <= window and "
+                         "window a multiple of shift")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
     drive_path = Path(args.drive)
-    config = ProblemConfig(window_stages=args.window, shift=args.shift, compile=False,
-                           **model_options(args))
     drive, swarm = read_inputs(drive_path, args.swarm, config, "the export")
     if "standstill" in config.aiding and drive.odometry is None:
         raise InputError(drive_path / "odometry.csv", "missing; the exported program detects "
@@ -81,12 +88,12 @@ def run(args) -> int:
     try:
         problem = vehicle_problem(drive, swarm, config)
         bundle = problem.bundle(drive)
-        ex = export_vehicle(problem, bundle, out, args.window, args.shift, args.solver,
+        ex = export_vehicle(problem, bundle, out, window, shift, args.solver,
                             drive=drive)
     except ValueError as err:
         raise InputError(drive_path, str(err)) from None
     size = (out / "mhe_casadi.c").stat().st_size
-    lines = [f"exported the {args.window}-stage window (shift {args.shift}, "
+    lines = [f"exported the {window}-stage window (shift {shift}, "
              f"{len(problem.sensor_ids)} sensors{aiding_note(problem)}, {config.vehicle_model} "
              f"vehicle model, solver {args.solver}) -> {out}",
              f"  mhe_casadi.c: {size / 1e6:.1f} MB; hash {ex.generated.digest[:16]}"]

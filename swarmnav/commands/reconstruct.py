@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ from tqdm import tqdm
 
 from mhe.fallback import STATUS_OK, count_status
 from mhe.filter import SOLVERS, FilterConfig
-from mhe.problem import AIDING, ProblemConfig
+from mhe.problem import AIDING, AXIS_ERROR_AVERAGE_HZ, ProblemConfig, axis_error_nodes
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
 from models.sim.sensors import ACCEL_PRESETS
 from models.vehicle import VEHICLE_MODELS
@@ -49,15 +50,17 @@ def add_parser(subparsers):
                    help="hide the fixes in [START, START+LEN) seconds (repeatable)")
     p.add_argument("--filtered-out", help="with --method smoother/ekf: also write the filtered "
                                           "(MHE/EKF) trajectory here")
-    p.add_argument("--window", type=int, default=ProblemConfig.window_stages,
-                   help="MHE window length in stages (default %(default)s)")
-    p.add_argument("--shift", type=int, default=ProblemConfig.shift,
-                   help="stages per MHE solve (default %(default)s)")
-    p.add_argument("--accel-average", type=float, default=ProblemConfig.accel_average_hz,
-                   metavar="HZ",
+    p.add_argument("--window", type=int, default=None,
+                   help="MHE window length in stages (default {ProblemConfig.window_stages}, "
+                        "the same seconds on the nodes of --axis-errors)")
+    p.add_argument("--shift", type=int, default=None,
+                   help="stages per MHE solve (default {ProblemConfig.shift}, likewise)")
+    p.add_argument("--accel-average", type=float, default=None, metavar="HZ",
                    help="the node rate the accelerometer samples are averaged to, in blocks of "
                         "round(rate / HZ) samples with a node at each block's mean time "
-                        "(default %(default)s Hz; 0: a node at every sample, as before)")
+                        "(default {ProblemConfig.accel_average_hz:g} Hz, "
+                        "{AXIS_ERROR_AVERAGE_HZ:g} Hz with --axis-errors; 0: a node at every "
+                        "sample, as before)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
                    help="a uniform node grid at this rate, Hz, every sample at its own time "
                         "(default: the averaged nodes of --accel-average)")
@@ -110,6 +113,22 @@ def model_options(args) -> dict:
     return dict(nonholonomic=args.nonholonomic, vehicle_model=args.vehicle_model,
                 aiding=parse_aiding(args.aiding), gnss_velocity=args.gnss_velocity,
                 axis_error_sigma=parse_axis_errors(args.axis_errors))
+
+
+def node_grid_config(config: ProblemConfig, window: int | None, shift: int | None,
+                     average_default: bool) -> ProblemConfig:
+    """``config`` with the window and shift asked for (None: the defaults), on the axis-error
+    states' nodes (:func:`mhe.problem.axis_error_nodes`, the default windows as long in
+    seconds) where those states are on and no averaging rate was asked for."""
+    if config.axis_error_sigma is not None and average_default:
+        config = axis_error_nodes(config)
+    changes = {k: v for k, v in (("window_stages", window), ("shift", shift)) if v is not None}
+    try:
+        return replace(config, **changes)
+    except ValueError:
+        raise UsageError(f"--window {changes.get('window_stages', config.window_stages)} "
+                         f"--shift {changes.get('shift', config.shift)}: need "
+                         "1 <= shift <= window") from None
 
 
 def parse_axis_errors(text: str | None) -> tuple[float, float] | None:
@@ -242,17 +261,17 @@ def run(args) -> int:
     outages = [parse_outage(o) for o in args.outage]
     model = model_options(args)
     drive_path = Path(args.drive)
-    if args.shift < 1 or args.window < args.shift:
-        raise UsageError(f"--shift {args.shift} --window {args.window}: need 1 <= shift <= window")
     if args.node_rate is not None and not args.node_rate > 0:
         raise UsageError(f"--node-rate {args.node_rate:g}: must be positive")
-    if args.accel_average < 0:
+    if args.accel_average is not None and args.accel_average < 0:
         raise UsageError(f"--accel-average {args.accel_average:g}: must be positive, or 0 for a "
                          "node at every sample")
-    config = ProblemConfig(node_rate_hz=args.node_rate,
-                           accel_average_hz=args.accel_average or None,
-                           window_stages=args.window, shift=args.shift, **model)
-    filter_config = FilterConfig(shift=args.shift, solver=args.mhe_solver)
+    average = (ProblemConfig.accel_average_hz if args.accel_average is None
+               else args.accel_average or None)
+    config = node_grid_config(
+        ProblemConfig(node_rate_hz=args.node_rate, accel_average_hz=average, **model),
+        args.window, args.shift, args.accel_average is None)
+    filter_config = FilterConfig(shift=config.shift, solver=args.mhe_solver)
     bars = {}
 
     def progress(phase, done, total):
