@@ -174,6 +174,7 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
                                                      else float(np.mean(vals)))
     return {"drive": name, "outages": [list(o) for o in outages], "windows": windows,
             "aiding": list(aiding), "alignment": aligned.decision,
+            "axis_error_sigma": None if axis_error_sigma is None else list(axis_error_sigma),
             "mean_max": mean, "gnss_q": q,
             "status": {"output": count_status(rec.output.status),
                        "filtered output": count_status(rec.filtered_output.status),
@@ -205,7 +206,9 @@ def markdown(cases: list[dict]) -> str:
         aid = ", aided by " + " and ".join(c["aiding"]) if c.get("aiding") else ""
         lines += [f"## {c['drive']}, windows " + ", ".join(f"{a:g}:{b:g}" for a, b in
                                                           c["outages"]) + aid, "",
-                  c.get("alignment", ""), "",
+                  c.get("alignment", "") + ("; axis-error states, prior %.3g and %.3g rad"
+                                            % tuple(c["axis_error_sigma"])
+                                            if c.get("axis_error_sigma") else ""), "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for est in ESTIMATORS:
             if not any(est in w for w in wins):
@@ -343,9 +346,10 @@ def main() -> None:
                          "%(default)s)")
     ap.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default="kinematic",
                     help="the estimator's vehicle model, as reconstruct --vehicle-model")
-    ap.add_argument("--axis-errors", default=None, metavar="CLASS|SCALE,DEG",
+    ap.add_argument("--axis-errors", default="auto", metavar="CLASS|SCALE,DEG|auto|none",
                     help="the accelerometers' scale errors and misalignments as states, as "
-                         "reconstruct --axis-errors")
+                         "reconstruct --axis-errors (default auto: on for a nominal "
+                         "placement without aiding sensors)")
     ap.add_argument("--out", default="real_drives", help="results name (default %(default)s)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
@@ -355,7 +359,7 @@ def main() -> None:
         cases = [[parse_outage(w) for w in c.split(",")]
                  for c in (args.case or ([] if args.sweep else CASES))]
         aiding_sets = [parse_aiding("" if a == "none" else a) for a in (args.aiding or [""])]
-        axis_error_sigma = parse_axis_errors(args.axis_errors)
+        parse_axis_errors(args.axis_errors)                 # a bad class is refused here
         drives = load_drives(args)
     except (UsageError, InputError) as err:
         ap.error(str(err))
@@ -381,7 +385,9 @@ def main() -> None:
                 print(f"{name}: windows {case}" + (f", {'+'.join(aiding)}" if aiding else "")
                       + " ...", flush=True)
                 results.append(run_case(name, drive, swarm, case, aiding, args.align,
-                                        args.vehicle_model, axis_error_sigma))
+                                        args.vehicle_model,
+                                        parse_axis_errors(args.axis_errors, swarm.nominal,
+                                                          bool(aiding))))
     table = markdown(results) + "\n" + sweep_markdown(results)
     print(table)
     save(args.out, {"cases": json.loads(json.dumps(results, default=float).replace("NaN",

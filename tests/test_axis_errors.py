@@ -204,7 +204,8 @@ def _scale_z_rms(rate_hz, seeds):
     180 s of GNSS, two triads of the MPU6050 class with exact scales and axes."""
     import sys
     from pathlib import Path
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    # appended, after the standard library's modules (benchmarks/ has an io.py)
+    sys.path.append(str(Path(__file__).resolve().parents[1] / "benchmarks"))
     from axis_error_bias import run_one
     z = np.concatenate([run_one(seed, rate_hz, "mpu6050", 180.0)["z"] for seed in seeds])
     return float(np.sqrt(np.mean(z ** 2)))
@@ -217,3 +218,17 @@ def test_vibration_does_not_bias_the_scale_states_on_their_nodes():
     from mhe.problem import AXIS_ERROR_AVERAGE_HZ
     assert _scale_z_rms(AXIS_ERROR_AVERAGE_HZ, (1, 2)) < 2.0
     assert _scale_z_rms(20.0, (1,)) > 2.5
+
+
+def test_axis_errors_auto_is_on_for_a_nominal_placement_without_aiding():
+    from swarmnav.commands.reconstruct import CONSUMER_CLASS, parse_axis_errors
+    from swarmnav.errors import UsageError
+    consumer = parse_axis_errors(CONSUMER_CLASS)
+    assert parse_axis_errors("auto", nominal=True) == consumer
+    assert parse_axis_errors("auto", nominal=True, aided=True) is None
+    assert parse_axis_errors("auto", nominal=False) is None
+    assert parse_axis_errors("none", nominal=True) is None
+    assert parse_axis_errors("0.02,2", nominal=False, aided=True) == pytest.approx(
+        (0.02, np.radians(2.0)))
+    with pytest.raises(UsageError, match="expected a sensor class"):
+        parse_axis_errors("sometimes", nominal=True)

@@ -115,6 +115,12 @@ def _cli(out, *extra):
     return [sys.executable, "-m", "swarmnav", "montecarlo", *ARGS, "--out", str(out), *extra]
 
 
+def _interruptible():
+    """In the child: Ctrl-C's default, as in a terminal (a shell's background job, the suite
+    run with ``&``, starts with SIGINT ignored, and Python keeps an ignored SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _env():
     return {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT)] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
@@ -132,7 +138,8 @@ def test_a_killed_run_resumed_loses_nothing_and_repeats_nothing(client1, client2
     first = ["--workers", "2"] if own_cluster else ["--scheduler", client1.scheduler.address]
     proc = subprocess.Popen(_cli(tmp_path, *first),
                             env=_env(), cwd=tmp_path, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, start_new_session=True)
+                            stderr=subprocess.PIPE, start_new_session=True,
+                            preexec_fn=_interruptible)
     children = []
     try:
         deadline = time.monotonic() + FIRST_LINE_TIMEOUT_S

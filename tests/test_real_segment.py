@@ -22,9 +22,10 @@ def horizontal_max(t, p, t_ref, p_ref) -> float:
 
 
 @pytest.mark.skipif(not SEGMENT.parent.parent.is_dir(), reason="no ../shared beside the repo")
-@pytest.mark.parametrize("extra", [[], ["--axis-errors", "mpu6050"]], ids=["nominal", "axis-errors"])
+@pytest.mark.parametrize("extra", [[], ["--axis-errors", "none"]], ids=["default", "no-axis-errors"])
 def test_real_segment_smoothed_through_hidden_windows_beats_the_spline(tmp_path, extra):
-    """Also with each sensor's scale error and misalignment as states, on their 10-Hz nodes."""
+    """By default the importer's nominal swarm gets each sensor's scale error and misalignment
+    as states, on their 10-Hz nodes; also without them."""
     assert SEGMENT.is_dir(), f"{SEGMENT} is missing from ../shared"
     drive_dir, out = tmp_path / "c2k", tmp_path / "t.csv"
     assert main(["import", "comma2k19", str(SEGMENT), "--out", str(drive_dir)]) == 0
@@ -37,7 +38,7 @@ def test_real_segment_smoothed_through_hidden_windows_beats_the_spline(tmp_path,
     assert np.all(traj.status == "ok")
     assert np.all(np.isfinite(traj.p_n)) and np.all(np.isfinite(traj.sigma_p))
     drive = read_drive(drive_dir)
-    rate = AXIS_ERROR_AVERAGE_HZ if extra else ProblemConfig.accel_average_hz
+    rate = ProblemConfig.accel_average_hz if extra else AXIS_ERROR_AVERAGE_HZ
     block = round(drive.accel_rate_hz / rate)               # the rows are the nodes
     assert np.median(np.diff(traj.t)) == pytest.approx(block / drive.accel_rate_hz, rel=0.02)
     assert not np.any(drive.antenna_b)                      # the fixes are of O_B here

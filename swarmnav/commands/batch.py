@@ -64,7 +64,7 @@ def reconstruct_one(drive_path: str, swarm_path: str, out_dir: str, method: str)
         "rows": {status value: count}, "rows_total", "duration_s": s, "timing": {phase: s,
         "total_s"}}``.
     """
-    from swarmnav.commands.reconstruct import reconstruct_drive
+    from swarmnav.commands.reconstruct import default_config, reconstruct_drive, swarm_is_nominal
     from swarmnav.io import read_trajectory
     name = Path(drive_path).name
     out = Path(out_dir) / name / TRAJECTORY_FILE
@@ -72,7 +72,8 @@ def reconstruct_one(drive_path: str, swarm_path: str, out_dir: str, method: str)
     tic = time.perf_counter()
     try:
         out.parent.mkdir(exist_ok=True)
-        _, rec, aligned = reconstruct_drive(drive_path, swarm_path, out, method)
+        config = default_config(swarm_is_nominal(swarm_path))     # as reconstruct's defaults
+        _, rec, aligned = reconstruct_drive(drive_path, swarm_path, out, method, config=config)
         status = [str(s) for s in read_trajectory(out).status]
     except Exception as err:                        # recorded; the other drives go on
         kind = ("input" if isinstance(err, (InputError, UsageError)) else

@@ -20,7 +20,7 @@ from mhe.export.gauss_newton import GN
 from mhe.export.vehicle import export_vehicle
 from mhe.problem import ProblemConfig, vehicle_problem
 from swarmnav.commands.reconstruct import (add_model_options, aiding_note, model_options,
-                                           node_grid_config, read_inputs)
+                                           node_grid_config, read_inputs, swarm_is_nominal)
 from swarmnav.errors import InputError, UsageError
 
 log = logging.getLogger(__name__)
@@ -71,7 +71,8 @@ def run(args) -> int:
             raise UsageError(f"--{name} {getattr(args, name)}: must be at least 1")
     config = node_grid_config(
         ProblemConfig(window_stages=DEFAULT_WINDOW, shift=DEFAULT_SHIFT, compile=False,
-                      **model_options(args)), args.window, args.shift, True)
+                      **model_options(args, swarm_is_nominal(args.swarm))),
+        args.window, args.shift, True)
     window, shift = config.window_stages, config.shift
     if window % shift:
         raise UsageError(f"--window {window} --shift {shift}: need 1 <= shift <= window and "

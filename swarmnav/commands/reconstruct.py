@@ -22,6 +22,8 @@ from swarmnav.alignment import ALIGN_MODES, align
 from swarmnav.io import read_drive, read_swarm, write_trajectory
 
 log = logging.getLogger(__name__)
+AXIS_ERRORS_AUTO = "auto"
+CONSUMER_CLASS = "mpu6050"      # the axis-error prior of a nominal placement: a consumer IMU
 
 
 def add_parser(subparsers):
@@ -99,20 +101,38 @@ def add_model_options(p) -> None:
     p.add_argument("--gnss-velocity", action="store_true",
                    help="use the fixes' velocities too, where gps.csv has the ve_ms, vn_ms, "
                         "vu_ms columns (sigma 0.05 m/s per axis)")
-    p.add_argument("--axis-errors", default=None, metavar="CLASS|SCALE,DEG",
+    p.add_argument("--axis-errors", default=AXIS_ERRORS_AUTO, metavar="CLASS|SCALE,DEG|auto|none",
                    help="estimate each accelerometer's scale error and misalignment, for a "
                         "swarm known only by its nominal scales and axes (one consumer IMU): "
                         f"the prior sigmas of a sensor class ({', '.join(ACCEL_PRESETS)}) or "
                         "a scale sigma (fraction) and a misalignment sigma (deg), e.g. 0.01,1; "
-                        "default: the swarm's scales and axes are exact")
+                        f"auto (the default): the {CONSUMER_CLASS} class's for a nominal "
+                        "placement (an importer's nominal_swarm.json) without --aiding, none "
+                        "for a calibrated swarm or with aiding sensors; none: the swarm's "
+                        "scales and axes are exact")
 
 
-def model_options(args) -> dict:
-    """The :class:`ProblemConfig` fields of :func:`add_model_options`' options (UsageError for
-    an unknown aiding sensor or axis-error class)."""
+def model_options(args, nominal: bool = False) -> dict:
+    """The :class:`ProblemConfig` fields of :func:`add_model_options`' options for a swarm
+    that is (``nominal``) or is not a nominal placement (UsageError for an unknown aiding
+    sensor or axis-error class; ``--axis-errors auto``: :func:`parse_axis_errors`)."""
+    aiding = parse_aiding(args.aiding)
     return dict(nonholonomic=args.nonholonomic, vehicle_model=args.vehicle_model,
-                aiding=parse_aiding(args.aiding), gnss_velocity=args.gnss_velocity,
-                axis_error_sigma=parse_axis_errors(args.axis_errors))
+                aiding=aiding, gnss_velocity=args.gnss_velocity,
+                axis_error_sigma=parse_axis_errors(args.axis_errors, nominal, bool(aiding)))
+
+
+def swarm_is_nominal(swarm_path) -> bool:
+    """Whether swarm.json at ``swarm_path`` is a nominal placement (``"nominal": true``);
+    InputError for a broken file."""
+    return read_swarm(swarm_path).nominal
+
+
+def default_config(nominal: bool) -> ProblemConfig:
+    """The problem ``reconstruct`` sets up without options, for a swarm that is or is not a
+    nominal placement (``--axis-errors auto``, on the axis-error states' nodes)."""
+    config = ProblemConfig(axis_error_sigma=parse_axis_errors(AXIS_ERRORS_AUTO, nominal))
+    return axis_error_nodes(config) if config.axis_error_sigma is not None else config
 
 
 def node_grid_config(config: ProblemConfig, window: int | None, shift: int | None,
@@ -131,11 +151,17 @@ def node_grid_config(config: ProblemConfig, window: int | None, shift: int | Non
                          "1 <= shift <= window") from None
 
 
-def parse_axis_errors(text: str | None) -> tuple[float, float] | None:
+def parse_axis_errors(text: str | None, nominal: bool = False, aided: bool = False
+                      ) -> tuple[float, float] | None:
     """``--axis-errors mpu6050`` or ``0.01,1`` -> ``(scale sigma, misalignment sigma rad)``;
-    None without; UsageError for anything else."""
-    if text is None:
+    ``auto``: :data:`CONSUMER_CLASS`'s for a ``nominal`` placement without aiding sensors,
+    else None (with them the gyro and the CAN speed carry the heading and the speed, and the
+    states cost the aided filter more than they give: docs/real_recordings.md); None for None
+    or ``none``; UsageError for anything else."""
+    if text is None or text == "none":
         return None
+    if text == AXIS_ERRORS_AUTO:
+        return parse_axis_errors(CONSUMER_CLASS) if nominal and not aided else None
     if text in ACCEL_PRESETS:
         spec = ACCEL_PRESETS[text]
         return spec.scale_sigma, spec.misalignment_sigma_rad
@@ -259,7 +285,7 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
 
 def run(args) -> int:
     outages = [parse_outage(o) for o in args.outage]
-    model = model_options(args)
+    model = model_options(args, swarm_is_nominal(args.swarm))
     drive_path = Path(args.drive)
     if args.node_rate is not None and not args.node_rate > 0:
         raise UsageError(f"--node-rate {args.node_rate:g}: must be positive")
