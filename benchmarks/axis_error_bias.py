@@ -81,6 +81,8 @@ def main() -> None:
     ap.add_argument("--accel", default="mpu6050", choices=sorted(ACCEL_PRESETS))
     ap.add_argument("--duration", type=float, default=180.0, help="s of GNSS")
     args = ap.parse_args()
+    if any(not r > 0 for r in args.rates) or not args.duration > 0:
+        ap.error("--rates and --duration must be positive")
     logging.basicConfig(level=logging.WARNING)
     rows = []
     for rate in args.rates:

@@ -66,9 +66,6 @@ def add_parser(subparsers):
 
 
 def run(args) -> int:
-    for name in ("window", "shift"):
-        if getattr(args, name) is not None and getattr(args, name) < 1:
-            raise UsageError(f"--{name} {getattr(args, name)}: must be at least 1")
     config = node_grid_config(
         ProblemConfig(window_stages=DEFAULT_WINDOW, shift=DEFAULT_SHIFT, compile=False,
                       **model_options(args, swarm_is_nominal(args.swarm))),

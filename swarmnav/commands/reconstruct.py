@@ -53,15 +53,15 @@ def add_parser(subparsers):
     p.add_argument("--filtered-out", help="with --method smoother/ekf: also write the filtered "
                                           "(MHE/EKF) trajectory here")
     p.add_argument("--window", type=int, default=None,
-                   help="MHE window length in stages (default {ProblemConfig.window_stages}, "
+                   help=f"MHE window length in stages (default {ProblemConfig.window_stages}, "
                         "the same seconds on the nodes of --axis-errors)")
     p.add_argument("--shift", type=int, default=None,
-                   help="stages per MHE solve (default {ProblemConfig.shift}, likewise)")
+                   help=f"stages per MHE solve (default {ProblemConfig.shift}, likewise)")
     p.add_argument("--accel-average", type=float, default=None, metavar="HZ",
                    help="the node rate the accelerometer samples are averaged to, in blocks of "
                         "round(rate / HZ) samples with a node at each block's mean time "
-                        "(default {ProblemConfig.accel_average_hz:g} Hz, "
-                        "{AXIS_ERROR_AVERAGE_HZ:g} Hz with --axis-errors; 0: a node at every "
+                        f"(default {ProblemConfig.accel_average_hz:g} Hz, "
+                        f"{AXIS_ERROR_AVERAGE_HZ:g} Hz with --axis-errors; 0: a node at every "
                         "sample, as before)")
     p.add_argument("--node-rate", type=float, default=ProblemConfig.node_rate_hz,
                    help="a uniform node grid at this rate, Hz, every sample at its own time "
@@ -131,8 +131,9 @@ def swarm_is_nominal(swarm_path) -> bool:
 def default_config(nominal: bool) -> ProblemConfig:
     """The problem ``reconstruct`` sets up without options, for a swarm that is or is not a
     nominal placement (``--axis-errors auto``, on the axis-error states' nodes)."""
-    config = ProblemConfig(axis_error_sigma=parse_axis_errors(AXIS_ERRORS_AUTO, nominal))
-    return axis_error_nodes(config) if config.axis_error_sigma is not None else config
+    return node_grid_config(
+        ProblemConfig(axis_error_sigma=parse_axis_errors(AXIS_ERRORS_AUTO, nominal)),
+        None, None, True)
 
 
 def node_grid_config(config: ProblemConfig, window: int | None, shift: int | None,
