@@ -121,10 +121,8 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
     model and axis-error states), and every estimator scored."""
     tic = time.perf_counter()
     aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
-    config = ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
-                           axis_error_sigma=axis_error_sigma)
-    if axis_error_sigma is not None:        # as reconstruct --axis-errors
-        config = axis_error_nodes(config)
+    config = axis_error_nodes(ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
+                                            axis_error_sigma=axis_error_sigma))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages, config)
     wall = time.perf_counter() - tic
     t = rec.bundle.t_nodes

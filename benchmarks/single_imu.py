@@ -83,9 +83,8 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
-    pc = ProblemConfig()
-    if axis_errors:                         # as reconstruct --axis-errors
-        pc = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors(accel)))
+    pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
+        axis_error_sigma=parse_axis_errors(accel) if axis_errors else None))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,

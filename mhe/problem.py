@@ -798,9 +798,11 @@ def axis_error_nodes(config: ProblemConfig) -> ProblemConfig:
     Kalman filter about the truth puts the vertical scales at +4.7 % (7.4 sigma) on 20-Hz
     nodes and +1.1 % (1.9 sigma) on 10-Hz ones (``benchmarks/axis_error_bias.py``). The RK4
     step of the 0.05-s suspension lag is stable to 0.14 s, so 10 Hz is as low as the model
-    goes. ``config`` unchanged with ``node_rate_hz`` set or a node at every sample.
+    goes. ``config`` unchanged without axis-error states, with ``node_rate_hz`` set or with a
+    node at every sample.
     """
-    if config.node_rate_hz is not None or config.accel_average_hz is None:
+    if (config.axis_error_sigma is None or config.node_rate_hz is not None
+            or config.accel_average_hz is None):
         return config
     f = AXIS_ERROR_AVERAGE_HZ / config.accel_average_hz
     window = max(1, int(round(config.window_stages * f)))

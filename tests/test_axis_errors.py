@@ -181,7 +181,9 @@ def test_axis_error_nodes_keep_the_windows_in_seconds():
     assert c.accel_average_hz == AXIS_ERROR_AVERAGE_HZ
     assert (c.window_stages, c.shift) == (round(ProblemConfig.window_stages * f),
                                           round(ProblemConfig.shift * f))
-    for fixed in (ProblemConfig(node_rate_hz=50.0), ProblemConfig(accel_average_hz=None)):
+    assert axis_error_nodes(ProblemConfig()) == ProblemConfig()   # no axis-error states
+    for fixed in (ProblemConfig(node_rate_hz=50.0, axis_error_sigma=(0.01, 0.02)),
+                  ProblemConfig(accel_average_hz=None, axis_error_sigma=(0.01, 0.02))):
         assert axis_error_nodes(fixed) == fixed             # no averaged nodes to move
 
 

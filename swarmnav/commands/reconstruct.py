@@ -141,7 +141,7 @@ def node_grid_config(config: ProblemConfig, window: int | None, shift: int | Non
     """``config`` with the window and shift asked for (None: the defaults), on the axis-error
     states' nodes (:func:`mhe.problem.axis_error_nodes`, the default windows as long in
     seconds) where those states are on and no averaging rate was asked for."""
-    if config.axis_error_sigma is not None and average_default:
+    if average_default:
         config = axis_error_nodes(config)
     changes = {k: v for k, v in (("window_stages", window), ("shift", shift)) if v is not None}
     try:
