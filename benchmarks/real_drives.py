@@ -7,7 +7,9 @@ comma2k19`` imports it; ``--drive DIR`` adds drives made with the importers, rec
 15:10,40:10``, repeatable). In every window the max and RMS horizontal error is measured
 against the held-back fixes (of the antenna) and against the recording's own fused solution
 (``reference.csv``, of ``O_B``; on the comma2k19 segment the poses of the camera, which is
-``O_B`` there, and the fixes differ from them by ~1.4 m median), for
+``O_B`` there, and the fixes differ from them by ~1.4 m median), and, for the estimators with
+sigmas, the RMS normalised horizontal error against the held-back fixes (over the estimate's
+sigma, and over it with the fix's stated sigma added: :func:`normalised`), for
 
 * ``smoothed``: the smoother's estimate; ``output``: what ``reconstruct`` writes, down the
   fallback chain (:mod:`mhe.fallback`);
@@ -72,6 +74,7 @@ CALIBRATION_STEP_S = 2.0
 CALIBRATION_Q = (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.4, 2.0, 3.0)
 ESTIMATORS = ("output", "smoothed", "filtered output", "filtered", "gps spline",
               "cubic interpolation", "constant velocity", "reference")
+SIGMA_ESTIMATORS = ("output", "smoothed", "filtered output", "filtered")   # with sigmas
 
 
 def load_drives(args) -> list[tuple[str, object, object]]:
@@ -112,6 +115,24 @@ def horizontal(t_est, p_est, t_ref, p_ref) -> dict | None:
     if not np.all(np.isfinite(d)):
         return {"max": None, "rms": None, "non_finite": int(np.sum(~np.isfinite(d)))}
     return {"max": float(d.max()), "rms": float(np.sqrt(np.mean(d ** 2)))}
+
+
+def normalised(t_est, p_est, sig_est, t_ref, p_ref, sig_ref) -> dict | None:
+    """RMS over the held-back fixes and both horizontal axes of the normalised error: ``own``,
+    ``(estimate - fix) / sigma_est`` (the fix's error counted as the estimate's: above 1 only
+    where the sigmas fail to cover the error and the fix's together), and ``with_fix``, over
+    ``sqrt(sigma_est^2 + sigma_fix^2)``. None without fixes; a None value where the estimate or
+    its sigma is not finite."""
+    if t_ref.size == 0:
+        return None
+    e = np.column_stack([np.interp(t_ref, t_est, p_est[:, i]) for i in range(2)])
+    s = np.column_stack([np.interp(t_ref, t_est, sig_est[:, i]) for i in range(2)])
+    d = e - p_ref[:, :2]
+    out = {}
+    for key, sig in (("own", s), ("with_fix", np.sqrt(s ** 2 + sig_ref[:, None] ** 2))):
+        z = d / sig
+        out[key] = float(np.sqrt(np.mean(z ** 2))) if np.all(np.isfinite(z)) else None
+    return out
 
 
 def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
@@ -159,6 +180,10 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
             tr = trajs[est]
             row[est] = {"fixes": horizontal(t, antenna(tr.p_n, tr.euler, drive.antenna_b), tf,
                                             pf)}
+            if est in SIGMA_ESTIMATORS:
+                row[est]["nees_fixes"] = normalised(
+                    t, antenna(tr.p_n, tr.euler, drive.antenna_b), tr.sigma_p, tf, pf,
+                    drive.gps.sigma_h[held])
             if ref is not None:
                 row[est]["reference"] = horizontal(t, tr.p_n, ref.t[in_ref], ref.p_n[in_ref])
         windows.append(row)
@@ -190,6 +215,21 @@ def _cell(v) -> str:
     return "fail" if v.get("max") is None else f"{v['max']:.2f} / {v['rms']:.2f}"
 
 
+def rms_nees(values, key: str) -> float | None:
+    """RMS over windows of their ``key`` normalised errors (:func:`normalised`; None if any
+    is None)."""
+    v = [x[key] for x in values]
+    return None if any(x is None for x in v) else float(np.sqrt(np.mean(np.square(v))))
+
+
+def _nees_cell(values) -> str:
+    """``own / with the fix's sigma``, RMS over the windows."""
+    if not values or any(not isinstance(v, dict) for v in values):
+        return "n/a"
+    return " / ".join("fail" if (v := rms_nees(values, k)) is None else f"{v:.2f}"
+                      for k in ("own", "with_fix"))
+
+
 def markdown(cases: list[dict]) -> str:
     lines = ["# Real drives: horizontal error in hidden GNSS windows", "",
              "Max / RMS horizontal error (m) in each window against the held-back fixes and "
@@ -200,7 +240,7 @@ def markdown(cases: list[dict]) -> str:
         head = ["estimator"]
         for w in wins:
             head += [f"{w['start_s']:g}+{w['length_s']:g} s vs fixes", "vs poses"]
-        head += ["mean max vs fixes", "vs poses"]
+        head += ["mean max vs fixes", "vs poses", "normalised error vs fixes (own / fix added)"]
         aid = ", aided by " + " and ".join(c["aiding"]) if c.get("aiding") else ""
         lines += [f"## {c['drive']}, windows " + ", ".join(f"{a:g}:{b:g}" for a, b in
                                                           c["outages"]) + aid, "",
@@ -218,7 +258,8 @@ def markdown(cases: list[dict]) -> str:
             cells += ["n/a" if "fixes" not in mm else ("fail" if mm["fixes"] is None
                                                        else f"{mm['fixes']:.2f}"),
                       "n/a" if "reference" not in mm else ("fail" if mm["reference"] is None
-                                                           else f"{mm['reference']:.2f}")]
+                                                           else f"{mm['reference']:.2f}"),
+                      _nees_cell([w[est].get("nees_fixes", "n/a") for w in wins])]
             lines.append("| " + " | ".join(cells) + " |")
         st = c["status"]
         lines += ["", "rows per status: output " + _counts(st["output"]) + "; filtered output "
@@ -260,14 +301,17 @@ def sweep_markdown(cases: list[dict]) -> str:
         return ""
     lines = ["## Windows hidden one at a time: max error vs fixes over the windows", "",
              "mean / median (m) over the windows; `fail`: some estimate not finite", "",
-             "| drive | aiding | window s | windows | " + " | ".join(SWEEP_ESTIMATORS) + " |",
-             "|" + "---|" * (4 + len(SWEEP_ESTIMATORS))]
+             "| drive | aiding | window s | windows | " + " | ".join(SWEEP_ESTIMATORS)
+             + " | normalised error (own / fix added) smoothed | filtered |",
+             "|" + "---|" * (6 + len(SWEEP_ESTIMATORS))]
     for (drive, aid, length), wins in sorted(groups.items()):
         cells = [drive, aid, f"{length:g}", str(len(wins))]
         for est in SWEEP_ESTIMATORS:
             v = [w[est]["fixes"]["max"] if w.get(est, {}).get("fixes") else None for w in wins]
             cells.append("fail" if any(x is None for x in v) else
                          f"{np.mean(v):.2f} / {np.median(v):.2f}")
+        cells += [_nees_cell([w.get(e, {}).get("nees_fixes", "n/a") for w in wins])
+                  for e in ("smoothed", "filtered")]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

@@ -15,10 +15,12 @@ baselines, which follow the antenna, against the truth's antenna):
   filtered estimate against the floor under any causal estimator (:func:`mhe.bound.causal_bound`)
   and against the Kalman filter linearised about the truth (the same pass: what the filter
   would give with a perfect linearisation);
-* the normalised errors (error / reported sigma, RMS over the outage, goal 0.7-1.5);
+* the normalised errors (error / reported sigma, RMS over the outage and pooled over the runs,
+  horizontal / all six of position and attitude; goal 0.7-1.5);
 * what ``reconstruct`` writes (the smoother down its fallback chain) and its rows per status.
 
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
+                                    [--axis-errors] [--vehicle-model kinematic|road]
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
 from models.sim.simulator import SimConfig, simulate
+from models.vehicle import VEHICLE_MODELS
 from swarmnav import metrics
 from swarmnav.alignment import align
 from swarmnav.commands.reconstruct import parse_axis_errors
@@ -62,10 +65,11 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
-            axis_errors: bool = False) -> dict:
+            axis_errors: bool = False, vehicle_model: str = "kinematic") -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
-    (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`)."""
+    (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
+    (:data:`models.vehicle.VEHICLE_MODELS`)."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
@@ -84,11 +88,12 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
     pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
-        axis_error_sigma=parse_axis_errors(accel) if axis_errors else None))
+        axis_error_sigma=parse_axis_errors(accel) if axis_errors else None,
+        vehicle_model=vehicle_model))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
-           "axis_errors": axis_errors, "alignment": aligned.decision, "wall_s": wall}
+           "axis_errors": axis_errors, "vehicle_model": vehicle_model, "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
     fixes = drive.gps.slice(keep)
@@ -121,17 +126,21 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     return row
 
 
+def _model(row: dict) -> str:
+    return row.get("vehicle_model", "kinematic")
+
+
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
-    lines = ["| swarm | axis errors | outage s | runs | filtered m | filter floor m | KF at truth m | "
+    lines = ["| swarm | axis errors | vehicle model | outage s | runs | filtered m | filter floor m | KF at truth m | "
              "CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
              "NEES KF at truth | NEES smoothed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False)) for r in rows},
-                  key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2]))
-    for cfg, out, axis in keys:
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False), _model(r))
+                   for r in rows}, key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2], k[3]))
+    for cfg, out, axis, model in keys:
         sel = [r for r in rows if r["config"] == cfg and r["outage_s"] == out
-               and r.get("axis_errors", False) == axis]
+               and r.get("axis_errors", False) == axis and _model(r) == model]
         mean = {k: float(np.mean([r[k] for r in sel])) for k in
                 ("filtered_max_m", "cv_max_m", "smoothed_max_m", "spline_max_m", "bound_max_m")}
 
@@ -141,12 +150,14 @@ def summarise(rows: list[dict]) -> str:
         kf = f"{np.mean(kfs):.3g}" if len(kfs) == len(sel) else "-"
 
         def nees(key):
+            """Pooled over the runs: horizontal (e, n) / all six components."""
             if not all(key in r for r in sel):
                 return "-"
-            v = [np.sqrt(np.mean([x ** 2 for x in r[key].values()])) for r in sel]
-            return f"{np.mean(v):.2f}"
+            h = np.sqrt(np.mean([r[key][c] ** 2 for r in sel for c in ("e", "n")]))
+            a = np.sqrt(np.mean([x ** 2 for r in sel for x in r[key].values()]))
+            return f"{h:.2f} / {a:.2f}"
         lines.append(
-            f"| {cfg} | {'states' if axis else 'nominal'} | {out:g} | {len(sel)} | "
+            f"| {cfg} | {'states' if axis else 'nominal'} | {model} | {out:g} | {len(sel)} | "
             f"{mean['filtered_max_m']:.3g} | {floor} | {kf} | "
             f"{mean['cv_max_m']:.3g} | {mean['smoothed_max_m']:.3g} | "
             f"{mean['spline_max_m']:.3g} | {mean['bound_max_m']:.3g} | "
@@ -167,6 +178,7 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=100, help="posterior samples of the bound")
     ap.add_argument("--axis-errors", action="store_true",
                     help="each sensor's scale error and misalignment as estimator states")
+    ap.add_argument("--vehicle-model", default="kinematic", choices=VEHICLE_MODELS)
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -177,14 +189,15 @@ def main() -> None:
     done = read_rows(rows_path)
     if not args.summarise:
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
-                 r.get("axis_errors", False)) for r in done}
+                 r.get("axis_errors", False), _model(r)) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
-                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors) in have:
+                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
+                            args.vehicle_model) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors)
+                                  args.axis_errors, args.vehicle_model)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)
