@@ -21,6 +21,7 @@ baselines, which follow the antenna, against the truth's antenna):
 
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
                                     [--axis-errors] [--vehicle-model kinematic|road]
+                                    [--aiding gyro]
 """
 from __future__ import annotations
 
@@ -65,17 +66,19 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
-            axis_errors: bool = False, vehicle_model: str = "kinematic") -> dict:
+            axis_errors: bool = False, vehicle_model: str = "kinematic",
+            gyro: bool = False) -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
-    (:data:`models.vehicle.VEHICLE_MODELS`)."""
+    (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: a consumer gyro triad at the first
+    triad's place (the IMU's own), nominal axes, ``--aiding gyro``."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
     outage = (start, outage_s)
     sim = SimConfig(scenario="plain", duration_s=duration, accel=accel, gps=gps, seed=seed,
-                    reference=None,
+                    reference=None, gyro="xyz" if gyro else None, gyro_class="consumer",
                     **({"placement": triads(n)} if config.startswith("triad") else
                        {"n_sensors": n}))
     drive = simulate(sim)
@@ -83,17 +86,23 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     if config.startswith("triad"):
         nominal = triads(n)
     else:       # the true geometry, biases unknown
-        nominal = Swarm([replace(s, bias_ms2=0.0, std=None) for s in drive.swarm_truth.sensors])
+        nominal = Swarm([replace(s, bias_ms2=0.0, std=None) for s in drive.swarm_truth.sensors
+                         if s.kind == "accel"])
+    if gyro:        # the gyro axes as the IMU's datasheet gives them: ideal, no bias
+        nominal = Swarm(nominal.sensors + [
+            replace(s, axis=np.round(s.axis), bias_ms2=0.0, std=None)
+            for s in drive.swarm_truth.sensors if s.kind == "gyro"])
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
     pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
         axis_error_sigma=parse_axis_errors(accel) if axis_errors else None,
-        vehicle_model=vehicle_model))
+        vehicle_model=vehicle_model, aiding=("gyro",) if gyro else ()))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
-           "axis_errors": axis_errors, "vehicle_model": vehicle_model, "alignment": aligned.decision, "wall_s": wall}
+           "axis_errors": axis_errors, "vehicle_model": vehicle_model, "gyro": gyro,
+           "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
     fixes = drive.gps.slice(keep)
@@ -127,12 +136,13 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
 
 
 def _model(row: dict) -> str:
-    return row.get("vehicle_model", "kinematic")
+    """The estimator's vehicle model, ``+gyro`` with the aiding gyros."""
+    return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
 
 
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
-    lines = ["| swarm | axis errors | vehicle model | outage s | runs | filtered m | filter floor m | KF at truth m | "
+    lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | filter floor m | KF at truth m | "
              "CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
              "NEES KF at truth | NEES smoothed |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -179,6 +189,8 @@ def main() -> None:
     ap.add_argument("--axis-errors", action="store_true",
                     help="each sensor's scale error and misalignment as estimator states")
     ap.add_argument("--vehicle-model", default="kinematic", choices=VEHICLE_MODELS)
+    ap.add_argument("--aiding", choices=["none", "gyro"], default="none",
+                    help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -189,15 +201,16 @@ def main() -> None:
     done = read_rows(rows_path)
     if not args.summarise:
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
-                 r.get("axis_errors", False), _model(r)) for r in done}
+                 r.get("axis_errors", False), _model(r), r.get("gyro", False)) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
-                            args.vehicle_model) in have:
+                            args.vehicle_model, args.aiding == "gyro") in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors, args.vehicle_model)
+                                  args.axis_errors, args.vehicle_model,
+                                  args.aiding == "gyro")
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)
