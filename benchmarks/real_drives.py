@@ -105,13 +105,17 @@ def antenna(p_n, euler, antenna_b) -> np.ndarray:
     return p_n + lever
 
 
+def _horizontal_at(t_ref, t_est, values) -> np.ndarray:
+    """(M, 2): the first two columns of ``values`` (N, >=2) interpolated to ``t_ref``."""
+    return np.column_stack([np.interp(t_ref, t_est, values[:, i]) for i in range(2)])
+
+
 def horizontal(t_est, p_est, t_ref, p_ref) -> dict | None:
     """Max and RMS horizontal distance (m) of an estimate, interpolated to the reference's
     times (null where the estimate is not finite; None without reference rows)."""
     if t_ref.size == 0:
         return None
-    e = np.column_stack([np.interp(t_ref, t_est, p_est[:, i]) for i in range(2)])
-    d = np.hypot(*(e - p_ref[:, :2]).T)
+    d = np.hypot(*(_horizontal_at(t_ref, t_est, p_est) - p_ref[:, :2]).T)
     if not np.all(np.isfinite(d)):
         return {"max": None, "rms": None, "non_finite": int(np.sum(~np.isfinite(d)))}
     return {"max": float(d.max()), "rms": float(np.sqrt(np.mean(d ** 2)))}
@@ -122,12 +126,12 @@ def normalised(t_est, p_est, sig_est, t_ref, p_ref, sig_ref) -> dict | None:
     ``(estimate - fix) / sigma_est`` (the fix's error counted as the estimate's: above 1 only
     where the sigmas fail to cover the error and the fix's together), and ``with_fix``, over
     ``sqrt(sigma_est^2 + sigma_fix^2)``. None without fixes; a None value where the estimate or
-    its sigma is not finite."""
+    its sigma is not finite. ``sig_est`` is ``O_B``'s position sigma, taken for the antenna's
+    (the lever arm's share through the attitude's sigma left out)."""
     if t_ref.size == 0:
         return None
-    e = np.column_stack([np.interp(t_ref, t_est, p_est[:, i]) for i in range(2)])
-    s = np.column_stack([np.interp(t_ref, t_est, sig_est[:, i]) for i in range(2)])
-    d = e - p_ref[:, :2]
+    d = _horizontal_at(t_ref, t_est, p_est) - p_ref[:, :2]
+    s = _horizontal_at(t_ref, t_est, sig_est)
     out = {}
     for key, sig in (("own", s), ("with_fix", np.sqrt(s ** 2 + sig_ref[:, None] ** 2))):
         z = d / sig
@@ -178,12 +182,11 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
                                                        ref.p_n[in_ref])
                 continue
             tr = trajs[est]
-            row[est] = {"fixes": horizontal(t, antenna(tr.p_n, tr.euler, drive.antenna_b), tf,
-                                            pf)}
+            p_ant = antenna(tr.p_n, tr.euler, drive.antenna_b)
+            row[est] = {"fixes": horizontal(t, p_ant, tf, pf)}
             if est in SIGMA_ESTIMATORS:
-                row[est]["nees_fixes"] = normalised(
-                    t, antenna(tr.p_n, tr.euler, drive.antenna_b), tr.sigma_p, tf, pf,
-                    drive.gps.sigma_h[held])
+                row[est]["nees_fixes"] = normalised(t, p_ant, tr.sigma_p, tf, pf,
+                                                    drive.gps.sigma_h[held])
             if ref is not None:
                 row[est]["reference"] = horizontal(t, tr.p_n, ref.t[in_ref], ref.p_n[in_ref])
         windows.append(row)

@@ -35,6 +35,7 @@ import numpy as np
 
 from _machine import RESULTS, append_row, read_rows, save
 from mhe.bound import causal_bound, drive_bound
+from mhe.fallback import count_status
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
 from mhe.problem import ProblemConfig, axis_error_nodes
@@ -71,8 +72,8 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
-    (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: a consumer gyro triad at the first
-    triad's place (the IMU's own), nominal axes, ``--aiding gyro``."""
+    (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: the IMU's own consumer gyro triad on
+    its nominal axes, ``--aiding gyro``."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
@@ -118,6 +119,8 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
         row[f"{name}_max_m"] = float(m["planimetric_m"]["max"])
         row[f"{name}_nees_outage"] = m["nees_rms"]
         row[f"{name}_status"] = est.info.get("status", "ok")
+        row[f"{name}_rows"] = {**count_status(est.status),      # the MHE's per window
+                               "non_finite": int(np.sum(~np.all(np.isfinite(est.x), axis=1)))}
     m = metrics.evaluate(rec.output, truth, [outage])["outages"][0]    # what reconstruct writes
     row["output_max_m"] = float(m["planimetric_m"]["max"])
     row["output_rows"] = {str(k): int(v) for k, v in
@@ -142,8 +145,8 @@ def _model(row: dict) -> str:
 
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
-    lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | filter floor m | KF at truth m | "
-             "CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
+    lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | "
+             "filter floor m | KF at truth m | CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
              "NEES KF at truth | NEES smoothed |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False), _model(r))
