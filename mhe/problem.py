@@ -94,6 +94,9 @@ class NoiseIntensities:
     steering : float, rad/s^3/sqrt(Hz), the road model's yaw angular jerk about its driver's
         law (in place of ``alpha_z``; measured at 1 s on 300-s drives with the driver: 0.021
         plain, 0.038 mountain; without it 0.005 / 0.025)
+    lateral_jerk : float, m/s^3/sqrt(Hz), the lateral yaw prior's jerk of the lateral
+        acceleration (in place of ``alpha_z``; measured on the truth's ``a_lat`` at the worst
+        lag, 1-2 s: 0.28 plain, 0.37 mountain with the driver; 0.15 / 0.34 without it)
     curvature : float, 1/m^2/sqrt(m), the road model's random walk of the curvature slope in
         the arclength (per metre driven; measured at 1 s: 3.2e-6 plain, 1.4e-4 mountain, the
         plain road's with a margin: at the mountain's the EKF lost the track in the outage)
@@ -110,6 +113,7 @@ class NoiseIntensities:
     gyro_bias_walk: float | None = None
     steering: float = 0.12
     curvature: float = 1e-5
+    lateral_jerk: float = 0.45
 
     @property
     def accel_walk(self) -> float:
@@ -125,7 +129,8 @@ class NoiseIntensities:
         """``sqrt_q`` in the order of :func:`models.vehicle.noise_names`, (nw,)."""
         road = [self.road, self.road] if config.suspension else []
         road += [self.curvature] if config.road else []
-        yaw = self.steering if config.road else self.alpha_z
+        yaw = {"road": self.steering, "lateral": self.lateral_jerk}.get(config.vehicle_model,
+                                                                        self.alpha_z)
         return np.array([self.jerk_x, self.jerk_y, self.jerk_z, self.alpha_x, self.alpha_y,
                          yaw] + road + [self.accel_walk] * config.n_sensors
                         + [self.gyro_walk] * config.n_gyros, float)

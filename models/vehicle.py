@@ -66,6 +66,19 @@ revert to a level road, ``road_roll'' = w - w_b^2 road_roll - 2 w_b road_roll'``
 it (stationary variance ``q / (4 w_b^3)``) where nothing else observes it (a single triad). At road angles of a few
 degrees ``alpha_x ~ phi''`` and ``alpha_y ~ theta''`` to first order.
 
+Lateral yaw prior (``vehicle_model="lateral"``): the white noise drives the lateral
+acceleration of ``O_B``, ``a_lat = a_by + w_z v_bx - w_x v_bz``, in place of the yaw's angular
+jerk; the yaw acceleration follows the one that makes ``a_lat' = w_lat`` through the
+suspension's lag ``tau``::
+
+    alpha_z' = (alpha_z* - alpha_z) / tau                                                 (L)
+    alpha_z* = (w_lat - a_by' - w_z a_bx + alpha_x v_bz + w_x a_bz) v_bx / (v_bx^2 + v_0^2)
+
+(``a_lat' = a_by' + alpha_z v_bx + w_z a_bx - alpha_x v_bz - w_x a_bz``). A car's yaw rate is
+its speed times its path's curvature; under this prior a speed error leaves the lateral
+acceleration, which the swarm reads, as it is, and turns the heading only through ``a_lat /
+v_bx``, where under the yaw's random walk it trades against the yaw rate in ``v_bx w_z``.
+
 Road vehicle model (``vehicle_model="road"``): the yaw line knows how roads are built. Four
 states follow the suspension's road states (:data:`models.names.ROAD_MODEL_STATE`): the heading
 ``psi_r``, curvature ``kappa`` and curvature slope ``kappa_s = dkappa/ds`` of the road's
@@ -115,7 +128,7 @@ from models import aiding, frames, names, swarm
 
 NONHOLONOMIC_MODES = ("hard", "soft")
 ATTITUDE_MODELS = ("kinematic", "suspension")
-VEHICLE_MODELS = ("kinematic", "road")
+VEHICLE_MODELS = ("kinematic", "lateral", "road")
 LANE_KEEPING_HZ = 0.3           # Hz, the road model's heading-to-road poles (w_l / 2 pi)
 OFFSET_REVERSION_S = 120.0      # s, 1 / p_0: the lateral offset's slow return to the line
 OFFSET_SPEED_MS = 2.0           # m/s, v_1: no offset feedback at a standstill
@@ -147,8 +160,9 @@ class VehicleConfig:
         Gyro axes whose biases are states, >= 0 (0: no gyro).
     odometer : bool
         The odometer's scale factor as a state.
-    vehicle_model : {"kinematic", "road"}
-        The yaw line: a random walk on the yaw acceleration, or the road's geometry in the
+    vehicle_model : {"kinematic", "lateral", "road"}
+        The yaw line: a random walk on the yaw acceleration, a random walk on the lateral
+        acceleration of ``O_B`` with the yaw rate following it, or the road's geometry in the
         arclength and the driver's offset from it (module docstring).
     axis_errors : bool
         Each accelerometer's scale error and misalignment as states (random constants), for a
@@ -364,6 +378,9 @@ def _dynamics(config: VehicleConfig, x, w, theta):
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate), w[7]]
+    if config.vehicle_model == "lateral":
+        alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1],
+                               _lateral_yaw_dynamics(get, w[5], jerk_y, par["suspension_lag_s"]))
     road_model_dot = []
     if config.road:
         alz_dot, road_model_dot = _road_dynamics(get, w[5], w[nn.index("w_kappa_s")],
@@ -412,6 +429,16 @@ def _foot_speed(get: dict, p_dot, parts: bool = False):
     across = -p_dot[0] * ca.sin(psi_r) + p_dot[1] * ca.cos(psi_r)
     u = along * (1 + get["kappa"] * get["d"])     # along / (1 - kappa d), first order
     return (u, along, across) if parts else u
+
+
+def _lateral_yaw_dynamics(get: dict, w_lat, jerk_y, tau):
+    """``alpha_z'`` of the lateral yaw prior (module docstring, (L)): the yaw acceleration
+    follows, through the lag ``tau``, the one that makes the lateral acceleration's derivative
+    the white ``w_lat``; ``jerk_y`` is ``a_by'`` (symbolic)."""
+    vx = get["vx"]
+    target = ((w_lat - jerk_y - get["wz"] * get["ax"] + get["alx"] * get["vz"]
+               + get["wx"] * get["az"]) * vx / (vx ** 2 + HEADING_SPEED_MS ** 2))
+    return (target - get["alz"]) / tau
 
 
 def _road_dynamics(get: dict, w_steer, w_kappa, p_dot, yaw_rate):

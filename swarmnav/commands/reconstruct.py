@@ -86,9 +86,10 @@ def add_model_options(p) -> None:
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
     p.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default=ProblemConfig.vehicle_model,
                    help="the yaw line of the vehicle model: kinematic (a random walk on the yaw "
-                        "acceleration) or road (the road's heading and curvature in the "
-                        "arclength, the driver's lateral offset from it, the bank tied to the "
-                        "curvature); default %(default)s")
+                        "acceleration), lateral (a random walk on the lateral acceleration, the "
+                        "yaw rate following it at the speed) or road (the road's heading and "
+                        "curvature in the arclength, the driver's lateral offset from it, the "
+                        "bank tied to the curvature); default %(default)s")
     p.add_argument("--aiding", default="", metavar="SENSORS",
                    help="optional aiding sensors, comma-separated: gyro (the swarm's gyro "
                         "entries against the drive's gyro.csv: a bias state per axis) and "
