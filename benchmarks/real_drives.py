@@ -55,8 +55,7 @@ from scipy.interpolate import CubicSpline
 
 from _machine import RESULTS, machine, save
 from mhe.fallback import count_status
-from mhe.problem import ProblemConfig, axis_error_nodes
-from models.vehicle import VEHICLE_MODELS
+from mhe.problem import VEHICLE_MODEL_CHOICES, ProblemConfig, axis_error_nodes
 from mhe.gps_interpolation import (GNSS_Q, constant_velocity, gnss_spline, gnss_trajectory)
 from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
 from mhe.result import to_trajectory
@@ -140,7 +139,7 @@ def normalised(t_est, p_est, sig_est, t_ref, p_ref, sig_ref) -> dict | None:
 
 
 def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
-             vehicle_model="kinematic", axis_error_sigma=None) -> dict:
+             vehicle_model="auto", axis_error_sigma=None) -> dict:
     """One reconstruction of a drive with these windows hidden (the swarm aligned as
     ``reconstruct --align`` does, the aiding channels asked for, the estimator's vehicle
     model and axis-error states), and every estimator scored."""
@@ -200,6 +199,7 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
                                                      else float(np.mean(vals)))
     return {"drive": name, "outages": [list(o) for o in outages], "windows": windows,
             "aiding": list(aiding), "alignment": aligned.decision,
+            "vehicle_model": rec.problem.config.vehicle_model,
             "axis_error_sigma": None if axis_error_sigma is None else list(axis_error_sigma),
             "mean_max": mean, "gnss_q": q,
             "status": {"output": count_status(rec.output.status),
@@ -249,7 +249,9 @@ def markdown(cases: list[dict]) -> str:
                                                           c["outages"]) + aid, "",
                   c.get("alignment", "") + ("; axis-error states, prior %.3g and %.3g rad"
                                             % tuple(c["axis_error_sigma"])
-                                            if c.get("axis_error_sigma") else ""), "",
+                                            if c.get("axis_error_sigma") else "")
+                  + (f"; {c['vehicle_model']} vehicle model" if c.get("vehicle_model") else ""),
+                  "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for est in ESTIMATORS:
             if not any(est in w for w in wins):
@@ -389,7 +391,7 @@ def main() -> None:
     ap.add_argument("--align", choices=ALIGN_MODES, default="auto",
                     help="the swarm's GNSS alignment, as reconstruct --align (default "
                          "%(default)s)")
-    ap.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default="kinematic",
+    ap.add_argument("--vehicle-model", choices=VEHICLE_MODEL_CHOICES, default="auto",
                     help="the estimator's vehicle model, as reconstruct --vehicle-model")
     ap.add_argument("--axis-errors", default="auto", metavar="CLASS|SCALE,DEG|auto|none",
                     help="the accelerometers' scale errors and misalignments as states, as "

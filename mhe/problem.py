@@ -198,15 +198,20 @@ def estimator_model(config: VehicleConfig, gps_tau_s: float | None,
                                  slip_gradient=float(slip_gradient)))
 
 
+VEHICLE_MODEL_CHOICES = ("auto",) + VEHICLE_MODELS    # ProblemConfig.vehicle_model
+
+
 @dataclass(frozen=True)
 class ProblemConfig:
     """How the vehicle problem is set up (all documented defaults).
 
     Parameters
     ----------
-    nonholonomic, attitude, earth_rotation, vehicle_model : see
-        :class:`models.vehicle.VehicleConfig` (``vehicle_model``: ``kinematic``, the default,
-        or ``road``)
+    nonholonomic, attitude, earth_rotation : see :class:`models.vehicle.VehicleConfig`
+    vehicle_model : {"auto", "kinematic", "lateral", "road"}, the yaw line
+        (:class:`models.vehicle.VehicleConfig`); ``auto`` (the default) resolves to
+        ``lateral`` for a co-located swarm (one IMU) without aiding sensors and to ``kinematic``
+        otherwise (:func:`auto_vehicle_model`)
     node_rate_hz : float or None, nodes of the multiple shooting; None (the default): a node
         at every accelerometer time stamp (the swarm sees the angular acceleration almost
         instantly, so the model must let it vary at the sample rate)
@@ -299,7 +304,7 @@ class ProblemConfig:
     standstill: StandstillConfig = field(default_factory=StandstillConfig)
     standstill_sigma_ms: float = 0.01
     standstill_sigma_rads: float = 1e-3
-    vehicle_model: str = "kinematic"
+    vehicle_model: str = "auto"
     axis_error_sigma: tuple | None = None
 
     def __post_init__(self):
@@ -319,8 +324,8 @@ class ProblemConfig:
         if not self.gnss_velocity_sigma_ms > 0:
             raise ValueError("gnss_velocity_sigma_ms must be positive, got "
                              f"{self.gnss_velocity_sigma_ms}")
-        if self.vehicle_model not in VEHICLE_MODELS:
-            raise ValueError(f"vehicle_model must be one of {VEHICLE_MODELS}, "
+        if self.vehicle_model not in VEHICLE_MODEL_CHOICES:
+            raise ValueError(f"vehicle_model must be one of {VEHICLE_MODEL_CHOICES}, "
                              f"got {self.vehicle_model!r}")
         if not self.odometry_sigma_ms > 0:
             raise ValueError(f"odometry_sigma_ms must be positive, got {self.odometry_sigma_ms}")
@@ -738,13 +743,25 @@ def co_located(positions: np.ndarray) -> bool:
     return bool(np.all(np.linalg.norm(p - p.mean(axis=0), axis=1) <= CO_LOCATED_M))
 
 
+def auto_vehicle_model(positions: np.ndarray, aiding=()) -> str:
+    """The yaw line ``vehicle_model="auto"`` takes: ``lateral`` for sensors (S, 3) m that are
+    co-located (one IMU: no yaw rate through lever arms, so the lateral reading ``v_x w_z``
+    carries the heading, and the lateral acceleration's random walk keeps a speed error out
+    of it) when no aiding sensor is asked for, else ``kinematic``."""
+    return "lateral" if co_located(positions) and not tuple(aiding) else "kinematic"
+
+
 def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
                     ) -> VehicleProblem:
     """Set up the vehicle problem of a drive with a calibrated swarm (rejected sensors left
-    out). The slots per stage are sized from the drive's sampling; a co-located swarm gets the
-    level-road bank prior (:attr:`ProblemConfig.co_located_bank_hz`); the aiding channels
-    asked for (:attr:`ProblemConfig.aiding`) join with their states."""
+    out). The slots per stage are sized from the drive's sampling; ``vehicle_model="auto"``
+    is resolved (:func:`auto_vehicle_model`); a co-located swarm gets the level-road bank
+    prior (:attr:`ProblemConfig.co_located_bank_hz`); the aiding channels asked for
+    (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
+    if config.vehicle_model == "auto":
+        config = replace(config, vehicle_model=auto_vehicle_model(usable.positions(),
+                                                                  config.aiding))
     if config.noise.bias_walk is None and drive.bias_walk_ms2_rts:     # the sensors' class
         config = replace(config, noise=replace(config.noise,
                                                bias_walk=float(drive.bias_walk_ms2_rts)))

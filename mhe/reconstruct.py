@@ -263,8 +263,10 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     drive : Drive, with GPS;  swarm : Swarm (rejected sensors are left out)
     method : {"mhe", "smoother", "ekf"}
         ``mhe``: the sliding-window MHE; ``smoother``: the full-horizon NLP from the EKF+RTS
-        pass (one Kalman pass), or from the MHE's where it does not converge quickly from that,
-        else from the RTS pass again without the early give-up (:func:`smooth_from`); ``ekf``:
+        pass (one Kalman pass), or from the MHE's where it does not converge quickly from that
+        (with the lateral yaw prior, then from the kinematic model's smoother: the same
+        states), else from the most advanced of them without the early give-up
+        (:func:`smooth_from`); ``ekf``:
         the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
     progress : callable(phase: str, done: int, total: int) or None
@@ -321,6 +323,14 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
             timing["mhe_s"] = time.perf_counter() - tic
         return passes["mhe"]
 
+    def kinematic_pass() -> Estimate:
+        """The kinematic model's smoother: the lateral prior's states are its states, so where
+        neither of its own passes is a start it converges from, this one is tried."""
+        kp = vehicle_problem(drive, swarm, replace(config, vehicle_model="kinematic"))
+        kb = kp.bundle(drive, keep)
+        kx0, kp0 = initialise(kp, drive, float(kb.t_nodes[0]), keep, init)
+        return smooth_from(kp, kb, kx0, kp0, [("ekf+rts", lambda: ekf_rts(kp, kb, kx0, kp0)[1])])
+
     filt = smooth = None
     if method == "ekf":
         filt, smooth = ekf_pass()
@@ -330,8 +340,10 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         tic = time.perf_counter()
         # the RTS pass first (the cheap one), the MHE's where it is slow to converge from it,
         # and the more advanced of the two iterated on where neither is quick
-        smooth = smooth_from(problem, bundle, x0, p0, [
-            ("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)], progress=phase("smoother"))
+        starts = [("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)]
+        if problem.config.vehicle_model == "lateral":
+            starts.append(("kinematic smoother", kinematic_pass))
+        smooth = smooth_from(problem, bundle, x0, p0, starts, progress=phase("smoother"))
         timing["smoother_s"] = (time.perf_counter() - tic - timing.get("ekf_s", 0.0)
                                 - timing.get("mhe_s", 0.0))
         filt = mhe_pass() if filtered else passes.get("mhe")

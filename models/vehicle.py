@@ -68,8 +68,8 @@ degrees ``alpha_x ~ phi''`` and ``alpha_y ~ theta''`` to first order.
 
 Lateral yaw prior (``vehicle_model="lateral"``): the white noise drives the lateral
 acceleration of ``O_B``, ``a_lat = a_by + w_z v_bx - w_x v_bz``, in place of the yaw's angular
-jerk; the yaw acceleration follows the one that makes ``a_lat' = w_lat`` through the
-suspension's lag ``tau``::
+jerk; the yaw acceleration follows the one that makes ``a_lat' = w_lat`` through a lag
+``tau`` (:data:`LATERAL_LAG_S`)::
 
     alpha_z' = (alpha_z* - alpha_z) / tau                                                 (L)
     alpha_z* = (w_lat - a_by' - w_z a_bx + alpha_x v_bz + w_x a_bz) v_bx / (v_bx^2 + v_0^2)
@@ -135,6 +135,7 @@ OFFSET_SPEED_MS = 2.0           # m/s, v_1: no offset feedback at a standstill
 HEADING_SPEED_MS = 1.0          # m/s, v_0: the offset angle's regularisation
 CURVATURE_NOISE_SPEED_MS = 0.1  # m/s, eps of g(u)
 BANK_TIE_HZ = 0.16              # Hz, w_k / 2 pi: the bank's return to the design rule
+LATERAL_LAG_S = 0.2             # s, tau of eq. (L): the yaw acceleration's lag
 
 
 @dataclass(frozen=True)
@@ -380,7 +381,7 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate), w[7]]
     if config.vehicle_model == "lateral":
         alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1],
-                               _lateral_yaw_dynamics(get, w[5], jerk_y, par["suspension_lag_s"]))
+                               _lateral_yaw_dynamics(get, w[5], jerk_y, LATERAL_LAG_S))
     road_model_dot = []
     if config.road:
         alz_dot, road_model_dot = _road_dynamics(get, w[5], w[nn.index("w_kappa_s")],

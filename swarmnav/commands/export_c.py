@@ -92,7 +92,7 @@ def run(args) -> int:
         raise InputError(drive_path, str(err)) from None
     size = (out / "mhe_casadi.c").stat().st_size
     lines = [f"exported the {window}-stage window (shift {shift}, "
-             f"{len(problem.sensor_ids)} sensors{aiding_note(problem)}, {config.vehicle_model} "
+             f"{len(problem.sensor_ids)} sensors{aiding_note(problem)}, {problem.config.vehicle_model} "
              f"vehicle model, solver {args.solver}) -> {out}",
              f"  mhe_casadi.c: {size / 1e6:.1f} MB; hash {ex.generated.digest[:16]}"]
     if args.build:

@@ -12,10 +12,10 @@ from tqdm import tqdm
 
 from mhe.fallback import STATUS_OK, count_status
 from mhe.filter import SOLVERS, FilterConfig
-from mhe.problem import AIDING, AXIS_ERROR_AVERAGE_HZ, ProblemConfig, axis_error_nodes
+from mhe.problem import (AIDING, AXIS_ERROR_AVERAGE_HZ, VEHICLE_MODEL_CHOICES, ProblemConfig,
+                         axis_error_nodes)
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
 from models.sim.sensors import ACCEL_PRESETS
-from models.vehicle import VEHICLE_MODELS
 from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import EXIT_FALLBACK, InputError, UsageError
 from swarmnav.alignment import ALIGN_MODES, align
@@ -84,8 +84,10 @@ def add_model_options(p) -> None:
     ``--vehicle-model``, ``--aiding``, ``--gnss-velocity``), shared with ``export-c``; read
     back with :func:`model_options`."""
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
-    p.add_argument("--vehicle-model", choices=VEHICLE_MODELS, default=ProblemConfig.vehicle_model,
-                   help="the yaw line of the vehicle model: kinematic (a random walk on the yaw "
+    p.add_argument("--vehicle-model", choices=VEHICLE_MODEL_CHOICES,
+                   default=ProblemConfig.vehicle_model,
+                   help="the yaw line of the vehicle model: auto (lateral for one IMU without "
+                        "--aiding, else kinematic), kinematic (a random walk on the yaw "
                         "acceleration), lateral (a random walk on the lateral acceleration, the "
                         "yaw rate following it at the speed) or road (the road's heading and "
                         "curvature in the arclength, the driver's lateral offset from it, the "
