@@ -20,7 +20,7 @@ baselines, which follow the antenna, against the truth's antenna):
 * what ``reconstruct`` writes (the smoother down its fallback chain) and its rows per status.
 
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
-                                    [--axis-errors] [--vehicle-model kinematic|road]
+                                    [--axis-errors] [--vehicle-model auto|kinematic|lateral|road]
                                     [--aiding gyro]
 """
 from __future__ import annotations
@@ -38,12 +38,12 @@ from mhe.bound import causal_bound, drive_bound
 from mhe.fallback import count_status
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
-from mhe.problem import ProblemConfig, axis_error_nodes
+from mhe.problem import (VEHICLE_MODEL_CHOICES, ProblemConfig, auto_vehicle_model,
+                         axis_error_nodes)
 from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
 from models.sim.simulator import SimConfig, simulate
-from models.vehicle import VEHICLE_MODELS
 from swarmnav import metrics
 from swarmnav.alignment import align
 from swarmnav.commands.reconstruct import parse_axis_errors
@@ -138,6 +138,17 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     return row
 
 
+def resolved_model(config: str, vehicle_model: str, gyro: bool) -> str:
+    """The yaw line ``reconstruct`` takes for this swarm (``auto`` resolved as
+    :func:`mhe.problem.auto_vehicle_model` does: the spread swarms are not co-located)."""
+    if vehicle_model != "auto":
+        return vehicle_model
+    positions = triads(CONFIGS[config]).positions() if config.startswith("triad") else None
+    if positions is None:
+        return "kinematic"
+    return auto_vehicle_model(positions, ("gyro",) if gyro else ())
+
+
 def _model(row: dict) -> str:
     """The estimator's vehicle model, ``+gyro`` with the aiding gyros."""
     return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
@@ -191,7 +202,9 @@ def main() -> None:
     ap.add_argument("--samples", type=int, default=100, help="posterior samples of the bound")
     ap.add_argument("--axis-errors", action="store_true",
                     help="each sensor's scale error and misalignment as estimator states")
-    ap.add_argument("--vehicle-model", default="kinematic", choices=VEHICLE_MODELS)
+    ap.add_argument("--vehicle-model", default="auto", choices=VEHICLE_MODEL_CHOICES,
+                    help="the estimator's yaw line, as reconstruct's (auto: lateral for one "
+                         "triad without --aiding, else kinematic)")
     ap.add_argument("--aiding", choices=["none", "gyro"], default="none",
                     help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
@@ -203,17 +216,19 @@ def main() -> None:
     rows_path = RESULTS / args.rows if "/" not in args.rows else args.rows
     done = read_rows(rows_path)
     if not args.summarise:
+        gyro = args.aiding == "gyro"
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
-                 r.get("axis_errors", False), _model(r), r.get("gyro", False)) for r in done}
+                 r.get("axis_errors", False), r.get("vehicle_model", "kinematic"),
+                 r.get("gyro", False)) for r in done}
         for out in args.outages:
             for cfg in args.configs:
+                model = resolved_model(cfg, args.vehicle_model, gyro)
                 for seed in args.seeds:
-                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
-                            args.vehicle_model, args.aiding == "gyro") in have:
+                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors, model,
+                            gyro) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors, args.vehicle_model,
-                                  args.aiding == "gyro")
+                                  args.axis_errors, model, gyro)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)
