@@ -266,8 +266,7 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         pass (one Kalman pass), or from the MHE's where it does not converge quickly from that
         (with the lateral yaw prior, then from the kinematic model's smoother: the same
         states), else from the most advanced of them without the early give-up
-        (:func:`smooth_from`); ``ekf``:
-        the EKF with its RTS smoother.
+        (:func:`smooth_from`); ``ekf``: the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
     progress : callable(phase: str, done: int, total: int) or None
     filtered : bool, with ``smoother``: also the filtered estimate (the MHE) and its output;
@@ -338,8 +337,9 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         filt = mhe_pass()
     else:
         tic = time.perf_counter()
-        # the RTS pass first (the cheap one), the MHE's where it is slow to converge from it,
-        # and the more advanced of the two iterated on where neither is quick
+        # the RTS pass first (the cheap one), the MHE's where it is slow to converge from it
+        # (then, for the lateral yaw prior, the kinematic model's smoother), and the most
+        # advanced of them iterated on where none is quick
         starts = [("ekf+rts", lambda: ekf_pass()[1]), ("mhe", mhe_pass)]
         if problem.config.vehicle_model == "lateral":
             starts.append(("kinematic smoother", kinematic_pass))
