@@ -102,7 +102,8 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
-           "axis_errors": axis_errors, "vehicle_model": vehicle_model, "gyro": gyro,
+           "axis_errors": axis_errors, "vehicle_model": rec.problem.config.vehicle_model,
+           "gyro": gyro,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
@@ -139,8 +140,9 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
 
 
 def resolved_model(config: str, vehicle_model: str, gyro: bool) -> str:
-    """The yaw line ``reconstruct`` takes for this swarm (``auto`` resolved as
-    :func:`mhe.problem.auto_vehicle_model` does: the spread swarms are not co-located)."""
+    """The yaw line ``reconstruct`` will take for this swarm, to find finished rows before
+    running (``auto`` resolved by :func:`mhe.problem.auto_vehicle_model`; the spread swarms are
+    not co-located); the rows record the one the problem took."""
     if vehicle_model != "auto":
         return vehicle_model
     positions = triads(CONFIGS[config]).positions() if config.startswith("triad") else None
@@ -157,8 +159,8 @@ def _model(row: dict) -> str:
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
     lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | "
-             "filter floor m | KF at truth m | CV m | smoothed m | spline m | bound m | smoothed / bound | NEES filtered | "
-             "NEES KF at truth | NEES smoothed |",
+             "filter floor m | KF at truth m | CV m | smoothed m | spline m | bound m | "
+             "smoothed / bound | NEES filtered | NEES KF at truth | NEES smoothed |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False), _model(r))
                    for r in rows}, key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2], k[3]))
