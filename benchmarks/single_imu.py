@@ -1,7 +1,8 @@
 """One IMU as a swarm: 1, 2 and 3 triads against 6 and 12 spread sensors, through 30-s and
 120-s GNSS outages, filtered and smoothed, beside GNSS alone and the posterior bound.
 
-Each realisation simulates a plain-road drive (60 s of GNSS, the outage, 30 s of GNSS) with
+Each realisation simulates a drive on the plain road (``--scenario mountain``: the mountain
+road, grades of 5-8 %; 60 s of GNSS, the outage, 30 s of GNSS) with
 the sensors' turn-on biases, scales and misalignments drawn from their class. The estimator
 gets what a user has: the nominal placement (triads: ideal axes; spread sensors: their true
 geometry, biases unknown), aligned against the fixes outside the outage
@@ -21,7 +22,7 @@ baselines, which follow the antenna, against the truth's antenna):
 
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
                                     [--axis-errors] [--vehicle-model auto|kinematic|lateral|road]
-                                    [--aiding gyro]
+                                    [--aiding gyro] [--scenario plain|mountain]
 """
 from __future__ import annotations
 
@@ -68,17 +69,17 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "kinematic",
-            gyro: bool = False) -> dict:
+            gyro: bool = False, scenario: str = "plain") -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
     (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: the IMU's own consumer gyro triad on
-    its nominal axes, ``--aiding gyro``."""
+    its nominal axes, ``--aiding gyro``; ``scenario``: the simulator's road."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
     outage = (start, outage_s)
-    sim = SimConfig(scenario="plain", duration_s=duration, accel=accel, gps=gps, seed=seed,
+    sim = SimConfig(scenario=scenario, duration_s=duration, accel=accel, gps=gps, seed=seed,
                     reference=None, gyro="xyz" if gyro else None, gyro_class="consumer",
                     **({"placement": triads(n)} if config.startswith("triad") else
                        {"n_sensors": n}))
@@ -103,7 +104,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
            "axis_errors": axis_errors, "vehicle_model": rec.problem.config.vehicle_model,
-           "gyro": gyro,
+           "gyro": gyro, "scenario": scenario,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
@@ -156,16 +157,23 @@ def _model(row: dict) -> str:
     return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
 
 
+def _swarm(row: dict) -> str:
+    """The swarm's name, with the road where it is not the plain one."""
+    road = row.get("scenario", "plain")
+    return row["config"] + ("" if road == "plain" else f" ({road})")
+
+
 def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
     lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | "
              "filter floor m | KF at truth m | CV m | smoothed m | spline m | bound m | "
              "smoothed / bound | NEES filtered | NEES KF at truth | NEES smoothed |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    keys = sorted({(r["config"], r["outage_s"], r.get("axis_errors", False), _model(r))
-                   for r in rows}, key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2], k[3]))
-    for cfg, out, axis, model in keys:
-        sel = [r for r in rows if r["config"] == cfg and r["outage_s"] == out
+    keys = sorted({(r["config"], _swarm(r), r["outage_s"], r.get("axis_errors", False),
+                    _model(r)) for r in rows},
+                  key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2], k[3], k[4]))
+    for _, cfg, out, axis, model in keys:
+        sel = [r for r in rows if _swarm(r) == cfg and r["outage_s"] == out
                and r.get("axis_errors", False) == axis and _model(r) == model]
         mean = {k: float(np.mean([r[k] for r in sel])) for k in
                 ("filtered_max_m", "cv_max_m", "smoothed_max_m", "spline_max_m", "bound_max_m")}
@@ -209,6 +217,8 @@ def main() -> None:
                          "triad without --aiding, else kinematic)")
     ap.add_argument("--aiding", choices=["none", "gyro"], default="none",
                     help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
+    ap.add_argument("--scenario", choices=["plain", "mountain"], default="plain",
+                    help="the simulator's road")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -221,16 +231,16 @@ def main() -> None:
         gyro = args.aiding == "gyro"
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
                  r.get("axis_errors", False), r.get("vehicle_model", "kinematic"),
-                 r.get("gyro", False)) for r in done}
+                 r.get("gyro", False), r.get("scenario", "plain")) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 model = resolved_model(cfg, args.vehicle_model, gyro)
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors, model,
-                            gyro) in have:
+                            gyro, args.scenario) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors, model, gyro)
+                                  args.axis_errors, model, gyro, args.scenario)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)

@@ -244,6 +244,12 @@ class ProblemConfig:
         (``VehicleParameters.bank_reversion_hz``) for a swarm whose sensors sit within
         :data:`CO_LOCATED_M` of each other (one IMU): without lever arms nothing but this prior
         tells the bank from a yaw rate (``g droll ~ v dwz``); 0 keeps the random walk
+    co_located_grade_hz : float, Hz, the grade's reversion to a level road
+        (``VehicleParameters.grade_reversion_hz``) for such a swarm: without lever arms through
+        an outage nothing observes the pitch rate but ``v_bx q`` in the vertical specific
+        force, so a speed error turns into a pitch error and that, through ``g theta``, into a
+        larger speed error; the prior bounds the loop (``docs/real_recordings.md``); 0 keeps
+        the random walk
     gnss_velocity : bool, use the fixes' velocities where ``gps.csv`` has them
         (:mod:`mhe.gnss_velocity`; default off: on the simulator's drives they changed the
         smoothed 30-s outage error by -10 % to +30 % with RTK fixes, and with standalone
@@ -295,6 +301,7 @@ class ProblemConfig:
     slip_gradient: float = SLIP_GRADIENT
     compile: bool = True
     co_located_bank_hz: float = 0.05
+    co_located_grade_hz: float = 0.05
     gnss_velocity: bool = False
     gnss_velocity_sigma_ms: float = VELOCITY_SIGMA_MS
     aiding: tuple = ()
@@ -756,7 +763,7 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     """Set up the vehicle problem of a drive with a calibrated swarm (rejected sensors left
     out). The slots per stage are sized from the drive's sampling; ``vehicle_model="auto"``
     is resolved (:func:`auto_vehicle_model`); a co-located swarm gets the level-road bank
-    prior (:attr:`ProblemConfig.co_located_bank_hz`); the aiding channels asked for
+    and grade priors (:attr:`ProblemConfig.co_located_bank_hz`, ``co_located_grade_hz``); the aiding channels asked for
     (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
     if config.vehicle_model == "auto":
@@ -765,9 +772,11 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     if config.noise.bias_walk is None and drive.bias_walk_ms2_rts:     # the sensors' class
         config = replace(config, noise=replace(config.noise,
                                                bias_walk=float(drive.bias_walk_ms2_rts)))
-    if co_located(usable.positions()) and config.parameters.bank_reversion_hz == 0:
+    if co_located(usable.positions()):
+        par = config.parameters
         config = replace(config, parameters=replace(
-            config.parameters, bank_reversion_hz=float(config.co_located_bank_hz)))
+            par, bank_reversion_hz=float(par.bank_reversion_hz or config.co_located_bank_hz),
+            grade_reversion_hz=float(par.grade_reversion_hz or config.co_located_grade_hz)))
     if drive.gps is None or len(drive.gps) == 0:
         raise ValueError("the drive has no GPS fixes; reconstruction needs gps.csv")
     block = config.accel_block(drive.accel_rate_hz)

@@ -61,9 +61,10 @@ damped second-order modes driven by the lateral and longitudinal accelerations o
 (turning left, ``a_lat > 0``, rolls the body outwards: left side up, positive roll; braking,
 ``a_lon < 0``, pitches it nose-down, positive pitch). The angular acceleration follows that law
 through a short lag ``tau`` so that the state layout is the same for both attitude models; the
-road angles are integrated random walks (``road_*_rate' = w_road``); the bank can instead
-revert to a level road, ``road_roll'' = w - w_b^2 road_roll - 2 w_b road_roll'``, which bounds
-it (stationary variance ``q / (4 w_b^3)``) where nothing else observes it (a single triad). At road angles of a few
+road angles are integrated random walks (``road_*_rate' = w_road``); the bank and the grade can
+instead revert to a level road, ``road_roll'' = w - w_b^2 road_roll - 2 w_b road_roll'`` (and
+``road_pitch`` at ``w_g``), which bounds them (stationary variance ``q / (4 w^3)``) where nothing
+else observes them (a single triad). At road angles of a few
 degrees ``alpha_x ~ phi''`` and ``alpha_y ~ theta''`` to first order.
 
 Lateral yaw prior (``vehicle_model="lateral"``): the white noise drives the lateral
@@ -235,6 +236,7 @@ class VehicleParameters:
     heave_frequency_hz: float = 1.3                   # soft nonholonomic mode, vertical
     heave_damping: float = 0.35
     bank_reversion_hz: float = 0.0                    # 0: the road's bank a random walk
+    grade_reversion_hz: float = 0.0                   # 0: the road's grade a random walk
 
     def vector(self) -> np.ndarray:
         """The parameters as the ``theta`` input, shape (P,)."""
@@ -367,6 +369,7 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                                (aly_susp - get["aly"]) / tau + w[4],
                                w[5])
         wb = 2 * ca.pi * par["bank_reversion_hz"]       # critically damped about a level road
+        wg = 2 * ca.pi * par["grade_reversion_hz"]      # the same for the grade
         roll_eq = roll_eq_rate = roll_eq_acc = 0.0
         if config.road:                                 # about the design rule instead
             wb = 2 * ca.pi * BANK_TIE_HZ
@@ -378,7 +381,8 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                                    + u ** 2 * _curvature_gain(u) * w[nn.index("w_kappa_s")])
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
-                    - 2 * wb * (get["road_roll_rate"] - roll_eq_rate), w[7]]
+                    - 2 * wb * (get["road_roll_rate"] - roll_eq_rate),
+                    w[7] - wg ** 2 * get["road_pitch"] - 2 * wg * get["road_pitch_rate"]]
     if config.vehicle_model == "lateral":
         alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1],
                                _lateral_yaw_dynamics(get, w[5], jerk_y, LATERAL_LAG_S))
