@@ -17,18 +17,9 @@ update is that pass's forward part over the dropped stages.
 A Gauss-Newton window that reaches ``gn_max_iter`` (> 1) with its last step below
 ``gn_acceptable`` posterior sigmas (default 0.25) is solved to an acceptable level, a success:
 its solution is within a fraction of its own uncertainty of the optimum, which the fallback (the
-EKF through the window and an inflated prior) is not. At a standstill the yaw is seen only
-through the GPS lever arm and the iteration wanders along that curved flat valley by a fraction
-of a sigma without settling; through a long outage the same happens wherever the heading is
-weakly observed. Failing such windows (``gn_acceptable=None``) lost the track on Table I's
-5-minute outage (420-s plain drives, 12 x ADXL355, ``benchmarks/reconstruction.py``): seed 8,
-43 failed windows, max planimetric error 743 km (0.25: no failed window, 613 m, the EKF's 613
-m); seed 11, 25 failed windows, 194 km (0.25: 565 m, EKF 494 m); seed 5, 4 failed, 71.6 m
-(0.25: 123 m, EKF 142 m); mountain seed 2, the same either way (17.8 m). On 60-s plain drives
-it removed the standstill failures (seed 1: 2 -> 0, seed 2: 6 -> 1) and the MHE's overall max
-yaw error (13.7 -> 5.3 deg, 67 -> 5.9 deg), though on seed 2 the max planimetric error through
-its 60-s outage grew 0.24 -> 1.27 m (the smoother's result is the same to 2e-4 sigma either
-way).
+EKF through the window and an inflated prior) is not. Where the heading is weakly observed (a
+standstill, a long outage) the iteration wanders along a curved flat valley by a fraction of a
+sigma without settling; failing such windows lost the track (docs/defaults.md).
 
 A failed solve (IPOPT status not a success, non-finite numbers, a primal infeasibility above
 ``FEASIBILITY_TOL``, or Gauss-Newton not converged) is retried once from a cold start (the EKF
@@ -85,7 +76,7 @@ class FilterConfig:
     gn_acceptable : float or None, posterior sigmas: a window whose last step at
         ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
         ``"Solved_To_Acceptable_Level"``, a success) rather than failed (None: fail such
-        windows, the prediction then stands in; see the module notes for the measurements
+        windows, the prediction then stands in; docs/defaults.md has the measurements
         behind the default)
     """
 

@@ -146,10 +146,8 @@ SLIP_GRADIENT = float(np.radians(0.2) / 3.0)   # rad per m/s^2: 0.2 deg at 3 m/s
 ESTIMATOR_PARAMETERS = VehicleParameters()
 """The van's parameters as the estimator uses them (the 1-Hz soft lateral/vertical mode). Its
 side-slip equilibrium (``slip_gradient``) matters: without it the spring pulled ``v_by`` to zero
-while the simulator's rear axle slides outwards in every turn, which put the slip angle into the
-yaw (0.08 deg, 10 sigma after an outage); a 0.1-Hz spring hid that but tripled the RTS's
-planimetric error through a 18-s outage (seeds 1-3 of a 60-s plain drive: 0.06 m with the slip
-equilibrium and 1 Hz, 0.07-0.21 m at 0.1 Hz; normalised errors 0.45-1.4 RMS)."""
+while a rear axle slides outwards in every turn, which put the slip angle into the yaw
+(docs/defaults.md)."""
 
 
 @dataclass(frozen=True)

@@ -27,9 +27,7 @@ the kinematic one): the wheels follow the road, so with the body pitched by ``th
 road_pitch`` on its suspension ``O_B``'s velocity along the road has that body-z component (the
 simulator's ``v_bz = v sin(theta_s) + h'``); what remains is the heave ``h'``, a mode at the
 heave frequency. Without it the mode pulled ``v_bz`` to zero and the estimate of the pitch to
-the road's grade, and the heave noise had to absorb the difference: over a 120-s outage of a
-200-s plain drive (seeds 1-3, smoothed) the altimetric error was 0.137 / 0.260 / 0.199 m, with
-it 0.058 / 0.037 / 0.069 m. The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
+the road's grade (docs/defaults.md). The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
 the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
 The optional aiding states (``n_gyros``, ``odometer``) are the gyro axes' biases (random
