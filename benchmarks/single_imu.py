@@ -39,7 +39,7 @@ from mhe.bound import causal_bound, drive_bound
 from mhe.fallback import count_status
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
-from mhe.problem import (VEHICLE_MODEL_CHOICES, ProblemConfig, auto_vehicle_model,
+from mhe.problem import (VEHICLE_MODEL_CHOICES, ProblemConfig,
                          axis_error_nodes)
 from mhe.result import to_trajectory
 from models import frames
@@ -68,7 +68,7 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
-            axis_errors: bool = False, vehicle_model: str = "kinematic",
+            axis_errors: bool = False, vehicle_model: str = "auto",
             gyro: bool = False, scenario: str = "plain") -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
@@ -104,6 +104,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
            "axis_errors": axis_errors, "vehicle_model": rec.problem.config.vehicle_model,
+           "vehicle_model_asked": vehicle_model,
            "gyro": gyro, "scenario": scenario,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
@@ -138,18 +139,6 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     row["truth_kf_nees_outage"] = m["nees_rms"]
     row["bound_s"] = time.perf_counter() - tic
     return row
-
-
-def resolved_model(config: str, vehicle_model: str, gyro: bool) -> str:
-    """The yaw line ``reconstruct`` will take for this swarm, to find finished rows before
-    running (``auto`` resolved by :func:`mhe.problem.auto_vehicle_model`; the spread swarms are
-    not co-located); the rows record the one the problem took."""
-    if vehicle_model != "auto":
-        return vehicle_model
-    positions = triads(CONFIGS[config]).positions() if config.startswith("triad") else None
-    if positions is None:
-        return "kinematic"
-    return auto_vehicle_model(positions, ("gyro",) if gyro else ())
 
 
 def _model(row: dict) -> str:
@@ -230,17 +219,17 @@ def main() -> None:
     if not args.summarise:
         gyro = args.aiding == "gyro"
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
-                 r.get("axis_errors", False), r.get("vehicle_model", "kinematic"),
+                 r.get("axis_errors", False),
+                 r.get("vehicle_model_asked", r.get("vehicle_model", "kinematic")),
                  r.get("gyro", False), r.get("scenario", "plain")) for r in done}
         for out in args.outages:
             for cfg in args.configs:
-                model = resolved_model(cfg, args.vehicle_model, gyro)
                 for seed in args.seeds:
-                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors, model,
-                            gyro, args.scenario) in have:
+                    if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
+                            args.vehicle_model, gyro, args.scenario) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors, model, gyro, args.scenario)
+                                  args.axis_errors, args.vehicle_model, gyro, args.scenario)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)

@@ -208,8 +208,9 @@ class ProblemConfig:
     nonholonomic, attitude, earth_rotation : see :class:`models.vehicle.VehicleConfig`
     vehicle_model : {"auto", "kinematic", "lateral", "road"}, the yaw line
         (:class:`models.vehicle.VehicleConfig`); ``auto`` (the default) resolves to
-        ``lateral`` for a co-located swarm (one IMU) without aiding sensors and to ``kinematic``
-        otherwise (:func:`auto_vehicle_model`)
+        ``lateral`` for a swarm with weak lever arms (one IMU, sensors on a line, consumer
+        sensors spread over the van: :func:`weak_lever_arms`) without aiding sensors and to
+        ``kinematic`` otherwise (:func:`auto_vehicle_model`)
     node_rate_hz : float or None, nodes of the multiple shooting; None (the default): a node
         at every accelerometer time stamp (the swarm sees the angular acceleration almost
         instantly, so the model must let it vary at the sample rate)
@@ -238,16 +239,16 @@ class ProblemConfig:
         (the soft lateral mode's equilibrium, :func:`_slip_noise`; 0 switches it off)
     compile : bool, build the window's stage derivatives as C (a one-off compile of some
         seconds per configuration, cached; evaluation then ~10x faster)
-    co_located_bank_hz : float, Hz, the bank's reversion to a level road
-        (``VehicleParameters.bank_reversion_hz``) for a swarm whose sensors sit within
-        :data:`CO_LOCATED_M` of each other (one IMU): without lever arms nothing but this prior
-        tells the bank from a yaw rate (``g droll ~ v dwz``); 0 keeps the random walk
-    co_located_grade_hz : float, Hz, the grade's reversion to a level road
-        (``VehicleParameters.grade_reversion_hz``) for such a swarm: without lever arms through
-        an outage nothing observes the pitch rate but ``v_bx q`` in the vertical specific
-        force, so a speed error turns into a pitch error and that, through ``g theta``, into a
-        larger speed error; the prior bounds the loop (``docs/real_recordings.md``); 0 keeps
-        the random walk
+    level_road_bank_hz : float, Hz, the bank's reversion to a level road
+        (``VehicleParameters.bank_reversion_hz``) for a swarm with weak lever arms
+        (:func:`weak_lever_arms`): without them nothing but this prior tells the bank from a
+        yaw rate (``g droll ~ v dwz``); 0 keeps the random walk
+    level_road_grade_hz : float, Hz, the grade's reversion to a level road
+        (``VehicleParameters.grade_reversion_hz``) for such a swarm: through an outage nothing
+        else observes the pitch rate but ``v_bx q`` in the vertical specific force, so a speed
+        error turns into a pitch error and that, through ``g theta``, into a larger speed
+        error; the prior bounds the loop (``docs/real_recordings.md``); 0 keeps the random
+        walk
     gnss_velocity : bool, use the fixes' velocities where ``gps.csv`` has them
         (:mod:`mhe.gnss_velocity`; default off: on the simulator's drives they changed the
         smoothed 30-s outage error by -10 % to +30 % with RTK fixes, and with standalone
@@ -298,8 +299,8 @@ class ProblemConfig:
     gps_error: GpsErrorModel = field(default_factory=GpsErrorModel)
     slip_gradient: float = SLIP_GRADIENT
     compile: bool = True
-    co_located_bank_hz: float = 0.05
-    co_located_grade_hz: float = 0.05
+    level_road_bank_hz: float = 0.05
+    level_road_grade_hz: float = 0.05
     gnss_velocity: bool = False
     gnss_velocity_sigma_ms: float = VELOCITY_SIGMA_MS
     aiding: tuple = ()
@@ -738,43 +739,74 @@ def check_swarm(drive: Drive, swarm: Swarm) -> Swarm:
     return usable
 
 
-CO_LOCATED_M = 0.05     # sensors this close together see no angular acceleration through
-#                         lever arms: a single IMU
+WEAK_LEVER_ARMS_RADS2 = 2e-3   # rad/s^2/sqrt(Hz): above it a swarm's lever arms count as weak
 
 
-def co_located(positions: np.ndarray) -> bool:
-    """Whether the sensors (S, 3) m all lie within :data:`CO_LOCATED_M` of their centroid."""
-    p = np.asarray(positions, float).reshape(-1, 3)
-    return bool(np.all(np.linalg.norm(p - p.mean(axis=0), axis=1) <= CO_LOCATED_M))
+def lever_arm_sigma(positions: np.ndarray, axes: np.ndarray, density: np.ndarray) -> float:
+    """The noise density (rad/s^2/sqrt(Hz)) of the worst-observed angular acceleration that
+    the swarm's readings give through their lever arms, the common acceleration estimated
+    alongside: eq. (7) to first order, ``f_i = s_i . a + (r_i x s_i) . alpha``, weighted by
+    each sensor's white-noise density (S,) m/s^2/sqrt(Hz). ``inf`` where the lever arms leave
+    an axis unobserved (one IMU, sensors on a line, fewer than six axes)."""
+    r = np.asarray(positions, float).reshape(-1, 3)
+    s = np.asarray(axes, float).reshape(-1, 3)
+    h = np.hstack([s, np.cross(r, s)]) / np.asarray(density, float).reshape(-1, 1)
+    info = h.T @ h
+    if np.linalg.matrix_rank(info, tol=1e-9 * max(np.trace(info), 1e-300)) < 6:
+        return float("inf")
+    return float(np.sqrt(np.max(np.diag(np.linalg.inv(info))[3:])))
 
 
-def auto_vehicle_model(positions: np.ndarray, aiding=()) -> str:
-    """The yaw line ``vehicle_model="auto"`` takes: ``lateral`` for sensors (S, 3) m that are
-    co-located (one IMU: no yaw rate through lever arms, so the lateral reading ``v_x w_z``
-    carries the heading, and the lateral acceleration's random walk keeps a speed error out
-    of it) when no aiding sensor is asked for, else ``kinematic``."""
-    return "lateral" if co_located(positions) and not tuple(aiding) else "kinematic"
+def weak_lever_arms(positions: np.ndarray, axes: np.ndarray, density: np.ndarray) -> bool:
+    """Whether a swarm's lever arms see its angular acceleration too weakly for the yaw's and
+    the road's random walks (:func:`lever_arm_sigma` above :data:`WEAK_LEVER_ARMS_RADS2`):
+    one IMU, two triads, six or twelve consumer (MPU6050-class) axes spread over a van; not
+    twelve ADXL355 (about 2.5e-4), whose figures are better with the random walks
+    (docs/real_recordings.md)."""
+    return lever_arm_sigma(positions, axes, density) > WEAK_LEVER_ARMS_RADS2
+
+
+def auto_vehicle_model(weak: bool, aiding=()) -> str:
+    """The yaw line ``vehicle_model="auto"`` takes: ``lateral`` for a swarm with weak lever
+    arms (:func:`weak_lever_arms`: no yaw rate through them, so the lateral reading
+    ``v_x w_z`` carries the heading, and the lateral acceleration's random walk keeps a speed
+    error out of it) when no aiding sensor is asked for, else ``kinematic``."""
+    return "lateral" if weak and not tuple(aiding) else "kinematic"
+
+
+def accel_density(drive: Drive, swarm: Swarm, config: ProblemConfig) -> np.ndarray:
+    """Each sensor's white-noise density (S,) m/s^2/sqrt(Hz) as the estimator takes it: the
+    config's sigma, else its own, else the drive's class, else :data:`ACCEL_SIGMA_UNKNOWN`
+    (the per-sample figures over ``sqrt(rate)``)."""
+    root = np.sqrt(drive.accel_rate_hz)
+    if config.accel_sigma_ms2 is not None:
+        return np.full(len(swarm.sensors), float(config.accel_sigma_ms2) / root)
+    fallback = (float(drive.noise_density_ms2_rthz) if drive.noise_density_ms2_rthz
+                else ACCEL_SIGMA_UNKNOWN / root)
+    return np.array([fallback if s.noise_density is None else float(s.noise_density)
+                     for s in swarm.sensors])
 
 
 def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
                     ) -> VehicleProblem:
     """Set up the vehicle problem of a drive with a calibrated swarm (rejected sensors left
     out). The slots per stage are sized from the drive's sampling; ``vehicle_model="auto"``
-    is resolved (:func:`auto_vehicle_model`); a co-located swarm gets the level-road bank
-    and grade priors (:attr:`ProblemConfig.co_located_bank_hz`, ``co_located_grade_hz``); the aiding channels asked for
-    (:attr:`ProblemConfig.aiding`) join with their states."""
+    is resolved (:func:`auto_vehicle_model`); a swarm with weak lever arms
+    (:func:`weak_lever_arms`) gets the level-road bank and grade priors
+    (:attr:`ProblemConfig.level_road_bank_hz`, ``level_road_grade_hz``); the aiding channels
+    asked for (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
+    weak = weak_lever_arms(usable.positions(), usable.axes(), accel_density(drive, usable, config))
     if config.vehicle_model == "auto":
-        config = replace(config, vehicle_model=auto_vehicle_model(usable.positions(),
-                                                                  config.aiding))
+        config = replace(config, vehicle_model=auto_vehicle_model(weak, config.aiding))
     if config.noise.bias_walk is None and drive.bias_walk_ms2_rts:     # the sensors' class
         config = replace(config, noise=replace(config.noise,
                                                bias_walk=float(drive.bias_walk_ms2_rts)))
-    if co_located(usable.positions()):
+    if weak:
         par = config.parameters
         config = replace(config, parameters=replace(
-            par, bank_reversion_hz=float(par.bank_reversion_hz or config.co_located_bank_hz),
-            grade_reversion_hz=float(par.grade_reversion_hz or config.co_located_grade_hz)))
+            par, bank_reversion_hz=float(par.bank_reversion_hz or config.level_road_bank_hz),
+            grade_reversion_hz=float(par.grade_reversion_hz or config.level_road_grade_hz)))
     if drive.gps is None or len(drive.gps) == 0:
         raise ValueError("the drive has no GPS fixes; reconstruction needs gps.csv")
     block = config.accel_block(drive.accel_rate_hz)

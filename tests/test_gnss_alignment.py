@@ -14,7 +14,7 @@ import pytest
 from calibration.gnss_alignment import (AlignmentConfig, agreement_p_value, align_to_gnss,
                                         mat_mount)
 from mhe.noise import HIGH_BAND_HZ, excess_noise_sigma, model_high_band_sigma
-from mhe.problem import NoiseIntensities, co_located
+from mhe.problem import NoiseIntensities
 from models.records import SensorCalibration, Swarm
 from models.sim.simulator import SimConfig, simulate
 
@@ -153,11 +153,6 @@ def test_noise_floor_zero_on_the_simulator_and_found_when_added():
     low = np.sqrt(np.maximum(added ** 2 - budget ** 2, 0))
     assert np.all(found <= 1.1 * added) and np.all(found >= 0.9 * low), (found, low, added)
     assert np.all(found >= 0.5 * added), found
-
-
-def test_co_located():
-    assert co_located(triad().positions())
-    assert not co_located(np.array([[0, 0, 0], [0.5, 0, 0]], float))
 
 
 @pytest.mark.skipif(not SEGMENT.parent.parent.is_dir(), reason="no ../shared beside the repo")

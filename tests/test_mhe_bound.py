@@ -122,10 +122,13 @@ def test_bad_inputs_are_named(linear):
 def vehicle():
     # 10 s: the van leaves its standstill by more than InitialisationConfig.depart_m within
     # the drive, so the start knows its heading (with sigma pi, the EKF start of a 3-sensor
-    # swarm can end at the mirrored solution: reversing, yaw + pi, pitch -19 deg)
+    # swarm can end at the mirrored solution: reversing, yaw + pi, pitch -19 deg). The yaw's
+    # random walk: under the lateral line `auto` takes for these three sensors the yaw rate is
+    # a_lat / v, and linearised at the truth or at the estimate from the standstill it differs
+    # (the smoother's roll sigma 1.29 x the bound's at worst)
     sim = SimConfig(scenario="plain", duration_s=10.0, n_sensors=3, seed=4)
     drive = simulate(sim)
-    return sim, drive, vehicle_problem(drive, drive.swarm_truth, ProblemConfig())
+    return sim, drive, vehicle_problem(drive, drive.swarm_truth, ProblemConfig(vehicle_model="kinematic"))
 
 
 def test_vehicle_bound_is_positive_and_falls_with_more_data(vehicle):

@@ -121,18 +121,16 @@ def test_the_lateral_smoother_can_start_from_the_kinematic_one(monkeypatch):
     assert rec.smoothed.info["status"] == "ok"
 
 
-def test_auto_takes_the_lateral_prior_for_one_imu_without_aiding_only():
+def test_auto_takes_the_lateral_prior_for_weak_lever_arms_without_aiding_only():
     from dataclasses import replace
     from mhe.problem import ProblemConfig, auto_vehicle_model, vehicle_problem
     from mhe.synthetic import SyntheticDrive, synthesise
     from models.records import Swarm
-    one_imu = np.zeros((3, 3))
-    spread = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    assert auto_vehicle_model(one_imu) == "lateral"
-    assert auto_vehicle_model(one_imu, ("gyro",)) == "kinematic"
-    assert auto_vehicle_model(spread) == "kinematic"
-    drive = synthesise(SyntheticDrive(duration_s=2.0, n_sensors=3, seed=1))
-    triad = Swarm([replace(s, position_m=np.zeros(3)) for s in drive.swarm_truth.sensors])
+    assert auto_vehicle_model(True) == "lateral"
+    assert auto_vehicle_model(True, ("gyro",)) == "kinematic"
+    assert auto_vehicle_model(False) == "kinematic"
+    drive = synthesise(SyntheticDrive(duration_s=2.0, n_sensors=12, seed=1))
+    triad = Swarm([replace(s, position_m=np.zeros(3)) for s in drive.swarm_truth.sensors[:3]])
     config = ProblemConfig(compile=False)
     assert config.vehicle_model == "auto"
     assert vehicle_problem(drive, triad, config).config.vehicle_model == "lateral"
