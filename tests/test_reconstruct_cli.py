@@ -61,9 +61,12 @@ def test_drive_without_gps_is_refused(drive_dir, capsys, tmp_path):
 def test_reconstruct_then_evaluate_writes_the_trajectory_and_metrics(drive_dir, capsys):
     """The happy path: EKF+RTS through an outage of the 4-s drive, then the metrics."""
     out = drive_dir / "ok.csv"
-    code, _ = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
-                   "--out", out, "--method", "ekf", "--outage", "1.5:1")
+    code = main(["reconstruct", str(drive_dir / "drive"), "--swarm", str(drive_dir / "swarm.json"),
+                 "--out", str(out), "--method", "ekf", "--outage", "1.5:1"])
     assert code == 0 and out.exists()
+    # three sensors leave the angular acceleration unobserved: auto's choice is named
+    assert ("vehicle model: lateral (auto); level road: bank 0.05 Hz, grade 0.05 Hz (weak "
+            "lever arms)") in capsys.readouterr().out
     code = main(["evaluate", str(out), "--truth", str(drive_dir / "drive"), "--out",
                  str(drive_dir / "metrics.json"), "--outage", "1.5:1"])
     assert code == 0

@@ -331,6 +331,7 @@ def run(args) -> int:
              f"{int(rec.gps_keep.sum())} GPS fixes, "
              f"{len(outages)} outage(s) given, {len(gaps)} GPS gap(s) of at least "
              f"{GAP_S:g} s{longest}) -> {args.out}"]
+    lines.append(vehicle_note(rec.problem.config, args.vehicle_model))
     if "windows" in info:
         lines.append(f"  MHE: {info['windows']} windows, {info['failed']} failed and recovered, "
                      f"{info['iterations_mean']:.1f} iterations per window, "
@@ -359,6 +360,17 @@ def run(args) -> int:
               f"status {EXIT_FALLBACK}", file=sys.stderr)
         return EXIT_FALLBACK
     return 0
+
+
+def vehicle_note(config, asked: str) -> str:
+    """The summary's line on the vehicle model the reconstruction took (``auto`` resolved) and
+    the level-road priors a swarm with weak lever arms gets."""
+    par = config.parameters
+    note = f"  vehicle model: {config.vehicle_model}" + (" (auto)" if asked == "auto" else "")
+    if par.bank_reversion_hz or par.grade_reversion_hz:
+        note += (f"; level road: bank {par.bank_reversion_hz:g} Hz, grade "
+                 f"{par.grade_reversion_hz:g} Hz (weak lever arms)")
+    return note
 
 
 def aiding_note(problem) -> str:
