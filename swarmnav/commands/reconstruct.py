@@ -86,8 +86,10 @@ def add_model_options(p) -> None:
     p.add_argument("--nonholonomic", choices=("soft", "hard"), default="soft")
     p.add_argument("--vehicle-model", choices=VEHICLE_MODEL_CHOICES,
                    default=ProblemConfig.vehicle_model,
-                   help="the yaw line of the vehicle model: auto (lateral for one IMU without "
-                        "--aiding, else kinematic), kinematic (a random walk on the yaw "
+                   help="the yaw line of the vehicle model: auto (lateral without --aiding "
+                        "for a swarm whose lever arms see the angular acceleration weakly: one "
+                        "IMU, two triads, consumer sensors spread over the van; else "
+                        "kinematic), kinematic (a random walk on the yaw "
                         "acceleration), lateral (a random walk on the lateral acceleration, the "
                         "yaw rate following it at the speed) or road (the road's heading and "
                         "curvature in the arclength, the driver's lateral offset from it, the "
