@@ -23,6 +23,7 @@ baselines, which follow the antenna, against the truth's antenna):
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
                                     [--axis-errors] [--vehicle-model auto|kinematic|lateral|road]
                                     [--aiding gyro] [--scenario plain|mountain]
+                                    [--level-road auto|off]
 """
 from __future__ import annotations
 
@@ -69,12 +70,14 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
-            gyro: bool = False, scenario: str = "plain") -> dict:
+            gyro: bool = False, scenario: str = "plain", level_road: str = "auto") -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
     (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: the IMU's own consumer gyro triad on
-    its nominal axes, ``--aiding gyro``; ``scenario``: the simulator's road."""
+    its nominal axes, ``--aiding gyro``; ``scenario``: the simulator's road; ``level_road``:
+    ``auto`` (the level-road bank and grade where the lever arms are weak, as ``reconstruct``)
+    or ``off`` (the road's random walks everywhere)."""
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
@@ -99,12 +102,16 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     aligned = align(drive, nominal, keep, "auto")
     pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
         axis_error_sigma=parse_axis_errors(accel) if axis_errors else None,
-        vehicle_model=vehicle_model, aiding=("gyro",) if gyro else ()))
+        vehicle_model=vehicle_model, aiding=("gyro",) if gyro else (),
+        **({"level_road_bank_hz": 0.0, "level_road_grade_hz": 0.0} if level_road == "off"
+           else {})))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
     wall = time.perf_counter() - tic
     row = {"config": config, "outage_s": outage_s, "seed": seed, "accel": accel, "gps": gps,
            "axis_errors": axis_errors, "vehicle_model": rec.problem.config.vehicle_model,
-           "vehicle_model_asked": vehicle_model,
+           "vehicle_model_asked": vehicle_model, "level_road_asked": level_road,
+           "level_road_hz": [rec.problem.config.parameters.bank_reversion_hz,
+                             rec.problem.config.parameters.grade_reversion_hz],
            "gyro": gyro, "scenario": scenario,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
@@ -142,8 +149,10 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
 
 
 def _model(row: dict) -> str:
-    """The estimator's vehicle model, ``+gyro`` with the aiding gyros."""
-    return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
+    """The estimator's vehicle model, ``+gyro`` with the aiding gyros, ``, level road``
+    with the level-road grade."""
+    level = ", level road" if any(row.get("level_road_hz", (0.0, 0.0))) else ""
+    return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "") + level
 
 
 def _swarm(row: dict) -> str:
@@ -208,6 +217,9 @@ def main() -> None:
                     help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
     ap.add_argument("--scenario", choices=["plain", "mountain"], default="plain",
                     help="the simulator's road")
+    ap.add_argument("--level-road", choices=["auto", "off"], default="auto",
+                    help="the level-road bank and grade where the lever arms are weak (auto, "
+                         "as reconstruct), or the road's random walks everywhere (off)")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -221,15 +233,17 @@ def main() -> None:
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
                  r.get("axis_errors", False),
                  r.get("vehicle_model_asked", r.get("vehicle_model", "kinematic")),
-                 r.get("gyro", False), r.get("scenario", "plain")) for r in done}
+                 r.get("gyro", False), r.get("scenario", "plain"),
+                 r.get("level_road_asked", "auto")) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
-                            args.vehicle_model, gyro, args.scenario) in have:
+                            args.vehicle_model, gyro, args.scenario, args.level_road) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
-                                  args.axis_errors, args.vehicle_model, gyro, args.scenario)
+                                  args.axis_errors, args.vehicle_model, gyro, args.scenario,
+                                  args.level_road)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)
