@@ -211,8 +211,8 @@ def main() -> None:
     ap.add_argument("--axis-errors", action="store_true",
                     help="each sensor's scale error and misalignment as estimator states")
     ap.add_argument("--vehicle-model", default="auto", choices=VEHICLE_MODEL_CHOICES,
-                    help="the estimator's yaw line, as reconstruct's (auto: lateral for one "
-                         "triad without --aiding, else kinematic)")
+                    help="the estimator's yaw line, as reconstruct's (auto: lateral for weak "
+                         "lever arms without --aiding, else kinematic)")
     ap.add_argument("--aiding", choices=["none", "gyro"], default="none",
                     help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
     ap.add_argument("--scenario", choices=["plain", "mountain"], default="plain",

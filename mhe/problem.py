@@ -573,18 +573,10 @@ class VehicleProblem:
         return node_grid(drive, gps_t, self.config.node_rate_hz, self.accel_block)
 
     def accel_sigma(self, drive: Drive) -> np.ndarray:
-        """Per-sample sigma (S,) m/s^2 of each sensor: the config's, else the sensor's own
-        noise density from its calibration, else the drive's, times ``sqrt(rate)``, else
-        :data:`ACCEL_SIGMA_UNKNOWN`."""
-        n = len(self.sensor_ids)
-        if self.config.accel_sigma_ms2 is not None:
-            return np.full(n, float(self.config.accel_sigma_ms2))
-        root = np.sqrt(drive.accel_rate_hz)
-        fallback = (float(drive.noise_density_ms2_rthz) * root if drive.noise_density_ms2_rthz
-                    else ACCEL_SIGMA_UNKNOWN)
-        own = (np.full(n, np.nan) if self.noise_density is None
-               else np.asarray(self.noise_density, float) * root)
-        return np.where(np.isfinite(own), own, fallback)
+        """Per-sample sigma (S,) m/s^2 of each sensor (:func:`accel_sigma`)."""
+        own = (np.full(len(self.sensor_ids), np.nan) if self.noise_density is None
+               else self.noise_density)
+        return accel_sigma(drive, own, self.config)
 
     def gps_error_sigma(self, drive: Drive) -> np.ndarray:
         """Standard deviations (3,) m of the Gauss-Markov GPS error states (empty without)."""
@@ -774,17 +766,17 @@ def auto_vehicle_model(weak: bool, aiding=()) -> str:
     return "lateral" if weak and not tuple(aiding) else "kinematic"
 
 
-def accel_density(drive: Drive, swarm: Swarm, config: ProblemConfig) -> np.ndarray:
-    """Each sensor's white-noise density (S,) m/s^2/sqrt(Hz) as the estimator takes it: the
-    config's sigma, else its own, else the drive's class, else :data:`ACCEL_SIGMA_UNKNOWN`
-    (the per-sample figures over ``sqrt(rate)``)."""
-    root = np.sqrt(drive.accel_rate_hz)
+def accel_sigma(drive: Drive, density: np.ndarray, config: ProblemConfig) -> np.ndarray:
+    """Per-sample sigma (S,) m/s^2 of each sensor: the config's, else the sensor's own noise
+    density ``density`` (S,) m/s^2/sqrt(Hz) from its calibration (nan: none), else the
+    drive's, times ``sqrt(rate)``, else :data:`ACCEL_SIGMA_UNKNOWN`."""
+    density = np.asarray(density, float)
     if config.accel_sigma_ms2 is not None:
-        return np.full(len(swarm.sensors), float(config.accel_sigma_ms2) / root)
-    fallback = (float(drive.noise_density_ms2_rthz) if drive.noise_density_ms2_rthz
-                else ACCEL_SIGMA_UNKNOWN / root)
-    return np.array([fallback if s.noise_density is None else float(s.noise_density)
-                     for s in swarm.sensors])
+        return np.full(density.shape, float(config.accel_sigma_ms2))
+    root = np.sqrt(drive.accel_rate_hz)
+    fallback = (float(drive.noise_density_ms2_rthz) * root if drive.noise_density_ms2_rthz
+                else ACCEL_SIGMA_UNKNOWN)
+    return np.where(np.isfinite(density), density * root, fallback)
 
 
 def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
@@ -796,7 +788,10 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     (:attr:`ProblemConfig.level_road_bank_hz`, ``level_road_grade_hz``); the aiding channels
     asked for (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
-    weak = weak_lever_arms(usable.positions(), usable.axes(), accel_density(drive, usable, config))
+    density = np.array([np.nan if s.noise_density is None else s.noise_density
+                        for s in usable.sensors], float)
+    weak = weak_lever_arms(usable.positions(), usable.axes(),      # the sigmas as densities
+                           accel_sigma(drive, density, config) / np.sqrt(drive.accel_rate_hz))
     if config.vehicle_model == "auto":
         config = replace(config, vehicle_model=auto_vehicle_model(weak, config.aiding))
     if config.noise.bias_walk is None and drive.bias_walk_ms2_rts:     # the sensors' class
@@ -824,8 +819,6 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
     for s in usable.sensors:
         std = (s.std or {}).get("bias_ms2")
         sig.append(float(std) if std is not None else BIAS_SIGMA_UNKNOWN_MS2)
-    density = np.array([np.nan if s.noise_density is None else s.noise_density
-                        for s in usable.sensors], float)
     nz = config.noise
     floor = excess_noise_sigma(sensor_columns(drive, usable.ids), drive.accel_rate_hz,
                                usable.positions(), usable.axes(),
