@@ -23,7 +23,7 @@ baselines, which follow the antenna, against the truth's antenna):
     python benchmarks/single_imu.py [--seeds 1 2 3] [--configs triad1 ...] [--outages 30 120]
                                     [--axis-errors] [--vehicle-model auto|kinematic|lateral|road]
                                     [--aiding gyro] [--scenario plain|mountain]
-                                    [--level-road auto|off]
+                                    [--level-road auto|off] [--noise jerk_x=0.8]
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ import argparse
 import json
 import logging
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 
@@ -40,7 +40,7 @@ from mhe.bound import causal_bound, drive_bound
 from mhe.fallback import count_status
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
-from mhe.problem import (VEHICLE_MODEL_CHOICES, ProblemConfig,
+from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities, ProblemConfig,
                          axis_error_nodes)
 from mhe.result import to_trajectory
 from models import frames
@@ -70,14 +70,17 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
 
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
-            gyro: bool = False, scenario: str = "plain", level_road: str = "auto") -> dict:
+            gyro: bool = False, scenario: str = "plain", level_road: str = "auto",
+            noise: dict | None = None) -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
     (:data:`models.vehicle.VEHICLE_MODELS`); ``gyro``: the IMU's own consumer gyro triad on
     its nominal axes, ``--aiding gyro``; ``scenario``: the simulator's road; ``level_road``:
     ``auto`` (the level-road bank and grade where the lever arms are weak, as ``reconstruct``)
-    or ``off`` (the road's random walks everywhere)."""
+    or ``off`` (the road's random walks everywhere); ``noise``: ``NoiseIntensities`` fields
+    that differ from the defaults (``{"jerk_x": 0.8}``)."""
+    noise = dict(noise or {})
     n = CONFIGS[config]
     start = 60.0
     duration = start + outage_s + 30.0
@@ -103,6 +106,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
         axis_error_sigma=parse_axis_errors(accel) if axis_errors else None,
         vehicle_model=vehicle_model, aiding=("gyro",) if gyro else (),
+        noise=NoiseIntensities(**noise),
         **({"level_road_bank_hz": 0.0, "level_road_grade_hz": 0.0} if level_road == "off"
            else {})))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
@@ -112,7 +116,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
            "vehicle_model_asked": vehicle_model, "level_road_asked": level_road,
            "level_road_hz": [rec.problem.config.parameters.bank_reversion_hz,
                              rec.problem.config.parameters.grade_reversion_hz],
-           "gyro": gyro, "scenario": scenario,
+           "gyro": gyro, "scenario": scenario, "noise": noise,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
@@ -150,9 +154,11 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
 
 def _model(row: dict) -> str:
     """The estimator's vehicle model, ``+gyro`` with the aiding gyros, ``, level road``
-    with the level-road grade."""
+    with the level-road grade, and the noise intensities changed (``, jerk_x 0.8``)."""
     level = ", level road" if any(row.get("level_road_hz", (0.0, 0.0))) else ""
-    return row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "") + level
+    noise = "".join(f", {k} {v:g}" for k, v in sorted(row.get("noise", {}).items()))
+    return (row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
+            + level + noise)
 
 
 def _swarm(row: dict) -> str:
@@ -199,6 +205,19 @@ def summarise(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def parse_noise(text: str) -> tuple[str, float]:
+    """``"jerk_x=0.8"`` -> ``("jerk_x", 0.8)``, a field of ``NoiseIntensities``."""
+    name, sep, value = text.partition("=")
+    known = [f.name for f in fields(NoiseIntensities)]
+    if not sep or name not in known:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE with NAME one of "
+                                         f"{', '.join(known)}, got {text!r}")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{name}: expected a number, got {value!r}") from None
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -220,6 +239,9 @@ def main() -> None:
     ap.add_argument("--level-road", choices=["auto", "off"], default="auto",
                     help="the level-road bank and grade where the lever arms are weak (auto, "
                          "as reconstruct), or the road's random walks everywhere (off)")
+    ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
+                    type=parse_noise, help="a NoiseIntensities field for the estimator "
+                    "(repeatable), e.g. jerk_x=0.8")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -230,20 +252,23 @@ def main() -> None:
     done = read_rows(rows_path)
     if not args.summarise:
         gyro = args.aiding == "gyro"
+        noise = dict(args.noise)
         have = {(r["config"], r["outage_s"], r["seed"], r["accel"], r["gps"],
                  r.get("axis_errors", False),
                  r.get("vehicle_model_asked", r.get("vehicle_model", "kinematic")),
                  r.get("gyro", False), r.get("scenario", "plain"),
-                 r.get("level_road_asked", "auto")) for r in done}
+                 r.get("level_road_asked", "auto"),
+                 tuple(sorted(r.get("noise", {}).items()))) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
-                            args.vehicle_model, gyro, args.scenario, args.level_road) in have:
+                            args.vehicle_model, gyro, args.scenario, args.level_road,
+                            tuple(sorted(noise.items()))) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
                                   args.axis_errors, args.vehicle_model, gyro, args.scenario,
-                                  args.level_road)
+                                  args.level_road, noise)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)
