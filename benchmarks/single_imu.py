@@ -68,6 +68,32 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
     return float(np.max(np.linalg.norm(pe - truth.p_n[sel, :2], axis=1)))
 
 
+def study_drive(config: str, outage_s: float, seed: int, accel: str = "mpu6050",
+                gps: str = "rtk", gyro: bool = False, scenario: str = "plain"):
+    """The study's drive of one realisation: ``(SimConfig, Drive, nominal Swarm, outage)``,
+    60 s of GNSS, the outage ``(60, outage_s)``, 30 s of GNSS. The nominal swarm is what a
+    user has: triads on their ideal axes; spread sensors with their true geometry, biases
+    unknown; with ``gyro`` the gyro axes as the datasheet gives them."""
+    n = CONFIGS[config]
+    start = 60.0
+    sim = SimConfig(scenario=scenario, duration_s=start + outage_s + 30.0, accel=accel,
+                    gps=gps, seed=seed, reference=None, gyro="xyz" if gyro else None,
+                    gyro_class="consumer",
+                    **({"placement": triads(n)} if config.startswith("triad") else
+                       {"n_sensors": n}))
+    drive = simulate(sim)
+    if config.startswith("triad"):
+        nominal = triads(n)
+    else:       # the true geometry, biases unknown
+        nominal = Swarm([replace(s, bias_ms2=0.0, std=None) for s in drive.swarm_truth.sensors
+                         if s.kind == "accel"])
+    if gyro:        # the gyro axes as the IMU's datasheet gives them: ideal, no bias
+        nominal = Swarm(nominal.sensors + [
+            replace(s, axis=np.round(s.axis), bias_ms2=0.0, std=None)
+            for s in drive.swarm_truth.sensors if s.kind == "gyro"])
+    return sim, drive, nominal, (start, outage_s)
+
+
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
             gyro: bool = False, scenario: str = "plain", level_road: str = "auto",
@@ -81,25 +107,10 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     or ``off`` (the road's random walks everywhere); ``noise``: ``NoiseIntensities`` fields
     that differ from the defaults (``{"jerk_x": 0.8}``)."""
     noise = dict(noise or {})
-    n = CONFIGS[config]
-    start = 60.0
-    duration = start + outage_s + 30.0
-    outage = (start, outage_s)
-    sim = SimConfig(scenario=scenario, duration_s=duration, accel=accel, gps=gps, seed=seed,
-                    reference=None, gyro="xyz" if gyro else None, gyro_class="consumer",
-                    **({"placement": triads(n)} if config.startswith("triad") else
-                       {"n_sensors": n}))
-    drive = simulate(sim)
+    sim, drive, nominal, outage = study_drive(config, outage_s, seed, accel, gps, gyro,
+                                              scenario)
+    start = outage[0]
     truth = drive.truth
-    if config.startswith("triad"):
-        nominal = triads(n)
-    else:       # the true geometry, biases unknown
-        nominal = Swarm([replace(s, bias_ms2=0.0, std=None) for s in drive.swarm_truth.sensors
-                         if s.kind == "accel"])
-    if gyro:        # the gyro axes as the IMU's datasheet gives them: ideal, no bias
-        nominal = Swarm(nominal.sensors + [
-            replace(s, axis=np.round(s.axis), bias_ms2=0.0, std=None)
-            for s in drive.swarm_truth.sensors if s.kind == "gyro"])
     keep = outage_mask(drive.gps.t, [outage])
     tic = time.perf_counter()
     aligned = align(drive, nominal, keep, "auto")
