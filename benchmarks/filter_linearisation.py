@@ -20,6 +20,7 @@ pooled one; writes ``benchmarks/results/filter_linearisation.json``.
 
     python benchmarks/filter_linearisation.py [--configs triad1 triad2] [--seeds 1 5 8]
                                               [--outage 120] [--swap none --swap vx ...]
+                                              [--vehicle-model auto|kinematic|lateral|road]
 """
 from __future__ import annotations
 
@@ -34,7 +35,7 @@ from mhe.bound import NO_HUBER, truth_states
 from mhe.ekf import stage_model
 from mhe.initialise import initialise
 from mhe.kalman import forward_backward
-from mhe.problem import ProblemConfig, axis_error_nodes
+from mhe.problem import VEHICLE_MODEL_CHOICES, ProblemConfig, axis_error_nodes
 from mhe.reconstruct import outage_mask, reconstruct
 from mhe.result import Estimate, to_trajectory
 from single_imu import CONFIGS, study_drive
@@ -47,23 +48,28 @@ COMPONENTS = ("e", "n", "u", "pitch", "yaw", "vx")
 
 
 def scores(est: Estimate, drive, truth_x: np.ndarray, outage) -> dict:
-    """Max horizontal error (m) and RMS normalised errors in the outage of one estimate."""
-    m = metrics.evaluate(to_trajectory(est), drive.truth, [outage])["outages"][0]
-    out = {"max_m": float(m["planimetric_m"]["max"]),
-           **{k: float(m["nees_rms"][k]) for k in COMPONENTS[:-1]}}
+    """Max horizontal error (m) and RMS normalised errors in the outage of one estimate;
+    ``finite``: False where the estimate is not finite there (a filter that diverged)."""
     sel = (est.t >= outage[0]) & (est.t < outage[0] + outage[1])
+    if not (np.all(np.isfinite(est.x[sel])) and np.all(np.isfinite(est.var[sel]))):
+        return {"finite": False, "max_m": float("nan"), **{k: float("nan") for k in COMPONENTS}}
+    m = metrics.evaluate(to_trajectory(est), drive.truth, [outage])["outages"][0]
+    out = {"finite": True, "max_m": float(m["planimetric_m"]["max"]),
+           **{k: float(m["nees_rms"][k]) for k in COMPONENTS[:-1]}}
     i = list(est.state_names).index("vx")
     z = (est.x[sel, i] - truth_x[sel, i]) / np.sqrt(est.var[sel, i])
     out["vx"] = float(np.sqrt(np.mean(z ** 2)))
     return out
 
 
-def run_drive(config: str, seed: int, outage_s: float, swaps: list[str]) -> dict:
+def run_drive(config: str, seed: int, outage_s: float, swaps: list[str],
+              vehicle_model: str = "auto") -> dict:
     """Every filter of the module docstring on one drive: ``{name: scores}``."""
     sim, drive, nominal, outage = study_drive(config, outage_s, seed)
     keep = outage_mask(drive.gps.t, [outage])
     aligned = align(drive, nominal, keep, "auto")
-    config_ = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors("mpu6050")))
+    config_ = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors("mpu6050"),
+                                             vehicle_model=vehicle_model))
     rec = reconstruct(aligned.drive, aligned.swarm, "mhe", [outage], config=config_)
     ekf = reconstruct(aligned.drive, aligned.swarm, "ekf", [outage], config=config_).filtered
     problem = rec.problem
@@ -94,7 +100,8 @@ def run_drive(config: str, seed: int, outage_s: float, swaps: list[str]) -> dict
 
 
 def table(results: list[dict]) -> str:
-    """Markdown: per drive and pooled (RMS over the drives), a row per filter."""
+    """Markdown: per drive and pooled (RMS over the drives where the filter stayed finite,
+    ``k of n`` where it did not everywhere), a row per filter."""
     head = ("| drive | filter | max m | " + " | ".join(f"NE {c}" for c in COMPONENTS) + " |\n"
             + "|---|---|---|" + "---|" * len(COMPONENTS))
     lines = [head]
@@ -103,8 +110,13 @@ def table(results: list[dict]) -> str:
             lines.append(f"| {r['config']} seed {r['seed']} | {name} | {s['max_m']:.0f} | "
                          + " | ".join(f"{s[c]:.2f}" for c in COMPONENTS) + " |")
     for name in results[0]["filters"]:
-        rows = [r["filters"][name] for r in results]
-        lines.append(f"| pooled, {len(rows)} drives | {name} | "
+        rows = [r["filters"][name] for r in results if r["filters"][name]["finite"]]
+        if not rows:
+            lines.append(f"| pooled | {name} | not finite on any drive |")
+            continue
+        count = (f"{len(rows)} drives" if len(rows) == len(results) else
+                 f"{len(rows)} of {len(results)} drives finite")
+        lines.append(f"| pooled, {count} | {name} | "
                      f"{np.mean([s['max_m'] for s in rows]):.0f} | "
                      + " | ".join(f"{np.sqrt(np.mean([s[c] ** 2 for s in rows])):.2f}"
                                   for c in COMPONENTS) + " |")
@@ -117,6 +129,8 @@ def main() -> None:
     ap.add_argument("--configs", nargs="+", default=["triad1", "triad2"], choices=list(CONFIGS))
     ap.add_argument("--seeds", nargs="+", type=int, default=[1, 5, 8])
     ap.add_argument("--outage", type=float, default=120.0, help="outage length, s")
+    ap.add_argument("--vehicle-model", default="auto", choices=VEHICLE_MODEL_CHOICES,
+                    help="the estimator's vehicle model, as reconstruct's")
     ap.add_argument("--swap", action="append", default=None, metavar="STATES",
                     help="states the pass takes from the truth, e.g. vx or wz,alz (repeatable; "
                          f"default {' '.join(SWAPS)})")
@@ -126,14 +140,18 @@ def main() -> None:
     results = []
     for config in args.configs:
         for seed in args.seeds:
-            filters = run_drive(config, seed, args.outage, swaps)
-            results.append({"config": config, "seed": seed, "filters": filters})
+            filters = run_drive(config, seed, args.outage, swaps, args.vehicle_model)
+            results.append({"config": config, "seed": seed, "filters": filters,
+                            "vehicle_model": args.vehicle_model})
             print(f"{config} seed {seed}: " + "; ".join(
                 f"{k} {v['max_m']:.0f} m, u {v['u']:.2f}, vx {v['vx']:.2f}"
                 for k, v in filters.items()), flush=True)
     text = table(results)
     print(text)
-    save("filter_linearisation", {"outage_s": args.outage, "results": results, "table": text})
+    save("filter_linearisation" + ("" if args.vehicle_model == "auto" else
+                                   f"_{args.vehicle_model}"),
+         {"outage_s": args.outage, "vehicle_model": args.vehicle_model, "results": results,
+          "table": text})
 
 
 if __name__ == "__main__":
