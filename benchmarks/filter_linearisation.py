@@ -1,8 +1,8 @@
 """Which linearisation makes the gyro-free filter sure of itself through a long outage.
 
 On the drives of the single-IMU study (:func:`single_imu.study_drive`: the nominal swarm
-aligned against the fixes kept, the axis-error states on, ``auto``'s vehicle model and priors)
-three filters run through the outage:
+aligned against the fixes kept, the axis-error states on, ``--vehicle-model`` with its
+priors, default ``auto``) three filters run through the outage:
 
 * ``mhe``: the product's sliding-window MHE;
 * ``ekf``: the EKF of ``reconstruct --method ekf``;
@@ -35,7 +35,8 @@ from mhe.bound import NO_HUBER, truth_states
 from mhe.ekf import stage_model
 from mhe.initialise import initialise
 from mhe.kalman import forward_backward
-from mhe.problem import VEHICLE_MODEL_CHOICES, ProblemConfig, axis_error_nodes
+from mhe.problem import (VEHICLE_MODEL_CHOICES, ProblemConfig, axis_error_nodes,
+                         vehicle_problem)
 from mhe.reconstruct import outage_mask, reconstruct
 from mhe.result import Estimate, to_trajectory
 from single_imu import CONFIGS, study_drive
@@ -70,18 +71,18 @@ def run_drive(config: str, seed: int, outage_s: float, swaps: list[str],
     aligned = align(drive, nominal, keep, "auto")
     config_ = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors("mpu6050"),
                                              vehicle_model=vehicle_model))
-    rec = reconstruct(aligned.drive, aligned.swarm, "mhe", [outage], config=config_)
-    ekf = reconstruct(aligned.drive, aligned.swarm, "ekf", [outage], config=config_).filtered
-    problem = rec.problem
-    bundle = replace(problem.bundle(aligned.drive, keep), huber_k=NO_HUBER)
-    x0, p0 = initialise(problem, aligned.drive, float(bundle.t_nodes[0]), keep)
-    truth_x, _ = truth_states(problem, drive, bundle.t_nodes, sim=sim)
+    problem = vehicle_problem(aligned.drive, aligned.swarm, config_)
     names = list(problem.model.state_names)
     unknown = sorted({n for swap in swaps if swap not in ("none", "all")
                       for n in swap.split(",")} - set(names))
-    if unknown:
+    if unknown:             # before any filter runs
         raise SystemExit(f"filter_linearisation.py: --swap: unknown state(s) {unknown}; the "
                          f"estimator's states are {', '.join(names)}")
+    rec = reconstruct(aligned.drive, aligned.swarm, "mhe", [outage], config=config_)
+    ekf = reconstruct(aligned.drive, aligned.swarm, "ekf", [outage], config=config_).filtered
+    bundle = replace(problem.bundle(aligned.drive, keep), huber_k=NO_HUBER)
+    x0, p0 = initialise(problem, aligned.drive, float(bundle.t_nodes[0]), keep)
+    truth_x, _ = truth_states(problem, drive, bundle.t_nodes, sim=sim)
     model = stage_model(problem)
     out = {"mhe": scores(rec.filtered, drive, truth_x, outage),
            "ekf": scores(ekf, drive, truth_x, outage)}
