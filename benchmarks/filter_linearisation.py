@@ -4,7 +4,8 @@ On the drives of the single-IMU study (:func:`single_imu.study_drive`: the nomin
 aligned against the fixes kept, the axis-error states on, ``--vehicle-model`` with its
 priors, default ``auto``) three filters run through the outage:
 
-* ``mhe``: the product's sliding-window MHE;
+* ``mhe``: the product's sliding-window MHE, and the same with ``--arrival second-order``
+  (:mod:`mhe.second_order`: the arrival prior carried by the divided-difference filter);
 * ``ekf``: the EKF of ``reconstruct --method ekf``;
 * the Kalman forward pass (:func:`mhe.kalman.forward_backward`) linearised about the MHE's
   own filtered estimate, with the states of ``--swap`` taken from the truth instead
@@ -84,7 +85,10 @@ def run_drive(config: str, seed: int, outage_s: float, swaps: list[str],
     x0, p0 = initialise(problem, aligned.drive, float(bundle.t_nodes[0]), keep)
     truth_x, _ = truth_states(problem, drive, bundle.t_nodes, sim=sim)
     model = stage_model(problem)
+    second = reconstruct(aligned.drive, aligned.swarm, "mhe", [outage],
+                         config=replace(config_, arrival="second-order")).filtered
     out = {"mhe": scores(rec.filtered, drive, truth_x, outage),
+           "mhe, second-order arrival": scores(second, drive, truth_x, outage),
            "ekf": scores(ekf, drive, truth_x, outage)}
     for swap in swaps:
         x_lin = truth_x.copy() if swap == "all" else rec.filtered.x.copy()

@@ -38,6 +38,7 @@ default :data:`mhe.gps_interpolation.GNSS_Q` is the smallest ``q`` with every RM
     python benchmarks/real_drives.py [--drive DIR ...] [--case 15:10,40:10 --case 15:30]
                                      [--aiding gyro,odometry] [--align auto|gnss|none]
                                      [--vehicle-model kinematic|road] [--noise jerk_x=0.8]
+                                     [--arrival linearised|second-order]
     python benchmarks/real_drives.py --sweep 10 --sweep 20 --sweep 30 \
                                      --aiding none --aiding gyro --aiding gyro,odometry
     python benchmarks/real_drives.py --calibrate
@@ -55,7 +56,9 @@ from scipy.interpolate import CubicSpline
 
 from _machine import RESULTS, machine, save
 from mhe.fallback import count_status
-from mhe.problem import VEHICLE_MODEL_CHOICES, NoiseIntensities, ProblemConfig, axis_error_nodes
+from mhe.filter import ARRIVALS
+from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities, ProblemConfig,
+                         axis_error_nodes)
 from mhe.gps_interpolation import (GNSS_Q, constant_velocity, gnss_spline, gnss_trajectory)
 from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
 from mhe.result import to_trajectory
@@ -140,17 +143,19 @@ def normalised(t_est, p_est, sig_est, t_ref, p_ref, sig_ref) -> dict | None:
 
 
 def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
-             vehicle_model="auto", axis_error_sigma=None, noise=None) -> dict:
+             vehicle_model="auto", axis_error_sigma=None, noise=None,
+             arrival="linearised") -> dict:
     """One reconstruction of a drive with these windows hidden (the swarm aligned as
     ``reconstruct --align`` does, the aiding channels asked for, the estimator's vehicle
-    model and axis-error states, ``noise``: ``NoiseIntensities`` fields changed), and every
-    estimator scored."""
+    model and axis-error states, ``noise``: ``NoiseIntensities`` fields changed, ``arrival``:
+    the MHE's arrival update), and every estimator scored."""
     noise = dict(noise or {})
     tic = time.perf_counter()
     aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
     config = axis_error_nodes(ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
                                             axis_error_sigma=axis_error_sigma,
-                                            noise=NoiseIntensities(**noise)))
+                                            noise=NoiseIntensities(**noise),
+                                            arrival=arrival))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", outages, config)
     wall = time.perf_counter() - tic
     t = rec.bundle.t_nodes
@@ -204,6 +209,7 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
     return {"drive": name, "outages": [list(o) for o in outages], "windows": windows,
             "aiding": list(aiding), "alignment": aligned.decision,
             "vehicle_model": rec.problem.config.vehicle_model, "noise": noise,
+            "arrival": rec.problem.config.arrival,
             "axis_error_sigma": None if axis_error_sigma is None else list(axis_error_sigma),
             "mean_max": mean, "gnss_q": q,
             "status": {"output": count_status(rec.output.status),
@@ -255,7 +261,8 @@ def markdown(cases: list[dict]) -> str:
                                             % tuple(c["axis_error_sigma"])
                                             if c.get("axis_error_sigma") else "")
                   + (f"; {c['vehicle_model']} vehicle model" if c.get("vehicle_model") else "")
-                  + "".join(f"; {k} {v:g}" for k, v in sorted(c.get("noise", {}).items())),
+                  + "".join(f"; {k} {v:g}" for k, v in sorted(c.get("noise", {}).items()))
+                  + ("; second-order arrival" if c.get("arrival") == "second-order" else ""),
                   "",
                   "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for est in ESTIMATORS:
@@ -405,6 +412,8 @@ def main() -> None:
     ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
                     type=parse_noise, help="a NoiseIntensities field for the estimator "
                     "(repeatable), e.g. jerk_x=0.8")
+    ap.add_argument("--arrival", choices=ARRIVALS, default="linearised",
+                    help="the MHE's arrival update (reconstruct --arrival); default %(default)s")
     ap.add_argument("--out", default="real_drives", help="results name (default %(default)s)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")
@@ -442,7 +451,8 @@ def main() -> None:
                 results.append(run_case(name, drive, swarm, case, aiding, args.align,
                                         args.vehicle_model,
                                         parse_axis_errors(args.axis_errors, swarm.nominal,
-                                                          bool(aiding)), dict(args.noise)))
+                                                          bool(aiding)), dict(args.noise),
+                                        args.arrival))
     table = markdown(results) + "\n" + sweep_markdown(results)
     print(table)
     save(args.out, {"cases": json.loads(json.dumps(results, default=float).replace("NaN",

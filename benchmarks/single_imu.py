@@ -24,6 +24,7 @@ baselines, which follow the antenna, against the truth's antenna):
                                     [--axis-errors] [--vehicle-model auto|kinematic|lateral|road]
                                     [--aiding gyro] [--scenario plain|mountain]
                                     [--level-road auto|off] [--noise jerk_x=0.8]
+                                    [--arrival linearised|second-order]
 """
 from __future__ import annotations
 
@@ -40,8 +41,9 @@ from mhe.bound import causal_bound, drive_bound
 from mhe.fallback import count_status
 from mhe.gps_interpolation import constant_velocity, gnss_spline
 from mhe.reconstruct import outage_mask, reconstruct
-from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities, ProblemConfig,
-                         axis_error_nodes)
+from mhe.filter import ARRIVALS
+from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities,
+                         ProblemConfig, axis_error_nodes)
 from mhe.result import to_trajectory
 from models import frames
 from models.records import SensorCalibration, Swarm
@@ -97,7 +99,7 @@ def study_drive(config: str, outage_s: float, seed: int, accel: str = "mpu6050",
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
             gyro: bool = False, scenario: str = "plain", level_road: str = "auto",
-            noise: dict | None = None) -> dict:
+            noise: dict | None = None, arrival: str = "linearised") -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
@@ -105,7 +107,8 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     its nominal axes, ``--aiding gyro``; ``scenario``: the simulator's road; ``level_road``:
     ``auto`` (the level-road bank and grade where the lever arms are weak, as ``reconstruct``)
     or ``off`` (the road's random walks everywhere); ``noise``: ``NoiseIntensities`` fields
-    that differ from the defaults (``{"jerk_x": 0.8}``)."""
+    that differ from the defaults (``{"jerk_x": 0.8}``); ``arrival``: the MHE's arrival update
+    (:attr:`mhe.problem.ProblemConfig.arrival`; rows without it ran the linearised one)."""
     noise = dict(noise or {})
     sim, drive, nominal, outage = study_drive(config, outage_s, seed, accel, gps, gyro,
                                               scenario)
@@ -117,7 +120,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     pc = axis_error_nodes(ProblemConfig(                 # as reconstruct --axis-errors
         axis_error_sigma=parse_axis_errors(accel) if axis_errors else None,
         vehicle_model=vehicle_model, aiding=("gyro",) if gyro else (),
-        noise=NoiseIntensities(**noise),
+        noise=NoiseIntensities(**noise), arrival=arrival,
         **({"level_road_bank_hz": 0.0, "level_road_grade_hz": 0.0} if level_road == "off"
            else {})))
     rec = reconstruct(aligned.drive, aligned.swarm, "smoother", [outage], config=pc)
@@ -128,6 +131,7 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
            "level_road_hz": [rec.problem.config.parameters.bank_reversion_hz,
                              rec.problem.config.parameters.grade_reversion_hz],
            "gyro": gyro, "scenario": scenario, "noise": noise,
+           "arrival": rec.problem.config.arrival,
            "alignment": aligned.decision, "wall_s": wall}
     window = (start, start + outage_s)
     antenna = np.asarray(drive.antenna_b, float)
@@ -168,8 +172,10 @@ def _model(row: dict) -> str:
     with the level-road grade, and the noise intensities changed (``, jerk_x 0.8``)."""
     level = ", level road" if any(row.get("level_road_hz", (0.0, 0.0))) else ""
     noise = "".join(f", {k} {v:g}" for k, v in sorted(row.get("noise", {}).items()))
+    arrival = (", 2nd-order arrival" if row.get("arrival", "linearised") == "second-order"
+               else "")
     return (row.get("vehicle_model", "kinematic") + ("+gyro" if row.get("gyro") else "")
-            + level + noise)
+            + level + noise + arrival)
 
 
 def _swarm(row: dict) -> str:
@@ -253,6 +259,8 @@ def main() -> None:
     ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
                     type=parse_noise, help="a NoiseIntensities field for the estimator "
                     "(repeatable), e.g. jerk_x=0.8")
+    ap.add_argument("--arrival", choices=ARRIVALS, default="linearised",
+                    help="the MHE's arrival update (reconstruct --arrival); default %(default)s")
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")
@@ -269,17 +277,18 @@ def main() -> None:
                  r.get("vehicle_model_asked", r.get("vehicle_model", "kinematic")),
                  r.get("gyro", False), r.get("scenario", "plain"),
                  r.get("level_road_asked", "auto"),
-                 tuple(sorted(r.get("noise", {}).items()))) for r in done}
+                 tuple(sorted(r.get("noise", {}).items())),
+                 r.get("arrival", "linearised")) for r in done}
         for out in args.outages:
             for cfg in args.configs:
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
                             args.vehicle_model, gyro, args.scenario, args.level_road,
-                            tuple(sorted(noise.items()))) in have:
+                            tuple(sorted(noise.items())), args.arrival) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
                                   args.axis_errors, args.vehicle_model, gyro, args.scenario,
-                                  args.level_road, noise)
+                                  args.level_road, noise, args.arrival)
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)

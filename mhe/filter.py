@@ -42,6 +42,7 @@ import numpy as np
 from mhe.arrival import constraint_jacobian, sqrt_information
 from mhe.kalman import StageModel, forward_backward, gauss_newton
 from mhe.result import Estimate, WindowRecord
+from mhe.second_order import StageValues, dd2_pass
 from mhe.stages import Bundle
 from mhe.window import IPOPT_SUCCESS, WindowSolver
 
@@ -51,6 +52,7 @@ FEASIBILITY_TOL = 1e-5      # scaled units (shooting defects / x_scale)
 
 
 SOLVERS = ("ipopt", "gauss-newton")
+ARRIVALS = ("linearised", "second-order")
 GN_SUCCESS = "Solve_Succeeded"
 GN_ACCEPTABLE = "Solved_To_Acceptable_Level"
 
@@ -73,6 +75,11 @@ class FilterConfig:
     gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
     gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
         of its own posterior sigma (:func:`normalised_step`)
+    arrival : {"linearised", "second-order"}
+        How the arrival prior is carried over the dropped stages: the Kalman update linearised
+        at the window's solution (default), or the second-order divided-difference filter from
+        the prior itself (:mod:`mhe.second_order`), which takes no information from a
+        linearisation point (docs/real_recordings.md has what each does on weak swarms)
     gn_acceptable : float or None, posterior sigmas: a window whose last step at
         ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
         ``"Solved_To_Acceptable_Level"``, a success) rather than failed (None: fail such
@@ -87,10 +94,13 @@ class FilterConfig:
     gn_max_iter: int = 10
     gn_tol: float = 0.02
     gn_acceptable: float | None = 0.25
+    arrival: str = "linearised"
 
     def __post_init__(self):
         if self.solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {self.solver!r}")
+        if self.arrival not in ARRIVALS:
+            raise ValueError(f"arrival must be one of {ARRIVALS}, got {self.arrival!r}")
 
 
 def _window_starts(n_total: int, n: int, shift: int) -> list[int]:
@@ -181,6 +191,7 @@ class SlidingWindow:
                       if sp.nc and sp.equality_constraint else None)
             stage_model = StageModel(win.stage_lin, pseudo)
         self.model = stage_model
+        self.values = StageValues(stage_model) if config.arrival == "second-order" else None
 
     # --- one window --------------------------------------------------------------------------
     def _ipopt(self, bundle, k0, args, m, warm):
@@ -330,7 +341,8 @@ class SlidingWindow:
                     recovered = "re-initialised"
                 elif attempt > 0:
                     recovered = "retry"
-                m, p = res.at
+                m, p = (res.at if self.values is None else
+                        dd2_pass(self.values, bundle, m, p, k0, shift))
                 if i + 1 < len(starts):
                     nxt = starts[i + 1] - k0
                     tail = _predict(sp.step, sp.nw, bundle, k0 + n, x_nodes[-1], nxt)[1:]

@@ -96,6 +96,7 @@ class StageModel:
 
     def __init__(self, stage_lin: ca.Function, pseudo: ca.Function | None = None,
                  compile_: bool = True):
+        self.stage_lin, self.pseudo = stage_lin, pseudo     # what mhe.second_order builds on
         self.nx = int(stage_lin.numel_in(0))
         self.nw = int(stage_lin.numel_in(1))
         self.ne = int(stage_lin.size1_out(0))

@@ -44,6 +44,7 @@ from models.vehicle import (VEHICLE_MODELS, VehicleConfig, VehicleParameters, Ve
 from mhe.aiding_channels import (GyroAiding, OdometerAiding, StandstillAiding, WheelAiding,
                                  gyro_aiding, odometer_aiding, odometer_sigmas,
                                  standstill_aiding, wheel_aiding, wheel_samples)
+from mhe.filter import ARRIVALS
 from mhe.gnss_velocity import VELOCITY_SIGMA_MS, velocity_channel, velocity_samples
 from mhe.noise import excess_noise_sigma
 from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place, sensor_columns
@@ -224,6 +225,12 @@ class ProblemConfig:
         ``node_rate_hz``
     window_stages : int, stages of an MHE window (default 100: 5 s at the 20-Hz nodes)
     shift : int, stages per MHE solve (default 50)
+    arrival : {"linearised", "second-order"}, how the MHE carries its arrival prior over the
+        stages a window drops (:class:`mhe.filter.FilterConfig`): the Kalman update
+        linearised at the window's solution (the default), or the second-order
+        divided-difference filter (:mod:`mhe.second_order`). The second keeps a one-IMU
+        filter's height consistent through simulated 120-s outages, but diverges on the shared
+        real segment through 20-30-s windows (docs/real_recordings.md)
     noise : NoiseIntensities
     huber_k : float, Huber threshold on GPS residuals, in sigmas
     bias_k : float, bias bound in calibration sigmas
@@ -289,6 +296,7 @@ class ProblemConfig:
     accel_average_hz: float | None = 20.0
     window_stages: int = 100
     shift: int = 50
+    arrival: str = "linearised"
     noise: NoiseIntensities = field(default_factory=NoiseIntensities)
     huber_k: float = 2.0
     bias_k: float = 4.0
@@ -319,6 +327,8 @@ class ProblemConfig:
         if unknown:
             raise ValueError(f"aiding must be a subset of {AIDING}, got {unknown}")
         object.__setattr__(self, "aiding", tuple(a for a in AIDING if a in aid))
+        if self.arrival not in ARRIVALS:
+            raise ValueError(f"arrival must be one of {ARRIVALS}, got {self.arrival!r}")
         if "wheels" in self.aiding and "odometry" not in self.aiding:
             raise ValueError("aiding 'wheels' needs 'odometry' too: the wheels share the "
                              "odometer's scale state and delay")

@@ -268,6 +268,8 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
         states), else from the most advanced of them without the early give-up
         (:func:`smooth_from`); ``ekf``: the EKF with its RTS smoother.
     outages : sequence of ``(start_s, length_s)``, GPS fixes hidden there
+    filter_config : FilterConfig or None, the MHE's driver (default: the problem's shift); its
+        arrival update is always ``config.arrival``'s
     progress : callable(phase: str, done: int, total: int) or None
     filtered : bool, with ``smoother``: also the filtered estimate (the MHE) and its output;
         without it the MHE runs only where the smoother needs it as a start, and
@@ -307,7 +309,8 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     def mhe_pass() -> Estimate:
         """The sliding-window MHE, run once and only where needed."""
         if "mhe" not in passes:
-            fc = filter_config or FilterConfig(shift=problem.config.shift)
+            fc = replace(filter_config or FilterConfig(shift=problem.config.shift),
+                         arrival=problem.config.arrival)     # the problem's
             n = min(problem.config.window_stages, bundle.n_stages)   # a record shorter than
             if n < problem.config.window_stages:                     # a window is one window
                 log.info("the record has %d stages: one MHE window of them", n)

@@ -80,6 +80,23 @@ def test_reconstruct_then_evaluate_writes_the_trajectory_and_metrics(drive_dir, 
     assert doc["outages"][0]["nees_rms"] == pytest.approx(rms, rel=1e-12)
 
 
+def test_the_second_order_arrival_runs_the_mhe_and_is_named(drive_dir, capsys):
+    """``--arrival second-order`` on the 4-s drive: the MHE writes finite rows, and the summary
+    names the arrival update it took (the default names none)."""
+    out = drive_dir / "so.csv"
+    code = main(["reconstruct", str(drive_dir / "drive"), "--swarm", str(drive_dir / "swarm.json"),
+                 "--out", str(out), "--method", "mhe", "--outage", "1.5:1",
+                 "--arrival", "second-order"])
+    assert code in (0, 3) and "second-order arrival" in capsys.readouterr().out
+    traj = read_trajectory(out)
+    assert np.all(np.isfinite(traj.p_n)) and np.all(np.isfinite(traj.sigma_p))
+    with pytest.raises(SystemExit) as exc:      # argparse's choices exit by themselves
+        _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
+             "--out", drive_dir / "t.csv", "--arrival", "unscented")
+    assert exc.value.code == 2 and "--arrival" in capsys.readouterr().err
+    assert not (drive_dir / "t.csv").exists()
+
+
 def test_bad_node_rate_is_refused(drive_dir, capsys):
     code, err = _run(capsys, drive_dir / "drive", "--swarm", drive_dir / "swarm.json",
                      "--out", drive_dir / "t.csv", "--node-rate", "-5")

@@ -11,9 +11,9 @@ import numpy as np
 from tqdm import tqdm
 
 from mhe.fallback import STATUS_OK, count_status
-from mhe.filter import SOLVERS, FilterConfig
-from mhe.problem import (AIDING, AXIS_ERROR_AVERAGE_HZ, VEHICLE_MODEL_CHOICES, ProblemConfig,
-                         axis_error_nodes)
+from mhe.filter import ARRIVALS, SOLVERS, FilterConfig
+from mhe.problem import (AIDING, AXIS_ERROR_AVERAGE_HZ, VEHICLE_MODEL_CHOICES,
+                         ProblemConfig, axis_error_nodes)
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
 from models.sim.sensors import ACCEL_PRESETS
 from swarmnav.commands.simulate import parse_outage
@@ -70,6 +70,13 @@ def add_parser(subparsers):
                    help="how each MHE window's NLP is solved: IPOPT (the exportable step "
                         "Function) or Gauss-Newton with Kalman passes (the same optimum where "
                         "the bounds are inactive, faster); default %(default)s")
+    p.add_argument("--arrival", choices=ARRIVALS, default=ProblemConfig.arrival,
+                   help="how the MHE carries its arrival prior over the stages a window drops: "
+                        "linearised (the Kalman update at the window's solution) or "
+                        "second-order (the divided-difference filter from the prior itself: "
+                        "consistent through long simulated outages of one IMU, but it "
+                        "diverged on a real segment, docs/real_recordings.md); default "
+                        "%(default)s")
     add_model_options(p)
     p.add_argument("--align", choices=ALIGN_MODES, default="auto",
                    help="align the swarm against the GNSS fixes it may use (mounting "
@@ -301,7 +308,8 @@ def run(args) -> int:
     average = (ProblemConfig.accel_average_hz if args.accel_average is None
                else args.accel_average or None)
     config = node_grid_config(
-        ProblemConfig(node_rate_hz=args.node_rate, accel_average_hz=average, **model),
+        ProblemConfig(node_rate_hz=args.node_rate, accel_average_hz=average,
+                      arrival=args.arrival, **model),
         args.window, args.shift, args.accel_average is None)
     filter_config = FilterConfig(shift=config.shift, solver=args.mhe_solver)
     bars = {}
@@ -372,6 +380,8 @@ def vehicle_note(config, asked: str) -> str:
     if par.bank_reversion_hz or par.grade_reversion_hz:
         note += (f"; level road: bank {par.bank_reversion_hz:g} Hz, grade "
                  f"{par.grade_reversion_hz:g} Hz (weak lever arms)")
+    if config.arrival == "second-order":
+        note += "; second-order arrival"
     return note
 
 
