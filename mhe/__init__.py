@@ -5,7 +5,8 @@ optional aiding sensors into a trajectory with its uncertainty.
   :mod:`mhe.aiding_channels`, :mod:`mhe.gnss_velocity`, :mod:`mhe.stages`, :mod:`mhe.noise`,
   :mod:`mhe.standstill`) and its start (:mod:`mhe.initialise`);
 * the window NLP and its solvers: multiple shooting with the process noise as decision
-  variables (:mod:`mhe.window`), the arrival cost (:mod:`mhe.arrival`), the compiled stage
+  variables (:mod:`mhe.window`), the arrival cost (:mod:`mhe.arrival`; carried to second
+  order by the divided-difference filter of :mod:`mhe.second_order`), the compiled stage
   model and the Kalman/RTS passes in C that every estimator's Gauss-Newton step is
   (:mod:`mhe.kalman`, :mod:`mhe.kalman_c`);
 * the estimators: the sliding-window MHE (:mod:`mhe.filter`), the full-horizon smoother
