@@ -35,16 +35,19 @@ def _kalman_variances(case, t, y, p0):
     return np.array(out)
 
 
+@pytest.mark.parametrize("arrival", ["linearised", "second-order"])
 @pytest.mark.parametrize("solver", ["ipopt", "gauss-newton"])
 @pytest.mark.parametrize("shift", [1, 3])
-def test_mhe_reproduces_the_kalman_filter(shift, solver):
+def test_mhe_reproduces_the_kalman_filter(shift, solver, arrival):
+    """Either arrival update (mhe.second_order's is exact on a linear model too)."""
     case, t, y = _record(seed=3)
     x0, p0 = np.zeros(4), np.diag([4.0, 4.0, 1.0, 1.0])
     _, pred = kalman_filter(case, t, y, SIGMA_M, Q, x0, p0)
     win = build_window(linear_spec(case, N_STAGES, n_report=3))
     ok = np.all(np.isfinite(y), axis=1)
     bundle = linear_bundle(case, t, t[:-1][ok], y[ok], SIGMA_M, Q)
-    est = SlidingWindow(win, FilterConfig(shift=shift, solver=solver)).run(bundle, x0, p0)
+    est = SlidingWindow(win, FilterConfig(shift=shift, solver=solver, arrival=arrival)).run(
+        bundle, x0, p0)
     ends = [k0 + N_STAGES for k0 in _window_starts(len(t) - 1, N_STAGES, shift)]
     # the window's last node has seen the measurements of every earlier stage: KF prediction
     np.testing.assert_allclose(est.x[ends], pred[ends], atol=ATOL_STATE)

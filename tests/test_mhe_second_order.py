@@ -1,14 +1,15 @@
 """The second-order divided-difference arrival update (mhe.second_order): exact where the
-closed form is known, the Kalman filter on a linear-Gaussian model, and the MHE with it."""
+closed form is known, and the Kalman filter on a linear-Gaussian model (inside the MHE:
+tests/test_mhe_linear.py)."""
 import numpy as np
 import pytest
 
-from mhe.filter import FilterConfig, SlidingWindow, _window_starts
+from mhe.filter import FilterConfig
 from mhe.kalman import StageModel
-from mhe.linear import kalman_filter, linear_bundle, linear_case, linear_spec
+from mhe.linear import kalman_filter, linear_bundle, linear_spec
 from mhe.second_order import STEP, StageValues, _differences, dd2_pass
-from mhe.window import build_window, stage_linearisation
-from test_mhe_linear import N_STAGES, Q, SIGMA_M, _kalman_variances, _record
+from mhe.window import stage_linearisation
+from test_mhe_linear import Q, SIGMA_M, _kalman_variances, _record
 
 
 def _points(m, chol):
@@ -59,22 +60,6 @@ def test_dd2_is_the_kalman_filter_on_a_linear_model():
         m, p = dd2_pass(values, bundle, x0, p0, 0, n)
         np.testing.assert_allclose(m, pred[n], atol=1e-9)
         np.testing.assert_allclose(np.diag(p), _kalman_variances(case, t, y, p0)[n], rtol=1e-9)
-
-
-@pytest.mark.parametrize("shift", [1, 3])
-def test_mhe_with_the_second_order_arrival_reproduces_the_kalman_filter(shift):
-    case, t, y = _record(seed=3)
-    x0, p0 = np.zeros(4), np.diag([4.0, 4.0, 1.0, 1.0])
-    _, pred = kalman_filter(case, t, y, SIGMA_M, Q, x0, p0)
-    win = build_window(linear_spec(case, N_STAGES, n_report=3))
-    ok = np.all(np.isfinite(y), axis=1)
-    bundle = linear_bundle(case, t, t[:-1][ok], y[ok], SIGMA_M, Q)
-    est = SlidingWindow(win, FilterConfig(shift=shift, arrival="second-order")).run(
-        bundle, x0, p0)
-    ends = [k0 + N_STAGES for k0 in _window_starts(len(t) - 1, N_STAGES, shift)]
-    np.testing.assert_allclose(est.x[ends], pred[ends], atol=1e-6)
-    np.testing.assert_allclose(est.var[ends], _kalman_variances(case, t, y, p0)[ends],
-                               rtol=1e-6)
 
 
 def test_an_unknown_arrival_is_refused():
