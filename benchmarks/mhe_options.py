@@ -8,11 +8,12 @@ the track) once per option set; per run the CPU time, the failed and accepted wi
 max errors during the outage with the normalised-error RMS there, and the EKF's max errors on
 the same drive as the yardstick (``--ekf``). An option set is ``key=value`` pairs joined by
 commas: ``window`` (stages), ``shift``, ``gn_acceptable`` (``none`` for None), ``gn_tol``,
-``gn_max_iter``, ``inflate``; ``default`` is the defaults.
+``gn_max_iter``, ``inflate``, ``arrival`` (``linearised`` or ``second-order``); ``default`` is
+the defaults.
 
     python benchmarks/mhe_options.py --seeds 8 11 5 --options default gn_acceptable=none
     python benchmarks/mhe_options.py --duration 120 --outage 60:30 --seeds 1 2 3 \\
-        --options default window=200,shift=200 --warm-up --no-ekf
+        --options default window=200,shift=200 arrival=second-order --warm-up --no-ekf
 
 Writes benchmarks/results/<--out>.json.
 """
@@ -37,7 +38,7 @@ from swarmnav.errors import UsageError
 
 RESULTS = Path(__file__).parent / "results"
 FILTER_KEYS = {"shift": int, "gn_acceptable": float, "gn_tol": float, "gn_max_iter": int,
-               "inflate": float}
+               "inflate": float, "arrival": str}
 
 
 def parse_options(text: str) -> tuple[int | None, dict]:
@@ -54,6 +55,7 @@ def parse_options(text: str) -> tuple[int | None, dict]:
         else:
             raise ValueError(f"unknown option {key!r} in {text!r}: expected window or one of "
                              f"{sorted(FILTER_KEYS)}")
+    FilterConfig(**kw)          # a wrong value (an unknown arrival) fails here, before any run
     return window, kw
 
 
@@ -94,6 +96,7 @@ def run_seed(seed, scenario, duration, outage, options, with_ekf, warm_up=False
         rows.append({"seed": seed, "options": text, "cpu_s": cpu,
                      "realtime_factor_cpu": duration / cpu, "window_stages": win.spec.n_stages,
                      "shift": fc.shift, "gn_acceptable": fc.gn_acceptable,
+                     "arrival": fc.arrival,
                      "failed": est.info["failed"],
                      "accepted": sum(w.status == "Solved_To_Acceptable_Level"
                                      for w in est.windows),
