@@ -3,7 +3,8 @@
 Window ``i`` covers stages ``k0 = i * shift .. k0 + N - 1``. After its solve the newest
 ``shift`` nodes are handed out (the first window hands out all its nodes), the arrival prior is
 carried over the ``shift`` dropped stages by the EKF-style update of :mod:`mhe.arrival`,
-linearised at the solution, and the solution, primal and dual, is shifted to warm-start the
+linearised at the solution (``arrival="second-order"``: by the divided-difference filter of
+:mod:`mhe.second_order`, from the prior itself), and the solution, primal and dual, is shifted to warm-start the
 next window (the new tail is predicted with zero noise).
 
 The window NLP is solved by IPOPT (``solver="ipopt"``: the built :class:`WindowSolver`, the
@@ -75,16 +76,16 @@ class FilterConfig:
     gn_max_iter : int, Gauss-Newton iterations per window (a failure when not converged)
     gn_tol : float, Gauss-Newton's convergence threshold: the largest change of a node in units
         of its own posterior sigma (:func:`normalised_step`)
-    arrival : {"linearised", "second-order"}
-        How the arrival prior is carried over the dropped stages: the Kalman update linearised
-        at the window's solution (default), or the second-order divided-difference filter from
-        the prior itself (:mod:`mhe.second_order`), which takes no information from a
-        linearisation point (docs/real_recordings.md has what each does on weak swarms)
     gn_acceptable : float or None, posterior sigmas: a window whose last step at
         ``gn_max_iter`` (> 1) is below this is solved to an acceptable level (status
         ``"Solved_To_Acceptable_Level"``, a success) rather than failed (None: fail such
         windows, the prediction then stands in; docs/defaults.md has the measurements
         behind the default)
+    arrival : {"linearised", "second-order"}
+        How the arrival prior is carried over the dropped stages: the Kalman update linearised
+        at the window's solution (default), or the second-order divided-difference filter from
+        the prior itself (:mod:`mhe.second_order`), which takes no information from a
+        linearisation point (docs/real_recordings.md has what each does on weak swarms)
     """
 
     shift: int = 50
