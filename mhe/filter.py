@@ -4,8 +4,8 @@ Window ``i`` covers stages ``k0 = i * shift .. k0 + N - 1``. After its solve the
 ``shift`` nodes are handed out (the first window hands out all its nodes), the arrival prior is
 carried over the ``shift`` dropped stages by the EKF-style update of :mod:`mhe.arrival`,
 linearised at the solution (``arrival="second-order"``: by the divided-difference filter of
-:mod:`mhe.second_order`, from the prior itself), and the solution, primal and dual, is shifted to warm-start the
-next window (the new tail is predicted with zero noise).
+:mod:`mhe.second_order`, from the prior itself), and the solution, primal and dual, is shifted
+to warm-start the next window (the new tail is predicted with zero noise).
 
 The window NLP is solved by IPOPT (``solver="ipopt"``: the built :class:`WindowSolver`, the
 Function a C export takes) or by Gauss-Newton (``solver="gauss-newton"``: each iteration one
