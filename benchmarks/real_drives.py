@@ -56,13 +56,12 @@ from scipy.interpolate import CubicSpline
 
 from _machine import RESULTS, machine, save
 from mhe.fallback import count_status
-from mhe.filter import ARRIVALS
 from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities, ProblemConfig,
                          axis_error_nodes)
 from mhe.gps_interpolation import (GNSS_Q, constant_velocity, gnss_spline, gnss_trajectory)
 from mhe.reconstruct import gps_used_nodes, outage_mask, reconstruct
 from mhe.result import to_trajectory
-from single_imu import parse_noise
+from single_imu import add_estimator_options
 from models import frames
 from swarmnav.alignment import ALIGN_MODES, align
 from swarmnav.commands.reconstruct import parse_aiding, parse_axis_errors
@@ -144,7 +143,7 @@ def normalised(t_est, p_est, sig_est, t_ref, p_ref, sig_ref) -> dict | None:
 
 def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
              vehicle_model="auto", axis_error_sigma=None, noise=None,
-             arrival="linearised") -> dict:
+             arrival=ProblemConfig.arrival) -> dict:
     """One reconstruction of a drive with these windows hidden (the swarm aligned as
     ``reconstruct --align`` does, the aiding channels asked for, the estimator's vehicle
     model and axis-error states, ``noise``: ``NoiseIntensities`` fields changed, ``arrival``:
@@ -409,11 +408,7 @@ def main() -> None:
                     help="the accelerometers' scale errors and misalignments as states, as "
                          "reconstruct --axis-errors (default auto: on for a nominal "
                          "placement without aiding sensors)")
-    ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
-                    type=parse_noise, help="a NoiseIntensities field for the estimator "
-                    "(repeatable), e.g. jerk_x=0.8")
-    ap.add_argument("--arrival", choices=ARRIVALS, default="linearised",
-                    help="the MHE's arrival update (reconstruct --arrival); default %(default)s")
+    add_estimator_options(ap)
     ap.add_argument("--out", default="real_drives", help="results name (default %(default)s)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(message)s")

@@ -99,7 +99,7 @@ def study_drive(config: str, outage_s: float, seed: int, accel: str = "mpu6050",
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
             gyro: bool = False, scenario: str = "plain", level_road: str = "auto",
-            noise: dict | None = None, arrival: str = "linearised") -> dict:
+            noise: dict | None = None, arrival: str = ProblemConfig.arrival) -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
@@ -222,6 +222,16 @@ def summarise(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def add_estimator_options(ap: argparse.ArgumentParser) -> None:
+    """``--noise NAME=VALUE`` (repeatable, :func:`parse_noise`) and ``--arrival``, the
+    estimator's options this study and ``real_drives.py`` share."""
+    ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
+                    type=parse_noise, help="a NoiseIntensities field for the estimator "
+                    "(repeatable), e.g. jerk_x=0.8")
+    ap.add_argument("--arrival", choices=ARRIVALS, default=ProblemConfig.arrival,
+                    help="the MHE's arrival update (reconstruct --arrival); default %(default)s")
+
+
 def parse_noise(text: str) -> tuple[str, float]:
     """``"jerk_x=0.8"`` -> ``("jerk_x", 0.8)``, a field of ``NoiseIntensities``."""
     name, sep, value = text.partition("=")
@@ -256,11 +266,7 @@ def main() -> None:
     ap.add_argument("--level-road", choices=["auto", "off"], default="auto",
                     help="the level-road bank and grade where the lever arms are weak (auto, "
                          "as reconstruct), or the road's random walks everywhere (off)")
-    ap.add_argument("--noise", action="append", default=[], metavar="NAME=VALUE",
-                    type=parse_noise, help="a NoiseIntensities field for the estimator "
-                    "(repeatable), e.g. jerk_x=0.8")
-    ap.add_argument("--arrival", choices=ARRIVALS, default="linearised",
-                    help="the MHE's arrival update (reconstruct --arrival); default %(default)s")
+    add_estimator_options(ap)
     ap.add_argument("--rows", default=str(RESULTS / "single_imu_rows.jsonl"),
                     help="JSON lines of finished realisations (appended; rerun to resume)")
     ap.add_argument("--summarise", action="store_true", help="only summarise the rows file")

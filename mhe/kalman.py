@@ -96,7 +96,6 @@ class StageModel:
 
     def __init__(self, stage_lin: ca.Function, pseudo: ca.Function | None = None,
                  compile_: bool = True):
-        self.stage_lin, self.pseudo = stage_lin, pseudo     # what mhe.second_order builds on
         self.nx = int(stage_lin.numel_in(0))
         self.nw = int(stage_lin.numel_in(1))
         self.ne = int(stage_lin.size1_out(0))
@@ -112,6 +111,8 @@ class StageModel:
                     ca.vertcat(outs[2], ca.SX.zeros(nc, self.nw)),
                     ca.vertcat(outs[3], ca.SX.ones(nc)), *outs[4:]]
             self.ne += nc
+        self.n_pseudo = self.ne - int(stage_lin.size1_out(0))
+        self.symbolic = (ins, outs)     # SX inputs and outputs, what mhe.second_order builds on
         # structural nonzeros of the transition Jacobians (CSR, row-major), what the C pass's
         # sparse products run over
         self.patterns = tuple(_csr(o.sparsity()) for o in outs[5:7])

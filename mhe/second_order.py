@@ -34,31 +34,25 @@ class StageValues:
     Parameters
     ----------
     model : mhe.kalman.StageModel
-        Its stage linearisation and pseudo-constraint give the values (no Jacobians).
+        Its symbolic stage linearisation, pseudo-rows included, gives the values (no
+        Jacobians).
     """
 
     def __init__(self, model):
         from models.compiled import compiled
-        lin, pseudo = model.stage_lin, model.pseudo
-        ins = [ca.SX.sym(lin.name_in(i), lin.sparsity_in(i)) for i in range(lin.n_in())]
-        outs = lin(*ins)
+        ins, outs = model.symbolic          # the pseudo-rows appended, as the Kalman passes'
         e, ew, xn = outs[0], outs[3], outs[4]
-        self.n_pseudo = 0
-        if pseudo is not None:
-            from mhe.arrival import PSEUDO_SIGMA
-            c = pseudo(ins[0])[0]
-            self.n_pseudo = int(c.numel())
-            e, ew = ca.vertcat(e, c / PSEUDO_SIGMA), ca.vertcat(ew, ca.SX.ones(self.n_pseudo))
-        self.nx, self.nw, self.ne = model.nx, model.nw, int(e.numel())
+        self.n_pseudo = model.n_pseudo
+        self.nx, self.nw, self.ne = model.nx, model.nw, model.ne
+        self.const = model.const         # a bundle's stage-independent inputs, as the model's
         fn = ca.Function("stage_values", [ins[0], ins[1], ins[2], ins[3], ca.vertcat(*ins[4:])],
                          [ca.vertcat(e, ew, xn)])
         n_points = 2 * (self.nx + self.nw) + 1
         self._n_points = n_points
         # CasADi's zero-copy buffers: a C-ordered (P, m) array is the column-major (m, P) input
         self._buf, self._eval = compiled(fn.map(n_points)).buffer()
-        self._z = np.zeros((n_points, self.nx + self.nw))
         self._dt = np.zeros(n_points)
-        self._d = np.zeros((n_points, int(lin.numel_in(3))))
+        self._d = np.zeros((n_points, model.nd))
         self._const = np.zeros((n_points, int(fn.numel_in(4))))
         self._x, self._ws = np.zeros((n_points, self.nx)), np.zeros((n_points, self.nw))
         self._out = np.zeros((n_points, 2 * self.ne + self.nx))
@@ -141,7 +135,7 @@ def dd2_stage(values: StageValues, bundle: Bundle, k: int, m: np.ndarray, p: np.
 def dd2_pass(values: StageValues, bundle: Bundle, m, p, k0: int, n: int):
     """``(m, p)`` of node ``k0 + n``: DD2 from the prior ``(m, p)`` of node ``k0`` over ``n``
     stages (what the arrival cost carries over the stages a window drops)."""
-    const = np.concatenate([bundle.theta, bundle.sqrt_q, bundle.cpar, [bundle.huber_k]])
+    const = values.const(bundle)
     m, p = np.asarray(m, float).copy(), np.asarray(p, float).copy()
     for k in range(k0, k0 + n):
         m, p, _, _ = dd2_stage(values, bundle, k, m, p, const)
