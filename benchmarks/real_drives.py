@@ -337,9 +337,15 @@ def _counts(c: dict) -> str:
 
 
 def calibrate(name, drive) -> dict:
-    """RMS normalised horizontal errors of the GNSS spline in hidden windows, per q and length."""
+    """RMS normalised horizontal errors of the GNSS spline in hidden windows, per q and length.
+    The poses are compared on the fixes' clock: the spline at ``t + lag`` against the pose at
+    ``t``, the lag of the fixes' stamps behind the poses measured as the importer measures it
+    (:func:`swarmnav.importers.comma2k19.best_lag`; 83 ms on the shared segment, 1.5 m along
+    the track at its speed, which the fixes' sigmas do not carry)."""
+    from swarmnav.importers.comma2k19 import best_lag
     g, ref = drive.gps, drive.reference
-    out = {"drive": name, "rows": []}
+    lag = best_lag(ref.t, ref.p_n[:, :2], g.t, g.p_n[:, :2])[0] if ref is not None else 0.0
+    out = {"drive": name, "fix_lag_s": float(lag), "rows": []}
     for q in CALIBRATION_Q:
         row = {"q": q}
         for length in CALIBRATION_LENGTHS_S:
@@ -352,7 +358,8 @@ def calibrate(name, drive) -> dict:
                 zf.append(((g.p_n[hid, :2] - tr.p[:, :2]) / sig).ravel())
                 if ref is not None:
                     m = (ref.t >= s) & (ref.t < s + length)
-                    o_b = gnss_trajectory(gnss_spline(kept, ref.t[m], q), drive.antenna_b)
+                    o_b = gnss_trajectory(gnss_spline(kept, ref.t[m] + lag, q),
+                                          drive.antenna_b)
                     zr.append(((ref.p_n[m, :2] - o_b.p_n[:, :2]) / o_b.sigma_p[:, :2]).ravel())
             rms = lambda z: float(np.sqrt(np.mean(np.concatenate(z) ** 2))) if z else None  # noqa
             row[f"{length:g}s"] = {"fixes": rms(zf), "reference": rms(zr), "windows": len(zf)}

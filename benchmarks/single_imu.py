@@ -25,6 +25,11 @@ baselines, which follow the antenna, against the truth's antenna):
                                     [--aiding gyro] [--scenario plain|mountain]
                                     [--level-road auto|off] [--noise jerk_x=0.8]
                                     [--arrival linearised|second-order]
+                                    [--recorded DRIVE [--outage-start S]]
+
+``--recorded DRIVE`` rides the simulated sensors and GNSS along a real drive's own track (the
+``recorded`` scenario, :mod:`models.sim.recorded`), so that a real recording's failure can be
+split into what its motion does and what its sensors and fixes do.
 """
 from __future__ import annotations
 
@@ -33,6 +38,7 @@ import json
 import logging
 import time
 from dataclasses import fields, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -46,11 +52,12 @@ from mhe.problem import (VEHICLE_MODEL_CHOICES, NoiseIntensities,
                          ProblemConfig, axis_error_nodes)
 from mhe.result import to_trajectory
 from models import frames
-from models.records import SensorCalibration, Swarm
+from models.records import NavTrack, SensorCalibration, Swarm
 from models.sim.simulator import SimConfig, simulate
 from swarmnav import metrics
 from swarmnav.alignment import align
 from swarmnav.commands.reconstruct import parse_axis_errors
+from swarmnav.io import read_drive
 
 TRIAD_SITES = ((1.5, 0.0, 0.8), (0.2, 0.6, 0.5), (2.8, -0.6, 0.9))     # m, body FLU
 CONFIGS = {"triad1": 1, "triad2": 2, "triad3": 3, "spread6": 6, "spread12": 12}
@@ -70,15 +77,34 @@ def horizontal_max(t_est, p_est, truth, window) -> float:
     return float(np.max(np.linalg.norm(pe - truth.p_n[sel, :2], axis=1)))
 
 
+def vehicle_frame(track: NavTrack) -> NavTrack:
+    """A recorded track's attitude turned by one constant rotation so that the body x axis
+    lies along the body's mean velocity (a recording's frame is its device's, the comma2k19
+    camera's pitched 3.8 deg against the car's motion), the frame the estimator's nonholonomic
+    model and the nominal triads assume."""
+    mats = np.array([frames.mat_nb_np(*e) for e in track.euler])
+    v_b = np.einsum("kji,kj->ki", mats, track.v_n)
+    moving = np.linalg.norm(v_b, axis=1) > 3.0
+    x = np.mean(v_b[moving] / np.linalg.norm(v_b[moving], axis=1)[:, None], axis=0)
+    x /= np.linalg.norm(x)
+    y = np.cross([0.0, 0.0, 1.0], x)
+    y /= np.linalg.norm(y)
+    turn = np.column_stack([x, y, np.cross(x, y)])          # new body axes in the old
+    return replace(track, euler=np.column_stack(frames.euler_from_mat_np(mats @ turn)))
+
+
 def study_drive(config: str, outage_s: float, seed: int, accel: str = "mpu6050",
-                gps: str = "rtk", gyro: bool = False, scenario: str = "plain"):
+                gps: str = "rtk", gyro: bool = False, scenario: str = "plain",
+                recorded=None, start: float = 60.0):
     """The study's drive of one realisation: ``(SimConfig, Drive, nominal Swarm, outage)``,
-    60 s of GNSS, the outage ``(60, outage_s)``, 30 s of GNSS. The nominal swarm is what a
-    user has: triads on their ideal axes; spread sensors with their true geometry, biases
-    unknown; with ``gyro`` the gyro axes as the datasheet gives them."""
+    ``start`` s of GNSS, the outage ``(start, outage_s)``, 30 s of GNSS (a recorded track:
+    to its end). The nominal swarm is what a user has: triads on their ideal axes; spread
+    sensors with their true geometry, biases unknown; with ``gyro`` the gyro axes as the
+    datasheet gives them. ``recorded``: ``(NavTrack, origin_deg)`` of a real drive, whose
+    motion the simulated sensors then ride (scenario ``recorded``)."""
     n = CONFIGS[config]
-    start = 60.0
-    sim = SimConfig(scenario=scenario, duration_s=start + outage_s + 30.0, accel=accel,
+    sim = SimConfig(scenario="recorded" if recorded is not None else scenario,
+                    recorded=recorded, duration_s=start + outage_s + 30.0, accel=accel,
                     gps=gps, seed=seed, reference=None, gyro="xyz" if gyro else None,
                     gyro_class="consumer",
                     **({"placement": triads(n)} if config.startswith("triad") else
@@ -99,7 +125,8 @@ def study_drive(config: str, outage_s: float, seed: int, accel: str = "mpu6050",
 def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, samples: int,
             axis_errors: bool = False, vehicle_model: str = "auto",
             gyro: bool = False, scenario: str = "plain", level_road: str = "auto",
-            noise: dict | None = None, arrival: str = ProblemConfig.arrival) -> dict:
+            noise: dict | None = None, arrival: str = ProblemConfig.arrival,
+            recorded=None, start: float = 60.0) -> dict:
     """One realisation: every figure of the study as a dict. ``axis_errors``: the estimator
     carries each sensor's scale error and misalignment as states, with the class's sigmas
     (:attr:`mhe.problem.ProblemConfig.axis_error_sigma`); ``vehicle_model``: the estimator's
@@ -108,10 +135,12 @@ def run_one(config: str, outage_s: float, seed: int, accel: str, gps: str, sampl
     ``auto`` (the level-road bank and grade where the lever arms are weak, as ``reconstruct``)
     or ``off`` (the road's random walks everywhere); ``noise``: ``NoiseIntensities`` fields
     that differ from the defaults (``{"jerk_x": 0.8}``); ``arrival``: the MHE's arrival update
-    (:attr:`mhe.problem.ProblemConfig.arrival`; rows without it ran the linearised one)."""
+    (:attr:`mhe.problem.ProblemConfig.arrival`; rows without it ran the linearised one);
+    ``recorded``, ``start``: a real drive's track and the outage's start
+    (:func:`study_drive`)."""
     noise = dict(noise or {})
     sim, drive, nominal, outage = study_drive(config, outage_s, seed, accel, gps, gyro,
-                                              scenario)
+                                              scenario, recorded, start)
     start = outage[0]
     truth = drive.truth
     keep = outage_mask(drive.gps.t, [outage])
@@ -263,6 +292,11 @@ def main() -> None:
                     help="gyro: a consumer gyro triad with the IMU (the aiding channels)")
     ap.add_argument("--scenario", choices=["plain", "mountain"], default="plain",
                     help="the simulator's road")
+    ap.add_argument("--recorded", metavar="DRIVE", default=None,
+                    help="simulate the sensors along a real drive's track (its reference.csv: "
+                         "its speed, turns, grades and suspension motion) instead of a road")
+    ap.add_argument("--outage-start", type=float, default=None, metavar="S",
+                    help="the outage's start (default 60 s; 20 s on a recorded track)")
     ap.add_argument("--level-road", choices=["auto", "off"], default="auto",
                     help="the level-road bank and grade where the lever arms are weak (auto, "
                          "as reconstruct), or the road's random walks everywhere (off)")
@@ -275,6 +309,15 @@ def main() -> None:
     RESULTS.mkdir(exist_ok=True)
     rows_path = RESULTS / args.rows if "/" not in args.rows else args.rows
     done = read_rows(rows_path)
+    recorded, scenario = None, args.scenario
+    start = args.outage_start if args.outage_start is not None else (
+        20.0 if args.recorded else 60.0)
+    if args.recorded:
+        real = read_drive(args.recorded)
+        recorded = (vehicle_frame(real.reference), real.origin_deg)
+        scenario = f"recorded {Path(args.recorded).name}"
+    if start != 60.0:
+        scenario += f", outage at {start:g} s"
     if not args.summarise:
         gyro = args.aiding == "gyro"
         noise = dict(args.noise)
@@ -289,12 +332,13 @@ def main() -> None:
             for cfg in args.configs:
                 for seed in args.seeds:
                     if (cfg, out, seed, args.accel, args.gps, args.axis_errors,
-                            args.vehicle_model, gyro, args.scenario, args.level_road,
+                            args.vehicle_model, gyro, scenario, args.level_road,
                             tuple(sorted(noise.items())), args.arrival) in have:
                         continue
                     row = run_one(cfg, out, seed, args.accel, args.gps, args.samples,
                                   args.axis_errors, args.vehicle_model, gyro, args.scenario,
-                                  args.level_road, noise, args.arrival)
+                                  args.level_road, noise, args.arrival, recorded, start)
+                    row["scenario"] = scenario
                     print(json.dumps({k: (round(v, 3) if isinstance(v, float) else v)
                                       for k, v in row.items() if "nees" not in k}), flush=True)
                     append_row(rows_path, row)

@@ -243,9 +243,13 @@ def _rms(z):
 @pytest.mark.skipif(not SEGMENT.is_dir(), reason=f"the comma2k19 segment is not at {SEGMENT}")
 def test_gnss_spline_sigmas_cover_the_real_segment():
     """Hidden windows of 10-30 s: normalised horizontal errors against the held-back fixes
-    (their own sigma added) and against the poses (O_B, the antenna offset is 0)."""
+    (their own sigma added) and against the poses (O_B, the antenna offset is 0). The poses
+    are compared on the fixes' clock, at the lag of the fixes' stamps behind them that the
+    importer reports: the fixes' sigmas, measured against the poses about their mean offset,
+    carry their scatter, not that 83-ms lag (1.5 m along the track)."""
     from swarmnav.importers.comma2k19 import import_segment
-    drive = import_segment(SEGMENT).drive
+    result = import_segment(SEGMENT)
+    drive, lag = result.drive, result.report["fix_boot_lag_s"]
     g, ref = drive.gps, drive.reference
     for length in WINDOW_LENGTHS_S:
         z_fix, z_ref = [], []
@@ -256,7 +260,7 @@ def test_gnss_spline_sigmas_cover_the_real_segment():
             sig = np.sqrt(track.sigma_p[:, :2] ** 2 + g.sigma_h[hidden, None] ** 2)
             z_fix.append(((g.p_n[hidden, :2] - track.p[:, :2]) / sig).ravel())
             m = (ref.t >= s) & (ref.t < s + length)
-            o_b = gnss_trajectory(gnss_spline(kept, ref.t[m], GNSS_Q), drive.antenna_b)
+            o_b = gnss_trajectory(gnss_spline(kept, ref.t[m] + lag, GNSS_Q), drive.antenna_b)
             z_ref.append(((ref.p_n[m, :2] - o_b.p_n[:, :2]) / o_b.sigma_p[:, :2]).ravel())
         for z in (z_fix, z_ref):
             assert COVER_RMS_MIN <= _rms(z) <= COVER_RMS_MAX, (length, _rms(z))

@@ -142,6 +142,27 @@ def test_missing_array_is_named(tmp_path, capsys):
         load_segment(tmp_path / "nowhere")
 
 
+def test_fix_sigmas_are_measured_against_the_poses(imported):
+    """Without --gps-sigma-h/-v every fix gets the scatter of the fixes about the poses (their
+    mean difference left out), recomputed here from gps.csv's latitudes and longitudes with
+    pymap3d and reference.csv."""
+    drive = read_drive(imported)
+    gps, ref = drive.gps, drive.reference
+    table = np.genfromtxt(imported / "gps.csv", delimiter=",", names=True)
+    e, n, u = pymap3d.geodetic2enu(table["lat_deg"], table["lon_deg"], table["alt_m"],
+                                   *drive.origin_deg)
+    inside = (gps.t >= ref.t[0]) & (gps.t <= ref.t[-1])
+    pose = np.column_stack([np.interp(gps.t[inside], ref.t, ref.p_n[:, i]) for i in range(3)])
+    d = np.column_stack([e, n, u])[inside] - pose
+    d -= d.mean(axis=0)
+    np.testing.assert_allclose(gps.sigma_h, np.sqrt(np.mean(d[:, :2] ** 2)), rtol=1e-6)
+    np.testing.assert_allclose(gps.sigma_v, np.sqrt(np.mean(d[:, 2] ** 2)), rtol=1e-6)
+    # a decimetre-class receiver here, not the metre its fixes' mean offset suggests
+    assert 0.1 < gps.sigma_h[0] < 0.5 and 0.1 < gps.sigma_v[0] < 1.0
+    report = json.loads((imported / "comma2k19_import.json").read_text())
+    assert report["gps_sigma"]["source"]["sigma_h_m"] == "measured against the poses"
+
+
 def test_utc_fix_times_are_the_receiver_epochs(tmp_path, imported):
     out = tmp_path / "utc"
     assert main(["import", "comma2k19", str(SEGMENT), "--out", str(out), "--fix-time", "utc",

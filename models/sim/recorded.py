@@ -24,6 +24,7 @@ from scipy.interpolate import make_smoothing_spline
 from models.records import NavTrack
 
 MIN_SAMPLES = 10
+STILL_STEP_M = 1e-4     # m per grid step below which road_of takes the track as standing
 
 
 def recorded_grid(track: NavTrack, dt: float, duration_s: float | None = None,
@@ -64,3 +65,16 @@ def recorded_grid(track: NavTrack, dt: float, duration_s: float | None = None,
         # the cubic pieces at the ends continue smoothly over the short margins
         out[:, j] = make_smoothing_spline(t, values[:, j], lam=lam)(grid)
     return grid, out[:, :3], out[:, 3:], duration
+
+
+def road_of(p_n: np.ndarray, euler: np.ndarray) -> dict:
+    """The road under a recorded track, as the road scenarios' ``info`` states it: ``grade``
+    (K,) from the track's own climb, ``dU / dH``, and ``superelevation`` (K,) ``-tan(roll)``
+    (a recording cannot tell the road's bank from the body's roll on its suspension, so all
+    of the roll is taken as the road's). ``p_n`` (K, 3) m on a uniform grid, ``euler`` (K, 3)
+    rad (yaw, pitch, roll)."""
+    d = np.gradient(p_n, axis=0)
+    horizontal = np.hypot(d[:, 0], d[:, 1])
+    moving = horizontal > STILL_STEP_M                  # standing: a level road
+    grade = np.divide(d[:, 2], horizontal, out=np.zeros(len(d)), where=moving)
+    return {"grade": grade, "superelevation": -np.tan(euler[:, 2])}

@@ -270,7 +270,7 @@ def simulate_motion(cfg: SimConfig) -> TruthMotion:
             log.warning("the recorded track is %.1f s long; simulating %.1f s instead of %.1f s",
                         duration, duration, cfg.duration_s)
         return TruthMotion(t, p_n, euler, origin, cfg.earth_rotation,
-                           info={"duration_s": duration})
+                           info={"duration_s": duration, **recorded_sim.road_of(p_n, euler)})
     rng = cfg.rngs()
     road = scenarios.ROAD_BUILDERS[cfg.scenario](
         scenarios.road_length_for(cfg.scenario, cfg.duration_s + EDGE_S), rng["road"], cfg.van)

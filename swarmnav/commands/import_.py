@@ -117,9 +117,12 @@ def add_parser(subparsers):
                    help="stamp fixes with their boot-time arrival mapped to GPS time (default) "
                         "or with the fix record's UTC epoch")
     c.add_argument("--gps-sigma-h", type=float, default=None, metavar="M",
-                   help="per-axis horizontal sigma of every fix (default 1.0 m)")
+                   help="per-axis horizontal sigma of every fix (default: measured against "
+                        "the segment's poses, the scatter about their mean difference; 1.0 m "
+                        "without poses)")
     c.add_argument("--gps-sigma-v", type=float, default=None, metavar="M",
-                   help="vertical sigma of every fix (default 2.0 m)")
+                   help="vertical sigma of every fix (default: measured as the horizontal; "
+                        "2.0 m without poses)")
     c.add_argument("--track", type=float, default=None, metavar="M",
                    help="rear track width of the car (m), for the wheel speeds; default: "
                         "estimated from the rear wheels against the gyro's yaw rate (the wheel "
@@ -272,8 +275,7 @@ def run_comma2k19(args) -> int:
     out = Path(args.out)
     result = comma2k19.import_segment(
         args.segment, fix_time=args.fix_time,
-        sigma_h_m=args.gps_sigma_h or comma2k19.DEFAULT_SIGMA_H_M,
-        sigma_v_m=args.gps_sigma_v or comma2k19.DEFAULT_SIGMA_V_M, track_m=args.track)
+        sigma_h_m=args.gps_sigma_h, sigma_v_m=args.gps_sigma_v, track_m=args.track)
     write_drive(result.drive, out, overwrite=args.overwrite)
     nominal = swarm_to_json(result.nominal_swarm)
     nominal["note"] = comma2k19.NOMINAL_SWARM_NOTE
@@ -283,6 +285,7 @@ def run_comma2k19(args) -> int:
                 "epoch_gpst": result.drive.epoch_gpst, **result.report}, out / COMMA_REPORT)
     rep = result.report
     agree = rep[f"fix_{args.fix_time}_agreement"]
+    sig = rep["gps_sigma"]
     d = result.drive
     odo = rep["odometry"]
     odo_line = "no CAN speed in the segment\n"
@@ -297,6 +300,9 @@ def run_comma2k19(args) -> int:
         f"{len(d.reference)} reference poses; epoch {d.epoch_gpst} GPST\n" + odo_line +
         f"fixes vs poses: horizontal median {agree['horizontal_median_m']:.2f} m, 95 % "
         f"{agree['horizontal_p95_m']:.2f} m (lever arms not removed)\n"
+        f"fix sigmas in gps.csv: {sig['sigma_h_m']:.3f} m per horizontal axis "
+        f"({sig['source']['sigma_h_m']}), {sig['sigma_v_m']:.3f} m vertical "
+        f"({sig['source']['sigma_v_m']})\n"
         f"clock offsets against the poses (positive = late; not corrected): "
         f"fixes {rep[f'fix_{args.fix_time}_lag_s']:+.3f} s, accelerometer "
         f"{rep['accel_lag_s']:+.3f} s, gyro {rep['gyro_lag_s']:+.3f} s; fix UTC epoch minus "

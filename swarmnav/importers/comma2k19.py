@@ -38,8 +38,13 @@ What becomes what
     GPS time (``fix_time="boot"``); ``fix_time="utc"`` uses the fix record's UTC milliseconds
     (the measurement epoch) instead. The two differ by the receiver's reporting latency
     (~0.2 s on this segment, see :func:`timing_report`). The record has no accuracy, so every
-    fix gets the same ``sigma_h_m``/``sigma_v_m`` (default 1.0 / 2.0 m: on the example segment
-    the fixes scatter about the poses by 1.4 m median in 2-D, i.e. ~1 m per axis).
+    fix gets the same ``sigma_h_m``/``sigma_v_m``; by default they are measured against the
+    segment's own poses (:func:`sigmas_from_poses`: the scatter of fix minus pose per axis
+    about its mean over the segment, which every fix of a segment shares: on the shared
+    segment 0.20 / 0.41 m about a mean of 1.5 m), and are
+    1.0 / 2.0 m where fewer than :data:`MIN_FIXES_FOR_SIGMA` fixes lie within the poses. The
+    poses are fused with these fixes, so what the fixes and the poses share is not in the
+    scatter.
 ``reference.csv``
     The poses, taken as the body ``O_B`` with axes FLU = camera [forward, -right, -down]
     (the camera frame is treated as the vehicle body; the body origin is therefore the camera,
@@ -65,7 +70,7 @@ search); public car logs have such offsets (0.125 s between accelerometer and re
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -85,8 +90,10 @@ log = logging.getLogger(__name__)
 
 SENSOR_IDS = ACCEL_IDS
 FRD_TO_FLU = np.diag([1.0, -1.0, -1.0])     # v_flu = FRD_TO_FLU @ v_frd (and back)
-DEFAULT_SIGMA_H_M = 1.0
+DEFAULT_SIGMA_H_M = 1.0         # per-axis horizontal sigma without poses to measure it
 DEFAULT_SIGMA_V_M = 2.0
+MIN_FIXES_FOR_SIGMA = 30        # fixes within the poses' span to measure the sigmas
+MIN_SIGMA_M = 0.1               # a consumer receiver's fix is not taken as better than this
 BOOT_OFFSET_TOLERANCE_S = 1e-3   # spread of frame_gps_times - frame_times that is still one clock
 NOMINAL_SWARM_NOTE = (
     "nominal placement, a guess: the phone accelerometer and gyro triads of the comma device, "
@@ -490,8 +497,23 @@ def odometry_from_can(seg: dict, root: Path, to_t, gyro: GyroSamples, fix_t, tra
     return odo, rep
 
 
-def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAULT_SIGMA_H_M,
-                   sigma_v_m: float = DEFAULT_SIGMA_V_M,
+def sigmas_from_poses(gps: GpsFixes, poses: NavTrack) -> tuple[float, float] | None:
+    """The fixes' per-axis horizontal and vertical sigma (m) measured against the poses: the
+    RMS of ``fix - pose`` (the poses interpolated to the fixes' times) about its mean over the
+    segment, east and north pooled, each at least :data:`MIN_SIGMA_M`; None with fewer than
+    :data:`MIN_FIXES_FOR_SIGMA` fixes within the poses' span."""
+    inside = (gps.t >= poses.t[0]) & (gps.t <= poses.t[-1])
+    if int(inside.sum()) < MIN_FIXES_FOR_SIGMA:
+        return None
+    d = gps.p_n[inside] - np.column_stack([np.interp(gps.t[inside], poses.t, poses.p_n[:, i])
+                                           for i in range(3)])
+    d -= d.mean(axis=0)
+    h = float(np.sqrt(np.mean(d[:, :2] ** 2)))
+    return max(h, MIN_SIGMA_M), max(float(np.sqrt(np.mean(d[:, 2] ** 2))), MIN_SIGMA_M)
+
+
+def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float | None = None,
+                   sigma_v_m: float | None = None,
                    track_m: float | None = None) -> Comma2k19Import:
     """Read a comma2k19 segment into a drive record (nothing is written).
 
@@ -500,8 +522,9 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAU
     segment_dir : str or Path
     fix_time : {"boot", "utc"}
         Time stamp of the fixes: the boot-time arrival (default) or the fix's UTC epoch.
-    sigma_h_m, sigma_v_m : float, m
-        The per-axis horizontal and the vertical standard deviation given to every fix.
+    sigma_h_m, sigma_v_m : float or None, m
+        The per-axis horizontal and the vertical standard deviation given to every fix; None:
+        measured against the poses (:func:`sigmas_from_poses`), else the defaults.
     track_m : float or None, m
         The rear track width for the wheel speeds; None: estimated (module docstring).
 
@@ -511,7 +534,7 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAU
     """
     if fix_time not in ("boot", "utc"):
         raise ValueError(f"fix_time must be 'boot' or 'utc', got {fix_time!r}")
-    if not (sigma_h_m > 0 and sigma_v_m > 0):
+    if any(s is not None and not s > 0 for s in (sigma_h_m, sigma_v_m)):
         raise ValueError(f"sigmas must be positive, got {sigma_h_m}, {sigma_v_m}")
     if track_m is not None and not track_m > 0:
         raise ValueError(f"track_m must be positive, got {track_m}")
@@ -530,11 +553,11 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAU
     fixes = seg["gnss"]
     origin = (float(fixes[0, 0]), float(fixes[0, 1]), float(fixes[0, 4]))
 
-    def fixes_at(ns):
+    def fixes_at(ns, sig_h=1.0, sig_v=1.0):
         t = gnss_time.seconds_since(ns, epoch_ns)
         p_n = frames.geodetic_to_enu_np(fixes[:, 0], fixes[:, 1], fixes[:, 4], origin)
         n = len(t)
-        return GpsFixes(t=t, p_n=p_n, sigma_h=np.full(n, sigma_h_m), sigma_v=np.full(n, sigma_v_m))
+        return GpsFixes(t=t, p_n=p_n, sigma_h=np.full(n, sig_h), sigma_v=np.full(n, sig_v))
 
     gps_boot, gps_utc = fixes_at(gnss_boot_ns), fixes_at(gnss_utc_ns)
     if np.any(np.diff(gps_utc.t) <= 0):
@@ -542,6 +565,16 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAU
                          "increasing", column="UTC ms")
     reference = reference_from_poses(gnss_time.seconds_since(pose_ns, epoch_ns), seg["pose_r"],
                                      seg["pose_v"], seg["pose_q"], origin)
+    measured = sigmas_from_poses(gps_boot if fix_time == "boot" else gps_utc, reference)
+    auto_source = "measured against the poses" if measured else "default (too few poses)"
+    auto = measured or (DEFAULT_SIGMA_H_M, DEFAULT_SIGMA_V_M)
+    sigma_source = {"sigma_h_m": "given" if sigma_h_m is not None else auto_source,
+                    "sigma_v_m": "given" if sigma_v_m is not None else auto_source}
+    sigma_h_m = auto[0] if sigma_h_m is None else sigma_h_m
+    sigma_v_m = auto[1] if sigma_v_m is None else sigma_v_m
+    gps_boot = replace(gps_boot, sigma_h=np.full(len(gps_boot), float(sigma_h_m)),
+                       sigma_v=np.full(len(gps_boot), float(sigma_v_m)))
+    gps_utc = replace(gps_utc, sigma_h=gps_boot.sigma_h.copy(), sigma_v=gps_boot.sigma_v.copy())
     def to_t(t_boot):
         return gnss_time.seconds_since(_boot_ns(t_boot, boot_ns), epoch_ns)
 
@@ -560,6 +593,8 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float = DEFAU
                                 odometry=odometry is not None)
     report = timing_report(seg, drive, gps_boot, gps_utc, boot_ns, epoch_ns)
     report["fix_time"] = fix_time
+    report["gps_sigma"] = {"sigma_h_m": float(sigma_h_m), "sigma_v_m": float(sigma_v_m),
+                           "source": sigma_source}
     report["odometry"] = odo_report
     log.info("%s: %d accelerometer samples (%.1f Hz), %d fixes, %d poses; epoch %s GPST",
              root, len(accel_t), 1.0 / period, len(gps_boot), len(reference), drive.epoch_gpst)
