@@ -244,6 +244,27 @@ def test_recorded_track_becomes_the_motion():
     assert drive.accel.shape == (len(tru.t), 12)
 
 
+def test_recorded_motion_states_its_road_and_takes_a_bound():
+    """The recorded motion's road, as the road scenarios state theirs: the grade from the
+    track's climb, the bank from its roll; the bound about the truth then runs on it."""
+    from mhe.bound import drive_bound
+    from mhe.problem import ProblemConfig, vehicle_problem
+    from models.sim import simulate_motion
+    track = _synthetic_track(duration=12.0)
+    cfg = SimConfig(scenario="recorded", duration_s=12.0, recorded=(track, (37.4, -122.1, 30.0)),
+                    seed=SEED, n_sensors=6, reference=None)
+    info = simulate_motion(cfg).info
+    inner = slice(len(info["grade"]) // 10, -len(info["grade"]) // 10)
+    np.testing.assert_allclose(info["grade"][inner], 0.01, atol=1e-4)
+    np.testing.assert_allclose(info["superelevation"][inner], -np.tan(np.radians(1.0)),
+                               atol=1e-6)
+    drive = simulate(cfg)
+    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    est, binfo = drive_bound(problem, drive, [(4.0, 4.0)], sim=cfg, n_samples=5, seed=1)
+    assert binfo["source"]["road"] == "simulator road (bank, grade)"
+    assert np.all(np.isfinite(est.var)) and np.all(est.var > 0)
+
+
 def test_same_sensors_keeps_the_true_parameters_of_an_earlier_drive():
     from models.sim import SimConfig, simulate
     first = simulate(SimConfig(scenario="plain", duration_s=20.0, n_sensors=4, seed=3))
