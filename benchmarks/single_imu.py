@@ -57,6 +57,7 @@ from models.sim.simulator import SimConfig, simulate
 from swarmnav import metrics
 from swarmnav.alignment import align
 from swarmnav.commands.reconstruct import parse_axis_errors
+from swarmnav.errors import InputError
 from swarmnav.io import read_drive
 
 TRIAD_SITES = ((1.5, 0.0, 0.8), (0.2, 0.6, 0.5), (2.8, -0.6, 0.9))     # m, body FLU
@@ -82,7 +83,7 @@ def vehicle_frame(track: NavTrack) -> NavTrack:
     lies along the body's mean velocity (a recording's frame is its device's, the comma2k19
     camera's pitched 3.8 deg against the car's motion), the frame the estimator's nonholonomic
     model and the nominal triads assume."""
-    mats = np.array([frames.mat_nb_np(*e) for e in track.euler])
+    mats = frames.mat_nb_np(*track.euler.T)
     v_b = np.einsum("kji,kj->ki", mats, track.v_n)
     moving = np.linalg.norm(v_b, axis=1) > 3.0
     x = np.mean(v_b[moving] / np.linalg.norm(v_b[moving], axis=1)[:, None], axis=0)
@@ -313,7 +314,16 @@ def main() -> None:
     start = args.outage_start if args.outage_start is not None else (
         20.0 if args.recorded else 60.0)
     if args.recorded:
-        real = read_drive(args.recorded)
+        try:
+            real = read_drive(args.recorded)
+        except InputError as err:
+            ap.error(f"--recorded: {err}")
+        if real.reference is None:
+            ap.error(f"--recorded {args.recorded}: the drive has no reference.csv (its track)")
+        span = float(real.reference.t[-1] - real.reference.t[0])
+        if not 0 < start < start + max(args.outages) < span:
+            ap.error(f"--recorded {args.recorded}: outages of {max(args.outages):g} s from "
+                     f"{start:g} s do not fit in its {span:.1f}-s track")
         recorded = (vehicle_frame(real.reference), real.origin_deg)
         scenario = f"recorded {Path(args.recorded).name}"
     if start != 60.0:

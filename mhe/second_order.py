@@ -48,7 +48,6 @@ class StageValues:
         fn = ca.Function("stage_values", [ins[0], ins[1], ins[2], ins[3], ca.vertcat(*ins[4:])],
                          [ca.vertcat(e, ew, xn)])
         n_points = 2 * (self.nx + self.nw) + 1
-        self._n_points = n_points
         # CasADi's zero-copy buffers: a C-ordered (P, m) array is the column-major (m, P) input
         self._buf, self._eval = compiled(fn.map(n_points)).buffer()
         self._dt = np.zeros(n_points)

@@ -30,7 +30,7 @@ def poses_and_fixes(n_fixes: int, sigma_h: float, sigma_v: float, offset, seed: 
 def test_scatter_about_the_mean_difference_is_measured():
     n = 2000
     gps, poses = poses_and_fixes(n, 0.3, 0.6, offset=(1.2, -0.8, 2.0))
-    h, v = sigmas_from_poses(gps, poses)
+    h, v = sigmas_from_poses(gps.t, gps.p_n, poses)
     # the offset is common to every fix and left out; the sample sigma's relative sd is
     # 1 / sqrt(2 n) (1 / sqrt(4 n) for the two horizontal axes pooled)
     assert h == pytest.approx(0.3, rel=5 / np.sqrt(4 * n))
@@ -39,6 +39,6 @@ def test_scatter_about_the_mean_difference_is_measured():
 
 def test_floor_and_too_few_fixes():
     gps, poses = poses_and_fixes(500, 0.001, 0.002, offset=(0, 0, 0))
-    assert sigmas_from_poses(gps, poses) == (MIN_SIGMA_M, MIN_SIGMA_M)
+    assert sigmas_from_poses(gps.t, gps.p_n, poses) == (MIN_SIGMA_M, MIN_SIGMA_M)
     gps, poses = poses_and_fixes(MIN_FIXES_FOR_SIGMA - 1, 0.3, 0.6, offset=(0, 0, 0))
-    assert sigmas_from_poses(gps, poses) is None
+    assert sigmas_from_poses(gps.t, gps.p_n, poses) is None

@@ -70,7 +70,7 @@ search); public car logs have such offsets (0.125 s between accelerometer and re
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -302,14 +302,19 @@ def best_lag(t_ref, x_ref, t_sig, x_sig, max_lag_s=0.5, step_s=0.002):
     return lag, float(np.sqrt(cost(lag))), float(np.sqrt(cost(0.0)))
 
 
+def _minus_poses(t: np.ndarray, p_n: np.ndarray, ref: NavTrack):
+    """``(inside (N,) bool, d (M, 3) m)``: fixes at ``t`` and ``p_n`` minus the reference
+    interpolated to their times, for the fixes inside the reference's span."""
+    inside = (t >= ref.t[0]) & (t <= ref.t[-1])
+    p = np.stack([np.interp(t[inside], ref.t, ref.p_n[:, k]) for k in range(3)], -1)
+    return inside, p_n[inside] - p
+
+
 def _fix_offsets(gps: GpsFixes, ref: NavTrack):
     """Horizontal distance and along/cross/up components (m) of fixes against the
     interpolated reference (inside the reference's span)."""
-    inside = (gps.t >= ref.t[0]) & (gps.t <= ref.t[-1])
-    t = gps.t[inside]
-    p = np.stack([np.interp(t, ref.t, ref.p_n[:, k]) for k in range(3)], -1)
-    v = np.stack([np.interp(t, ref.t, ref.v_n[:, k]) for k in range(2)], -1)
-    d = gps.p_n[inside] - p
+    inside, d = _minus_poses(gps.t, gps.p_n, ref)
+    v = np.stack([np.interp(gps.t[inside], ref.t, ref.v_n[:, k]) for k in range(2)], -1)
     heading = v / np.linalg.norm(v, axis=1, keepdims=True)
     along = np.sum(d[:, :2] * heading, axis=1)
     cross = heading[:, 0] * d[:, 1] - heading[:, 1] * d[:, 0]      # positive to the left
@@ -497,17 +502,17 @@ def odometry_from_can(seg: dict, root: Path, to_t, gyro: GyroSamples, fix_t, tra
     return odo, rep
 
 
-def sigmas_from_poses(gps: GpsFixes, poses: NavTrack) -> tuple[float, float] | None:
-    """The fixes' per-axis horizontal and vertical sigma (m) measured against the poses: the
-    RMS of ``fix - pose`` (the poses interpolated to the fixes' times) about its mean over the
-    segment, east and north pooled, each at least :data:`MIN_SIGMA_M`; None with fewer than
-    :data:`MIN_FIXES_FOR_SIGMA` fixes within the poses' span."""
-    inside = (gps.t >= poses.t[0]) & (gps.t <= poses.t[-1])
-    if int(inside.sum()) < MIN_FIXES_FOR_SIGMA:
+def sigmas_from_poses(t: np.ndarray, p_n: np.ndarray,
+                      poses: NavTrack) -> tuple[float, float] | None:
+    """The per-axis horizontal and vertical sigma (m) of fixes at ``t`` (N,) s and ``p_n``
+    (N, 3) m measured against the poses: the RMS of ``fix - pose`` (the poses interpolated to
+    the fixes' times) about its mean over the segment, east and north pooled, each at least
+    :data:`MIN_SIGMA_M`; None with fewer than :data:`MIN_FIXES_FOR_SIGMA` fixes within the
+    poses' span."""
+    _, d = _minus_poses(np.asarray(t, float), np.asarray(p_n, float), poses)
+    if len(d) < MIN_FIXES_FOR_SIGMA:
         return None
-    d = gps.p_n[inside] - np.column_stack([np.interp(gps.t[inside], poses.t, poses.p_n[:, i])
-                                           for i in range(3)])
-    d -= d.mean(axis=0)
+    d = d - d.mean(axis=0)
     h = float(np.sqrt(np.mean(d[:, :2] ** 2)))
     return max(h, MIN_SIGMA_M), max(float(np.sqrt(np.mean(d[:, 2] ** 2))), MIN_SIGMA_M)
 
@@ -553,28 +558,28 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float | None 
     fixes = seg["gnss"]
     origin = (float(fixes[0, 0]), float(fixes[0, 1]), float(fixes[0, 4]))
 
-    def fixes_at(ns, sig_h=1.0, sig_v=1.0):
-        t = gnss_time.seconds_since(ns, epoch_ns)
-        p_n = frames.geodetic_to_enu_np(fixes[:, 0], fixes[:, 1], fixes[:, 4], origin)
-        n = len(t)
-        return GpsFixes(t=t, p_n=p_n, sigma_h=np.full(n, sig_h), sigma_v=np.full(n, sig_v))
-
-    gps_boot, gps_utc = fixes_at(gnss_boot_ns), fixes_at(gnss_utc_ns)
-    if np.any(np.diff(gps_utc.t) <= 0):
+    fix_p_n = frames.geodetic_to_enu_np(fixes[:, 0], fixes[:, 1], fixes[:, 4], origin)
+    t_boot = gnss_time.seconds_since(gnss_boot_ns, epoch_ns)
+    t_utc = gnss_time.seconds_since(gnss_utc_ns, epoch_ns)
+    if np.any(np.diff(t_utc) <= 0):
         raise InputError(root / FILES["gnss"][0], "the fixes' UTC times are not strictly "
                          "increasing", column="UTC ms")
     reference = reference_from_poses(gnss_time.seconds_since(pose_ns, epoch_ns), seg["pose_r"],
                                      seg["pose_v"], seg["pose_q"], origin)
-    measured = sigmas_from_poses(gps_boot if fix_time == "boot" else gps_utc, reference)
+    measured = sigmas_from_poses(t_boot if fix_time == "boot" else t_utc, fix_p_n, reference)
     auto_source = "measured against the poses" if measured else "default (too few poses)"
     auto = measured or (DEFAULT_SIGMA_H_M, DEFAULT_SIGMA_V_M)
     sigma_source = {"sigma_h_m": "given" if sigma_h_m is not None else auto_source,
                     "sigma_v_m": "given" if sigma_v_m is not None else auto_source}
-    sigma_h_m = auto[0] if sigma_h_m is None else sigma_h_m
-    sigma_v_m = auto[1] if sigma_v_m is None else sigma_v_m
-    gps_boot = replace(gps_boot, sigma_h=np.full(len(gps_boot), float(sigma_h_m)),
-                       sigma_v=np.full(len(gps_boot), float(sigma_v_m)))
-    gps_utc = replace(gps_utc, sigma_h=gps_boot.sigma_h.copy(), sigma_v=gps_boot.sigma_v.copy())
+    sigma_h_m = float(auto[0] if sigma_h_m is None else sigma_h_m)
+    sigma_v_m = float(auto[1] if sigma_v_m is None else sigma_v_m)
+
+    def fixes_at(t):
+        n = len(t)
+        return GpsFixes(t=t, p_n=fix_p_n.copy(), sigma_h=np.full(n, sigma_h_m),
+                        sigma_v=np.full(n, sigma_v_m))
+
+    gps_boot, gps_utc = fixes_at(t_boot), fixes_at(t_utc)
     def to_t(t_boot):
         return gnss_time.seconds_since(_boot_ns(t_boot, boot_ns), epoch_ns)
 
@@ -593,7 +598,7 @@ def import_segment(segment_dir, fix_time: str = "boot", sigma_h_m: float | None 
                                 odometry=odometry is not None)
     report = timing_report(seg, drive, gps_boot, gps_utc, boot_ns, epoch_ns)
     report["fix_time"] = fix_time
-    report["gps_sigma"] = {"sigma_h_m": float(sigma_h_m), "sigma_v_m": float(sigma_v_m),
+    report["gps_sigma"] = {"sigma_h_m": sigma_h_m, "sigma_v_m": sigma_v_m,
                            "source": sigma_source}
     report["odometry"] = odo_report
     log.info("%s: %d accelerometer samples (%.1f Hz), %d fixes, %d poses; epoch %s GPST",
