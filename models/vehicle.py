@@ -107,8 +107,12 @@ arclength. With the suspension model the road's bank follows the design rule ``e
 (superelevation proportional to curvature, ``K = e_max R_min``, learnt from the drive) within
 a tolerance: critically damped about it at :data:`BANK_TIE_HZ`, the road noise's stationary
 deviation ``sqrt(q / (4 w_k^3))`` is 5 mrad at the default ``q``. It is what tells a curvature
-from a bank in the lateral specific force. Everything else (the yaw's Euler kinematics, the swarm's and GPS' measurements) is
-as in the kinematic model.
+from a bank in the lateral specific force. A swarm held to a level road
+(``bank_reversion_hz > 0``: weak lever arms) keeps that prior instead, and ``K`` goes unused:
+with one IMU only a prior tells a bank from a curvature, and a gain learnt from the drive's
+first seconds held the bank worse than the level road did (docs/road_model.md). Everything
+else (the yaw's Euler kinematics, the swarm's and GPS' measurements) is as in the kinematic
+model.
 
 Discretisation: classical RK4 with the noise held over the step (:attr:`VehicleModel.step`),
 exact enough at 100 Hz that the truncation error is far below the process noise; calling it with
@@ -369,10 +373,11 @@ def _dynamics(config: VehicleConfig, x, w, theta):
         wb = 2 * ca.pi * par["bank_reversion_hz"]       # critically damped about a level road
         wg = 2 * ca.pi * par["grade_reversion_hz"]      # the same for the grade
         roll_eq = roll_eq_rate = roll_eq_acc = 0.0
-        if config.road:                                 # about the design rule instead
-            wb = 2 * ca.pi * BANK_TIE_HZ
+        if config.road:             # about the design rule, unless held to a level road
+            tie = ca.if_else(par["bank_reversion_hz"] > 0, 0.0, 1.0)
+            wb = tie * 2 * ca.pi * BANK_TIE_HZ + (1 - tie) * wb
             u = _foot_speed(get, p_dot)
-            gain, kap_s = get["bank_gain"], get["dkappa"]
+            gain, kap_s = tie * get["bank_gain"], get["dkappa"]
             roll_eq = -gain * get["kappa"]
             roll_eq_rate = -gain * u * kap_s
             roll_eq_acc = -gain * (get["ax"] * kap_s

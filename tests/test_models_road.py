@@ -114,6 +114,24 @@ def test_the_bank_is_held_at_the_design_rule():
     np.testing.assert_allclose(get["road_roll"], -gain * kappa, rtol=1e-3)
 
 
+def test_a_level_road_swarm_keeps_its_bank_prior():
+    """With ``bank_reversion_hz > 0`` (weak lever arms) the road model's bank reverts to a
+    level road, not to ``-K kappa``: started at the rule's bank on the same arc it decays as
+    the critically damped ``(1 + w t) exp(-w t)``."""
+    from dataclasses import replace
+    model = _model()
+    hz, t = 0.05, 20.0
+    theta = replace(VehicleParameters(), bank_reversion_hz=hz).vector()
+    v, kappa, gain = 15.0, 1.0 / 400.0, 14.0
+    x = _state(model, vx=v, wz=v * kappa, kappa=kappa, bank_gain=gain, road_roll=-gain * kappa)
+    for _ in range(int(round(t / DT))):
+        x = np.array(model.step(x, np.zeros(model.nw), DT, theta)).ravel()
+    w = 2 * np.pi * hz
+    get = dict(zip(model.state_names, x))
+    np.testing.assert_allclose(get["road_roll"], -gain * kappa * (1 + w * t) * np.exp(-w * t),
+                               rtol=1e-4)
+
+
 def test_feedback_gains_place_the_poles():
     """The linearised offset dynamics ``d^(4) + c3 d^(3) + c2 d'' + c1 d' + c0 v d`` have the
     documented characteristic polynomial ``(lambda + p0)(lambda + w_l)^3`` (numpy's ``poly``
