@@ -150,7 +150,8 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
     the MHE's arrival update), and every estimator scored."""
     noise = dict(noise or {})
     tic = time.perf_counter()
-    aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
+    aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode,
+                    odometer="odometry" in aiding)
     config = axis_error_nodes(ProblemConfig(aiding=aiding, vehicle_model=vehicle_model,
                                             axis_error_sigma=axis_error_sigma,
                                             noise=NoiseIntensities(**noise),
@@ -207,6 +208,7 @@ def run_case(name, drive, swarm, outages, aiding=(), align_mode="auto",
                                                      else float(np.mean(vals)))
     return {"drive": name, "outages": [list(o) for o in outages], "windows": windows,
             "aiding": list(aiding), "alignment": aligned.decision,
+            "clock": None if aligned.clock is None else aligned.clock.summary(),
             "vehicle_model": rec.problem.config.vehicle_model, "noise": noise,
             "arrival": rec.problem.config.arrival,
             "axis_error_sigma": None if axis_error_sigma is None else list(axis_error_sigma),

@@ -30,6 +30,10 @@ All three share these pieces:
                                against, and the benchmark's baseline)
 =============================  ================================================================
 
+Against GNSS alone (a drive without a reference): :mod:`calibration.gnss_alignment` fits the
+mounting, biases and clock offset, and :mod:`calibration.odometer_clock` the clock offset from
+the CAN speed.
+
 Conventions are those of :mod:`models`. Time offset: a sample stamped ``t`` on the
 accelerometer clock is at reference time ``t + time_offset_s``.
 """

@@ -22,6 +22,7 @@ from models.records import Drive, Swarm
 
 if TYPE_CHECKING:       # the calibration package is imported where an alignment runs
     from calibration.gnss_alignment import AlignmentResult
+    from calibration.odometer_clock import OdometerClock
 
 ALIGN_MODES = ("auto", "gnss", "none")
 REJECT_P = 1e-3
@@ -33,13 +34,15 @@ CHECK_S = 120.0     # s of fixes the agreement of an uncalibrated swarm is teste
 class Aligned:
     """The drive (accelerometer times moved onto GNSS time) and swarm to reconstruct with.
 
-    ``result`` is None where no alignment ran; ``decision`` says what was done and why.
+    ``result`` is None where no alignment ran; ``decision`` says what was done and why;
+    ``clock`` is the CAN speed's clock offset where it set the offset (``odometer=True``).
     """
 
     drive: Drive
     swarm: Swarm
     result: AlignmentResult | None
     decision: str
+    clock: OdometerClock | None = None
 
 
 def calibrated(swarm: Swarm) -> bool:
@@ -56,8 +59,12 @@ def shifted(drive: Drive, dt: float) -> Drive:
                        drive.odometry, t=drive.odometry.t + dt))
 
 
-def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto") -> Aligned:
-    """Align ``swarm`` to the fixes ``gps_keep`` (M,) bool of ``drive`` as ``mode`` says."""
+def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto",
+          odometer: bool = False) -> Aligned:
+    """Align ``swarm`` to the fixes ``gps_keep`` (M,) bool of ``drive`` as ``mode`` says;
+    ``odometer``: the clock offset from the drive's CAN speed where it has one
+    (:mod:`calibration.odometer_clock`, the odometer's calibrated delay added), held while the
+    mounting and biases are fitted, since the accelerometers alone leave it tens of ms loose."""
     if mode not in ALIGN_MODES:
         raise ValueError(f"align mode must be one of {ALIGN_MODES}, got {mode!r}")
     if mode == "none" or (mode == "auto" and calibrated(swarm)):
@@ -66,13 +73,21 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto") 
             drive = shifted(drive, swarm.time_offset_s)
             why += f"; its clock offset {swarm.time_offset_s * 1e3:+.0f} ms applied"
         return Aligned(drive, swarm, None, f"not aligned to GNSS ({why})")
-    from calibration.gnss_alignment import agreement_p_value, align_to_gnss
+    from calibration.gnss_alignment import AlignmentConfig, agreement_p_value, align_to_gnss
+    config, clock = AlignmentConfig(), None
+    if odometer and drive.odometry is not None:
+        from calibration.odometer_clock import odometer_clock
+        clock = odometer_clock(drive.odometry, drive.gps.slice(np.asarray(gps_keep, bool)))
+        if clock.success:
+            delay = float((swarm.odometry or {}).get("delay_s", 0.0) or 0.0)
+            config = AlignmentConfig(held_time_offset_s=clock.offset_s + delay,
+                                     held_time_offset_std_s=clock.offset_std_s)
     check = mode == "auto" and not swarm.nominal
     t = np.asarray(drive.gps.t, float)
     early = np.asarray(gps_keep, bool) & (t < t[0] + CHECK_S)
     tested = check and early.sum() < np.sum(gps_keep)
     # an uncalibrated swarm is tested on the first CHECK_S of fixes, aligned on all of them
-    result = align_to_gnss(drive, swarm, early if tested else gps_keep)
+    result = align_to_gnss(drive, swarm, early if tested else gps_keep, config)
     if not result.success:
         return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     p = agreement_p_value(swarm, result)
@@ -81,10 +96,10 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto") 
                        f"not aligned to GNSS: the swarm agrees with it (p = {p:.2g}"
                        + (f", on its first {CHECK_S:.0f} s of fixes)" if tested else ")"))
     if tested:
-        result = align_to_gnss(drive, swarm, gps_keep)
+        result = align_to_gnss(drive, swarm, gps_keep, config)
         if not result.success:
             return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     why = ("asked" if mode == "gnss" else "a nominal placement" if swarm.nominal
            else f"the swarm disagrees with GNSS, p = {p:.2g}")
     return Aligned(shifted(drive, result.time_offset_s), result.swarm, result,
-                   f"aligned to GNSS ({why})")
+                   f"aligned to GNSS ({why})", clock)

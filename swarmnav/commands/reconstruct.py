@@ -280,9 +280,12 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
             raise UsageError(f"--outage {start:g}:{length:g}: not inside the drive "
                              f"({t0:.1f} .. {t1:.1f} s)")
     try:
-        aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode)
+        aligned = align(drive, swarm, outage_mask(drive.gps.t, outages), align_mode,
+                        odometer="odometry" in config.aiding)
         if report is not None:
             report(aligned.decision)
+            if aligned.clock is not None:
+                report(aligned.clock.summary())
             if aligned.result is not None and aligned.result.success:
                 report(aligned.result.summary())
         rec = reconstruct(aligned.drive, aligned.swarm, method, outages, config,

@@ -1,0 +1,100 @@
+"""The sensors' clock offset from the CAN speed (:mod:`calibration.odometer_clock`): on
+simulated drives whose odometer delay is known, eq. (C) must find ``-delay`` within its sigma;
+on the shared segment its two halves must agree; and ``align(..., odometer=True)`` must hold the
+mounting fit at that offset."""
+import logging
+
+import numpy as np
+import pytest
+
+from calibration.odometer_clock import odometer_clock
+from models.sim.simulator import SimConfig, simulate
+
+SEEDS = (1, 2, 3, 4, 5)
+K_SIGMA = 3.5                   # |error| / sigma per drive
+RMS_Z_MAX = 2.0                 # the normalised errors' RMS over the drives
+MAX_STD_S = 0.05                # s: a sigma below the accelerometers' tens of ms, or no use
+
+
+def odometry_drive(seed: int):
+    return simulate(SimConfig(scenario="plain", duration_s=120.0, odometry=True, gps="rtk",
+                              seed=seed, reference=None))
+
+
+@pytest.fixture(scope="module")
+def clocks():
+    out = []
+    for seed in SEEDS:
+        drive = odometry_drive(seed)
+        out.append((drive, odometer_clock(drive.odometry, drive.gps)))
+    return out
+
+
+def test_the_odometer_delay_is_found_within_its_sigma(clocks):
+    """No clock offset is simulated, so (C)'s ``d = dt - tau`` is minus the CAN's delay."""
+    z = []
+    for drive, clock in clocks:
+        assert clock.success, clock.message
+        assert clock.offset_std_s < MAX_STD_S
+        z.append((clock.offset_s + drive.swarm_truth.odometry["delay_s"]) / clock.offset_std_s)
+        scale = drive.swarm_truth.odometry["scale"]
+        assert abs(clock.scale * scale - 1) < 0.01, (clock.scale, scale)
+    z = np.array(z)
+    assert np.all(np.abs(z) < K_SIGMA), z
+    assert np.sqrt(np.mean(z ** 2)) < RMS_Z_MAX, z
+
+
+def test_a_shift_of_the_speed_stamps_moves_the_offset():
+    from dataclasses import replace
+    drive = odometry_drive(1)
+    base = odometer_clock(drive.odometry, drive.gps)
+    moved = odometer_clock(replace(drive.odometry, t=drive.odometry.t + 0.1), drive.gps)
+    assert moved.offset_s - base.offset_s == pytest.approx(-0.1, abs=base.offset_std_s)
+
+
+def test_too_few_fixes_fail_with_the_reason():
+    drive = odometry_drive(1)
+    clock = odometer_clock(drive.odometry, drive.gps.slice(drive.gps.t < drive.gps.t[0] + 5))
+    assert not clock.success
+    assert "samples" in clock.message and "not found" in clock.summary()
+
+
+def test_the_shared_segments_halves_agree(comma2k19_segment):
+    from swarmnav.importers.comma2k19 import import_segment
+    logging.getLogger("swarmnav").setLevel(logging.ERROR)
+    drive = import_segment(comma2k19_segment).drive
+    mid = 0.5 * (drive.gps.t[0] + drive.gps.t[-1])
+    halves = [odometer_clock(drive.odometry, drive.gps.slice(m))
+              for m in (drive.gps.t < mid, drive.gps.t >= mid)]
+    assert all(h.success and h.offset_std_s < MAX_STD_S for h in halves), halves
+    a, b = halves
+    assert abs(a.offset_s - b.offset_s) < K_SIGMA * np.hypot(a.offset_std_s, b.offset_std_s)
+
+
+def test_the_alignment_holds_the_odometers_clock():
+    """``align(..., odometer=True)`` fits the mounting at the CAN speed's offset and moves
+    the sensors' times by it; without it the accelerometers' own offset is fitted."""
+    from calibration.gnss_alignment import mat_mount
+    from models.records import SensorCalibration, Swarm
+    from swarmnav.alignment import align
+
+    def triad(axes):
+        return Swarm([SensorCalibration(f"a{i}", np.array([1.5, 0.0, 0.8]), np.asarray(a, float))
+                      for i, a in enumerate(axes)])
+
+    mounted = triad((mat_mount(np.radians([1.0, 3.0, -2.0])) @ np.eye(3)).T)
+    drive = simulate(SimConfig(scenario="plain", duration_s=120.0, accel="adxl345", gps="dgps",
+                               placement=mounted, same_sensors=True, odometry=True, seed=1,
+                               reference=None))
+    keep = np.ones(len(drive.gps), bool)
+    aligned = align(drive, triad(np.eye(3)), keep, "gnss", odometer=True)
+    clock = odometer_clock(drive.odometry, drive.gps)
+    assert aligned.clock == clock and clock.success
+    assert aligned.result.success
+    assert aligned.result.time_offset_s == pytest.approx(clock.offset_s, abs=1e-12)
+    assert aligned.result.time_offset_std_s == pytest.approx(clock.offset_std_s, abs=1e-12)
+    assert aligned.swarm.time_offset_s == pytest.approx(clock.offset_s, abs=1e-12)
+    np.testing.assert_allclose(aligned.drive.accel_t - drive.accel_t, clock.offset_s,
+                               atol=1e-9)
+    plain = align(drive, triad(np.eye(3)), keep, "gnss")
+    assert plain.clock is None and plain.result.time_offset_s != aligned.result.time_offset_s
