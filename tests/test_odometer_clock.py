@@ -98,3 +98,30 @@ def test_the_alignment_holds_the_odometers_clock():
                                atol=1e-9)
     plain = align(drive, triad(np.eye(3)), keep, "gnss")
     assert plain.clock is None and plain.result.time_offset_s != aligned.result.time_offset_s
+
+
+def test_calibrate_against_gnss_takes_the_can_speeds_clock(comma2k19_segment, tmp_path):
+    """``calibrate --against gnss`` on a drive with ``odometry.csv``: the clock offset is the
+    CAN speed's (``--clock auto``), or the accelerometers' fit with ``--clock accelerometers``;
+    the provenance says which."""
+    import json
+    from swarmnav.cli import main
+    from swarmnav.io import read_drive, read_swarm
+    drive_dir = tmp_path / "c2k"
+    assert main(["import", "comma2k19", str(comma2k19_segment), "--out", str(drive_dir)]) == 0
+    nominal = drive_dir / "nominal_swarm.json"
+    out = {}
+    for clock in ("auto", "accelerometers"):
+        path = tmp_path / f"swarm_{clock}.json"
+        assert main(["calibrate", str(drive_dir), "--against", "gnss", "--guess", str(nominal),
+                     "--clock", clock, "--out", str(path)]) == 0
+        out[clock] = (read_swarm(path), json.loads(path.read_text())["calibration"])
+    drive = read_drive(drive_dir)
+    can = odometer_clock(drive.odometry, drive.gps)
+    swarm, provenance = out["auto"]
+    assert provenance["time_offset_source"] == "odometry"
+    assert swarm.time_offset_s == pytest.approx(can.offset_s, abs=1e-9)
+    assert provenance["time_offset_std_s"] == pytest.approx(can.offset_std_s, abs=1e-9)
+    swarm, provenance = out["accelerometers"]
+    assert provenance["time_offset_source"] == "accelerometers"
+    assert swarm.time_offset_s != pytest.approx(can.offset_s, abs=1e-3)
