@@ -52,8 +52,6 @@ class AlignmentConfig:
     angle_prior_rad, bias_prior_ms2, time_offset_prior_s : prior sigmas (the nominal
         mounting known to a few degrees, MEMS turn-on biases up to 0.3 m/s^2)
     estimate_time_offset : bool
-    held_time_offset_s, held_time_offset_std_s : float or None, s: the clock offset taken from
-        elsewhere (the CAN speed's, :mod:`calibration.odometer_clock`) and held, not estimated
     noise_band_hz : float, Hz, a sensor's noise is its content above this (vibration and
         white noise that the vehicle model does not follow)
     per_axis : bool, also each sensor's own axis tilt (two angles in the plane normal to its
@@ -74,8 +72,6 @@ class AlignmentConfig:
     bias_prior_ms2: float = 0.3
     time_offset_prior_s: float = 0.3
     estimate_time_offset: bool = True
-    held_time_offset_s: float | None = None
-    held_time_offset_std_s: float = 0.0
     noise_band_hz: float = 5.0
     per_axis: bool = True
     axis_prior_rad: float = 0.02
@@ -239,7 +235,6 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     ValueError : the drive has no GNSS fixes or no sensor of the swarm is in it
     """
     cfg = config
-    held = 0.0 if cfg.held_time_offset_s is None else float(cfg.held_time_offset_s)
     sensors = swarm.of_kind("accel").usable()
     if drive.gps is None or len(drive.gps) < 10:
         raise ValueError("aligning against GNSS needs at least 10 fixes")
@@ -296,7 +291,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
             cache.clear()
         fs, xs, vs = [], [], []
         for (tt, xi_lp, inner), gamma in zip(stretches, gammas):
-            f_b, speed = _gnss_specific_force(tt + dt + held, splines, gamma, omega_n)
+            f_b, speed = _gnss_specific_force(tt + dt, splines, gamma, omega_n)
             f_lp = _lowpass(f_b, cfg.bandwidth_hz, rate)
             sel = np.flatnonzero(inner)[::step]
             fs.append(f_lp[sel]), xs.append(xi_lp[sel]), vs.append(speed[sel])
@@ -317,7 +312,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     b0 = sensors.biases()
     sig_fit = np.sqrt(noise ** 2 * (2 * cfg.bandwidth_hz / rate) + (9.81 * cfg.roll_sigma_rad)
                       ** 2 * np.maximum(axes0[:, 1] ** 2, 0.1))
-    use_dt = cfg.estimate_time_offset and cfg.held_time_offset_s is None
+    use_dt = cfg.estimate_time_offset
 
     grad0 = np.array(BODY_GRADIENTS)
     n_base = 3 + n_s + 2 + int(use_dt)
@@ -413,10 +408,9 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
     out += [replace(s, axis=mat @ np.asarray(s.axis, float)) if s.kind == "gyro" else s
             for s in swarm.sensors if s.id not in sensors.ids]
     return AlignmentResult(np.asarray(ang), sd[:3], mat, np.asarray(b), sd[3:3 + n_s],
-                           float(dt + held),
-                           float(sd[5 + n_s]) if use_dt else float(cfg.held_time_offset_std_s),
-                           noise, rms, int(m.sum()), bool(sol.success), str(sol.message),
-                           Swarm(out, swarm.odometry, float(dt + held)), common_b, common_sd)
+                           float(dt), float(sd[5 + n_s]) if use_dt else 0.0, noise, rms,
+                           int(m.sum()), bool(sol.success), str(sol.message),
+                           Swarm(out, swarm.odometry, float(dt)), common_b, common_sd)
 
 
 def agreement_p_value(swarm: Swarm, result: AlignmentResult) -> float:

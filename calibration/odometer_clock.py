@@ -1,4 +1,4 @@
-"""The sensors' clock offset from the CAN speed against GNSS alone.
+"""The CAN speed's clock against GNSS alone, and so the odometer's delay.
 
 A speed sample stamped ``t`` on the sensors' clock is the vehicle's speed at GNSS time ``t +
 dt - tau`` (eq. (O) of :mod:`calibration.aiding`: ``dt`` the common clock offset, ``tau`` the
@@ -8,19 +8,23 @@ odometer's own delay). The fixes' smoothing splines give the horizontal speed ``
 
 is fitted in ``d`` (a grid, then a parabola through the best three) and the scale ``k``
 (closed form at each ``d``). ``d`` is seen where the speed changes (``d(|v_g|)/dt``, the
-sensitivity), so a drive that accelerates and brakes fixes it to milliseconds where the
-accelerometers' specific force against the fixes' (:mod:`calibration.gnss_alignment`) leaves
-tens of them (docs/real_recordings.md). Its sigma counts the residuals' correlation (the splines' and the
-speed's noise are not white): the samples are worth ``T / (2 T_int)`` independent ones,
-``T_int`` the residuals' integral time scale.
+sensitivity), so a drive that accelerates and brakes fixes it far better than the
+accelerometers' specific force against the fixes' (:mod:`calibration.gnss_alignment`) fixes
+``dt`` (docs/real_recordings.md). Its sigma counts the residuals' correlation (the splines'
+and the speed's noise are not white): the samples are worth ``T / (2 T_int)`` independent
+ones, ``T_int`` the residuals' integral time scale.
+
+With the accelerometers' own offset ``dt``, the odometer's delay is ``tau = dt - d``
+(:func:`with_odometer_delay`): what the CAN speed's distance needs is its own timing against
+the fixes, whatever the accelerometers' is, and a CAN bus has a latency of its own.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from models.records import GpsFixes, OdometrySamples
+from models.records import GpsFixes, OdometrySamples, Swarm
 
 
 @dataclass(frozen=True)
@@ -69,8 +73,8 @@ class OdometerClock:
     def summary(self) -> str:
         """One line."""
         if not self.success:
-            return f"clock offset from the CAN speed: not found ({self.message})"
-        return (f"clock offset from the CAN speed: {self.offset_s * 1e3:+.0f} +- "
+            return f"the CAN speed's clock against the fixes: not found ({self.message})"
+        return (f"the CAN speed's clock against the fixes: {self.offset_s * 1e3:+.0f} +- "
                 f"{self.offset_std_s * 1e3:.0f} ms (scale {self.scale:.4f}, residual "
                 f"{self.residual_rms_ms:.2f} m/s, {self.n_samples} samples)")
 
@@ -161,3 +165,13 @@ def odometer_clock(odometry: OdometrySamples, fixes: GpsFixes,
     n_eff = min(t.size, t.size * step / (2 * _integral_time(r, step)))
     std = np.sqrt(sig2 / (float(np.mean(accel ** 2)) * n_eff))
     return OdometerClock(float(d), float(std), k, float(np.sqrt(sig2)), int(t.size), True, "")
+
+
+def with_odometer_delay(swarm: Swarm, clock: OdometerClock, time_offset_s: float) -> Swarm:
+    """``swarm`` with its odometer's delay ``tau = dt - d`` behind the sensors' clock offset
+    ``dt`` (``time_offset_s``, s), where ``clock`` succeeded; else ``swarm`` as it is."""
+    if not clock.success:
+        return swarm
+    odometry = dict(swarm.odometry or {"scale": 1.0})
+    odometry["delay_s"] = float(time_offset_s - clock.offset_s)
+    return replace(swarm, odometry=odometry)

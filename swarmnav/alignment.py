@@ -9,7 +9,8 @@ in its ``swarm.json``) when the GNSS rejects it
 (:func:`calibration.gnss_alignment.agreement_p_value` below :data:`REJECT_P`); ``gnss``
 always aligns; ``none`` never. The swarm's gyro axes share the accelerometers' mounting (one
 IMU chip or board): they are turned by the same rotation, and the gyro and odometer times are
-moved by the same clock offset.
+moved by the same clock offset; with ``odometer`` the CAN speed gets its own delay behind that
+clock as well.
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ class Aligned:
     """The drive (accelerometer times moved onto GNSS time) and swarm to reconstruct with.
 
     ``result`` is None where no alignment ran; ``decision`` says what was done and why;
-    ``clock`` is the CAN speed's clock offset where it set the offset (``odometer=True``).
+    ``clock`` is the CAN speed's clock where it set the odometer's delay (``odometer=True``).
     """
 
     drive: Drive
@@ -62,9 +63,10 @@ def shifted(drive: Drive, dt: float) -> Drive:
 def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto",
           odometer: bool = False) -> Aligned:
     """Align ``swarm`` to the fixes ``gps_keep`` (M,) bool of ``drive`` as ``mode`` says;
-    ``odometer``: the clock offset from the drive's CAN speed where it has one
-    (:mod:`calibration.odometer_clock`, the odometer's calibrated delay added), held while the
-    mounting and biases are fitted, since the accelerometers alone leave it tens of ms loose."""
+    ``odometer``: where the drive has a CAN speed, also the odometer's delay behind the
+    accelerometers' clock, from the CAN speed against the fixes' speed
+    (:mod:`calibration.odometer_clock`), since the accelerometers' own offset is loose by tens
+    of ms and the CAN speed's distance turns a wrong delay into metres along the track."""
     if mode not in ALIGN_MODES:
         raise ValueError(f"align mode must be one of {ALIGN_MODES}, got {mode!r}")
     if mode == "none" or (mode == "auto" and calibrated(swarm)):
@@ -73,21 +75,13 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto",
             drive = shifted(drive, swarm.time_offset_s)
             why += f"; its clock offset {swarm.time_offset_s * 1e3:+.0f} ms applied"
         return Aligned(drive, swarm, None, f"not aligned to GNSS ({why})")
-    from calibration.gnss_alignment import AlignmentConfig, agreement_p_value, align_to_gnss
-    config, clock = AlignmentConfig(), None
-    if odometer and drive.odometry is not None:
-        from calibration.odometer_clock import odometer_clock
-        clock = odometer_clock(drive.odometry, drive.gps.slice(np.asarray(gps_keep, bool)))
-        if clock.success:
-            delay = float((swarm.odometry or {}).get("delay_s", 0.0) or 0.0)
-            config = AlignmentConfig(held_time_offset_s=clock.offset_s + delay,
-                                     held_time_offset_std_s=clock.offset_std_s)
+    from calibration.gnss_alignment import agreement_p_value, align_to_gnss
     check = mode == "auto" and not swarm.nominal
     t = np.asarray(drive.gps.t, float)
     early = np.asarray(gps_keep, bool) & (t < t[0] + CHECK_S)
     tested = check and early.sum() < np.sum(gps_keep)
     # an uncalibrated swarm is tested on the first CHECK_S of fixes, aligned on all of them
-    result = align_to_gnss(drive, swarm, early if tested else gps_keep, config)
+    result = align_to_gnss(drive, swarm, early if tested else gps_keep)
     if not result.success:
         return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     p = agreement_p_value(swarm, result)
@@ -96,10 +90,15 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto",
                        f"not aligned to GNSS: the swarm agrees with it (p = {p:.2g}"
                        + (f", on its first {CHECK_S:.0f} s of fixes)" if tested else ")"))
     if tested:
-        result = align_to_gnss(drive, swarm, gps_keep, config)
+        result = align_to_gnss(drive, swarm, gps_keep)
         if not result.success:
             return Aligned(drive, swarm, result, f"not aligned to GNSS: {result.message}")
     why = ("asked" if mode == "gnss" else "a nominal placement" if swarm.nominal
            else f"the swarm disagrees with GNSS, p = {p:.2g}")
-    return Aligned(shifted(drive, result.time_offset_s), result.swarm, result,
+    out, clock = result.swarm, None
+    if odometer and drive.odometry is not None:
+        from calibration.odometer_clock import odometer_clock, with_odometer_delay
+        clock = odometer_clock(drive.odometry, drive.gps.slice(np.asarray(gps_keep, bool)))
+        out = with_odometer_delay(out, clock, result.time_offset_s)
+    return Aligned(shifted(drive, result.time_offset_s), out, result,
                    f"aligned to GNSS ({why})", clock)

@@ -1,7 +1,8 @@
-"""The sensors' clock offset from the CAN speed (:mod:`calibration.odometer_clock`): on
+"""The CAN speed's clock against the fixes (:mod:`calibration.odometer_clock`): on
 simulated drives whose odometer delay is known, eq. (C) must find ``-delay`` within its sigma;
-on the shared segment its two halves must agree; and ``align(..., odometer=True)`` must hold the
-mounting fit at that offset."""
+on the shared segment its two halves must agree; and ``align(..., odometer=True)`` and
+``calibrate --against gnss`` must give the odometer the delay ``dt - d`` behind the
+accelerometers' clock offset ``dt``."""
 import logging
 
 import numpy as np
@@ -71,9 +72,10 @@ def test_the_shared_segments_halves_agree(comma2k19_segment):
     assert abs(a.offset_s - b.offset_s) < K_SIGMA * np.hypot(a.offset_std_s, b.offset_std_s)
 
 
-def test_the_alignment_holds_the_odometers_clock():
-    """``align(..., odometer=True)`` fits the mounting at the CAN speed's offset and moves
-    the sensors' times by it; without it the accelerometers' own offset is fitted."""
+def test_the_alignment_sets_the_odometers_delay():
+    """``align(..., odometer=True)`` leaves the accelerometers' fit as it is and gives the
+    odometer the delay ``dt - d``: on a simulated drive (no clock offset, a CAN latency drawn
+    by the simulator) the delay found is the CAN's within the two offsets' sigmas."""
     from calibration.gnss_alignment import mat_mount
     from models.records import SensorCalibration, Swarm
     from swarmnav.alignment import align
@@ -88,40 +90,35 @@ def test_the_alignment_holds_the_odometers_clock():
                                reference=None))
     keep = np.ones(len(drive.gps), bool)
     aligned = align(drive, triad(np.eye(3)), keep, "gnss", odometer=True)
-    clock = odometer_clock(drive.odometry, drive.gps)
-    assert aligned.clock == clock and clock.success
-    assert aligned.result.success
-    assert aligned.result.time_offset_s == pytest.approx(clock.offset_s, abs=1e-12)
-    assert aligned.result.time_offset_std_s == pytest.approx(clock.offset_std_s, abs=1e-12)
-    assert aligned.swarm.time_offset_s == pytest.approx(clock.offset_s, abs=1e-12)
-    np.testing.assert_allclose(aligned.drive.accel_t - drive.accel_t, clock.offset_s,
-                               atol=1e-9)
     plain = align(drive, triad(np.eye(3)), keep, "gnss")
-    assert plain.clock is None and plain.result.time_offset_s != aligned.result.time_offset_s
+    clock = odometer_clock(drive.odometry, drive.gps)
+    assert aligned.clock == clock and clock.success and plain.clock is None
+    res = aligned.result
+    assert res.time_offset_s == plain.result.time_offset_s
+    np.testing.assert_allclose(aligned.drive.accel_t - drive.accel_t, res.time_offset_s,
+                               atol=1e-9)
+    delay = aligned.swarm.odometry["delay_s"]
+    assert delay == pytest.approx(res.time_offset_s - clock.offset_s, abs=1e-12)
+    true = drive.swarm_truth.odometry["delay_s"]
+    assert abs(delay - true) < K_SIGMA * np.hypot(res.time_offset_std_s, clock.offset_std_s)
+    assert not (plain.swarm.odometry or {}).get("delay_s")     # without it: none
 
 
-def test_calibrate_against_gnss_takes_the_can_speeds_clock(comma2k19_segment, tmp_path):
-    """``calibrate --against gnss`` on a drive with ``odometry.csv``: the clock offset is the
-    CAN speed's (``--clock auto``), or the accelerometers' fit with ``--clock accelerometers``;
-    the provenance says which."""
+def test_calibrate_against_gnss_writes_the_odometers_delay(comma2k19_segment, tmp_path):
+    """``calibrate --against gnss`` on a drive with ``odometry.csv`` writes the odometer's
+    delay behind the accelerometers' clock offset, ``dt - d``, and its sigma."""
     import json
     from swarmnav.cli import main
     from swarmnav.io import read_drive, read_swarm
     drive_dir = tmp_path / "c2k"
     assert main(["import", "comma2k19", str(comma2k19_segment), "--out", str(drive_dir)]) == 0
-    nominal = drive_dir / "nominal_swarm.json"
-    out = {}
-    for clock in ("auto", "accelerometers"):
-        path = tmp_path / f"swarm_{clock}.json"
-        assert main(["calibrate", str(drive_dir), "--against", "gnss", "--guess", str(nominal),
-                     "--clock", clock, "--out", str(path)]) == 0
-        out[clock] = (read_swarm(path), json.loads(path.read_text())["calibration"])
+    path = tmp_path / "swarm.json"
+    assert main(["calibrate", str(drive_dir), "--against", "gnss", "--guess",
+                 str(drive_dir / "nominal_swarm.json"), "--out", str(path)]) == 0
+    swarm, provenance = read_swarm(path), json.loads(path.read_text())["calibration"]
     drive = read_drive(drive_dir)
     can = odometer_clock(drive.odometry, drive.gps)
-    swarm, provenance = out["auto"]
-    assert provenance["time_offset_source"] == "odometry"
-    assert swarm.time_offset_s == pytest.approx(can.offset_s, abs=1e-9)
-    assert provenance["time_offset_std_s"] == pytest.approx(can.offset_std_s, abs=1e-9)
-    swarm, provenance = out["accelerometers"]
-    assert provenance["time_offset_source"] == "accelerometers"
-    assert swarm.time_offset_s != pytest.approx(can.offset_s, abs=1e-3)
+    assert swarm.odometry["delay_s"] == pytest.approx(swarm.time_offset_s - can.offset_s,
+                                                      abs=1e-9)
+    assert provenance["odometer_delay_std_s"] == pytest.approx(
+        np.hypot(provenance["time_offset_std_s"], can.offset_std_s), abs=1e-9)

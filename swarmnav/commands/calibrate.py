@@ -63,12 +63,6 @@ def add_parser(subparsers):
                         "placement's common mounting rotation, each bias and the clock offset "
                         "(not the positions; the mounting roll only weakly; see "
                         "docs/real_recordings.md)")
-    p.add_argument("--clock", choices=("auto", "odometry", "accelerometers"), default="auto",
-                   help="with --against gnss, where the clock offset comes from: odometry, the "
-                        "CAN speed against the fixes' speed (milliseconds where the speed "
-                        "changes); accelerometers, their specific force against the fixes' "
-                        "(tens of ms); auto (default): odometry where the drive has "
-                        "odometry.csv")
     p.add_argument("--plot", metavar="DIR", help="draw the calibration figures into DIR")
     p.add_argument("--bias-segment", type=float, default=None, metavar="S",
                    help="piecewise-constant bias segments of S seconds (default: constant)")
@@ -201,45 +195,28 @@ def _against_gnss(args) -> int:
     if unknown:
         raise InputError(args.guess, f"sensor(s) {', '.join(unknown)} are not in the drive "
                          f"(it has {', '.join(drive.sensor_ids)})")
-    config, clock = _gnss_clock(args, drive, drive_dir, guess)
-    result = align_to_gnss(drive, guess, config=config)
+    result = align_to_gnss(drive, guess)
     if not result.success:
         raise SolverError(result.message, "gnss_alignment")
+    swarm, odometer = result.swarm, {}
+    if drive.odometry is not None:      # the CAN speed's own delay (calibration.odometer_clock)
+        from calibration.odometer_clock import odometer_clock, with_odometer_delay
+        clock = odometer_clock(drive.odometry, drive.gps)
+        print(clock.summary())
+        if clock.success:
+            swarm = with_odometer_delay(swarm, clock, result.time_offset_s)
+            odometer = {"odometer_delay_std_s": float(np.hypot(result.time_offset_std_s,
+                                                               clock.offset_std_s))}
     r, pch, y = np.degrees(result.angles_rad)
-    write_swarm(result.swarm, Path(args.out), calibration={
+    write_swarm(swarm, Path(args.out), calibration={
         "mode": "gnss", "formulation": "gnss_alignment",
         "reason": "--against gnss: mounting, biases and clock offset from the fixes alone",
         "mounting_deg": [float(r), float(pch), float(y)],
         "mounting_std_deg": [float(v) for v in np.degrees(result.angles_std_rad)],
-        "time_offset_std_s": float(result.time_offset_std_s),
-        "time_offset_source": "odometry" if clock is not None else "accelerometers"})
-    if clock is not None:
-        print(clock.summary())
+        "time_offset_std_s": float(result.time_offset_std_s), **odometer})
     print(result.summary())
     log.info("wrote %s", args.out)
     return 0
-
-
-def _gnss_clock(args, drive, drive_dir: Path, guess):
-    """``(AlignmentConfig, OdometerClock or None)`` of ``--against gnss``: the clock offset held
-    at the CAN speed's (the odometer's calibrated delay added) where ``--clock`` asks for it,
-    else fitted with the mounting."""
-    from calibration.gnss_alignment import AlignmentConfig
-    from calibration.odometer_clock import odometer_clock
-    if args.clock == "accelerometers" or (args.clock == "auto" and drive.odometry is None):
-        return AlignmentConfig(), None
-    if drive.odometry is None:
-        raise InputError(drive_dir / "odometry.csv", "missing: --clock odometry takes the "
-                                                     "clock offset from the CAN speed")
-    clock = odometer_clock(drive.odometry, drive.gps)
-    if not clock.success:
-        if args.clock == "odometry":
-            raise SolverError(clock.message, "odometer_clock")
-        log.warning("%s; the accelerometers' clock offset is fitted instead", clock.summary())
-        return AlignmentConfig(), None
-    delay = float((guess.odometry or {}).get("delay_s", 0.0) or 0.0)
-    return AlignmentConfig(held_time_offset_s=clock.offset_s + delay,
-                           held_time_offset_std_s=clock.offset_std_s), clock
 
 
 def _provenance(result, mode: str) -> dict:

@@ -284,10 +284,13 @@ def reconstruct_drive(drive_path, swarm_path, out, method: str = "mhe", outages=
                         odometer="odometry" in config.aiding)
         if report is not None:
             report(aligned.decision)
-            if aligned.clock is not None:
-                report(aligned.clock.summary())
             if aligned.result is not None and aligned.result.success:
                 report(aligned.result.summary())
+            if aligned.clock is not None:
+                report(aligned.clock.summary())
+                if aligned.clock.success:
+                    report(f"  odometer delay behind the sensors' clock: "
+                           f"{aligned.swarm.odometry['delay_s'] * 1e3:+.0f} ms")
         rec = reconstruct(aligned.drive, aligned.swarm, method, outages, config,
                           filter_config=filter_config, progress=progress,
                           filtered=method != "smoother" or bool(filtered_out))
