@@ -40,6 +40,8 @@ class OdometerClockConfig:
     max_fix_gap_s : float, s, only where consecutive fixes are at most this far apart
     edge_s : float, s, left out at each end of such a stretch (the splines' end effects)
     min_samples : int, fewer usable samples fail
+    max_samples : int, at most this many, evenly taken (an hour of a 100-Hz CAN speed is
+        60 times the work of a minute, for a speed that changes over seconds)
     """
 
     max_offset_s: float = 0.5
@@ -48,6 +50,7 @@ class OdometerClockConfig:
     max_fix_gap_s: float = 0.5
     edge_s: float = 2.0
     min_samples: int = 200
+    max_samples: int = 5000
 
 
 @dataclass(frozen=True)
@@ -137,7 +140,8 @@ def odometer_clock(odometry: OdometrySamples, fixes: GpsFixes,
                     int(use.sum()))
     w = 1.0 / np.asarray(fixes.sigma_h, float) ** 2
     splines = [smoothing_spline(t_fix, fixes.p_n[:, k], w / w.mean()) for k in range(2)]
-    t, v = t_odo[use], v_odo[use]
+    every = int(np.ceil(use.sum() / cfg.max_samples))
+    t, v = t_odo[use][::every], v_odo[use][::every]
 
     def speed(tt):
         return np.hypot(*(s.derivative(1)(tt) for s in splines))
