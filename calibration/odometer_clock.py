@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from calibration.gnss_alignment import smoothing_spline
 from models.records import GpsFixes, OdometrySamples, Swarm
 
 
@@ -123,7 +124,6 @@ def odometer_clock(odometry: OdometrySamples, fixes: GpsFixes,
     OdometerClock (``success`` False, with the reason, where too few samples or the best
     offset is at the end of the range searched)
     """
-    from calibration.gnss_alignment import smoothing_spline
     cfg = config
     t_fix = np.asarray(fixes.t, float)
 
