@@ -158,7 +158,7 @@ def tilted(axes: np.ndarray, tangents: np.ndarray, angles: np.ndarray) -> np.nda
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def _stretches(t: np.ndarray, t_fix: np.ndarray, max_gap: float) -> list[np.ndarray]:
+def dense_stretches(t: np.ndarray, t_fix: np.ndarray, max_gap: float) -> list[np.ndarray]:
     """Index arrays of ``t`` in the stretches where consecutive fixes are at most ``max_gap``
     apart."""
     out = []
@@ -263,7 +263,7 @@ def _align(drive: Drive, swarm: Swarm, gps_keep=None,
         noise[i] = mad / np.sqrt(max(1.0 - 2 * cfg.noise_band_hz / rate, 0.1))
 
     stretches = []
-    for idx in _stretches(t_acc, t_fix, cfg.max_fix_gap_s):
+    for idx in dense_stretches(t_acc, t_fix, cfg.max_fix_gap_s):
         tt = t_acc[idx]
         inner = (tt >= tt[0] + cfg.edge_s) & (tt <= tt[-1] - cfg.edge_s)
         if inner.sum() * cfg.fit_rate_hz / rate < 3:

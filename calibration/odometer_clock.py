@@ -24,7 +24,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from calibration.gnss_alignment import smoothing_spline
+from calibration.gnss_alignment import dense_stretches, smoothing_spline
 from models.records import GpsFixes, OdometrySamples, Swarm
 
 
@@ -87,12 +87,10 @@ def _dense(t_fix: np.ndarray, t: np.ndarray, cfg: OdometerClockConfig) -> np.nda
     """(N,) bool: ``t`` within a stretch of dense fixes, ``edge_s`` plus the search range from
     its ends (so every offset searched sees the same samples)."""
     margin = cfg.edge_s + cfg.max_offset_s
-    brk = np.flatnonzero(np.diff(t_fix) > cfg.max_fix_gap_s)
-    starts = t_fix[np.concatenate([[0], brk + 1])]
-    ends = t_fix[np.concatenate([brk, [t_fix.size - 1]])]
     inside = np.zeros(t.size, bool)
-    for a, b in zip(starts, ends):
-        inside |= (t >= a + margin) & (t <= b - margin)
+    for idx in dense_stretches(t, t_fix, cfg.max_fix_gap_s):
+        tt = t[idx]
+        inside[idx] = (tt >= tt[0] + margin) & (tt <= tt[-1] - margin)
     return inside
 
 
@@ -171,11 +169,14 @@ def odometer_clock(odometry: OdometrySamples, fixes: GpsFixes,
     return OdometerClock(float(d), float(std), k, float(np.sqrt(sig2)), int(t.size), True, "")
 
 
-def with_odometer_delay(swarm: Swarm, clock: OdometerClock, time_offset_s: float) -> Swarm:
-    """``swarm`` with its odometer's delay ``tau = dt - d`` behind the sensors' clock offset
-    ``dt`` (``time_offset_s``, s), where ``clock`` succeeded; else ``swarm`` as it is."""
+def with_odometer_delay(swarm: Swarm, odometry: OdometrySamples, fixes: GpsFixes,
+                        time_offset_s: float) -> tuple[Swarm, OdometerClock]:
+    """``(swarm, clock)``: the CAN speed's clock against ``fixes`` (:func:`odometer_clock`), and
+    ``swarm`` with its odometer's delay ``tau = dt - d`` behind the sensors' clock offset
+    ``dt`` (``time_offset_s``, s) where the clock was found, else as it is."""
+    clock = odometer_clock(odometry, fixes)
     if not clock.success:
-        return swarm
-    odometry = dict(swarm.odometry or {"scale": 1.0})
-    odometry["delay_s"] = float(time_offset_s - clock.offset_s)
-    return replace(swarm, odometry=odometry)
+        return swarm, clock
+    calibration = dict(swarm.odometry or {"scale": 1.0})
+    calibration["delay_s"] = float(time_offset_s - clock.offset_s)
+    return replace(swarm, odometry=calibration), clock

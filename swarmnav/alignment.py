@@ -97,8 +97,9 @@ def align(drive: Drive, swarm: Swarm, gps_keep: np.ndarray, mode: str = "auto",
            else f"the swarm disagrees with GNSS, p = {p:.2g}")
     out, clock = result.swarm, None
     if odometer and drive.odometry is not None:
-        from calibration.odometer_clock import odometer_clock, with_odometer_delay
-        clock = odometer_clock(drive.odometry, drive.gps.slice(np.asarray(gps_keep, bool)))
-        out = with_odometer_delay(out, clock, result.time_offset_s)
+        from calibration.odometer_clock import with_odometer_delay
+        out, clock = with_odometer_delay(out, drive.odometry,
+                                         drive.gps.slice(np.asarray(gps_keep, bool)),
+                                         result.time_offset_s)
     return Aligned(shifted(drive, result.time_offset_s), out, result,
                    f"aligned to GNSS ({why})", clock)

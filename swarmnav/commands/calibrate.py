@@ -200,11 +200,11 @@ def _against_gnss(args) -> int:
         raise SolverError(result.message, "gnss_alignment")
     swarm, odometer = result.swarm, {}
     if drive.odometry is not None:      # the CAN speed's own delay (calibration.odometer_clock)
-        from calibration.odometer_clock import odometer_clock, with_odometer_delay
-        clock = odometer_clock(drive.odometry, drive.gps)
+        from calibration.odometer_clock import with_odometer_delay
+        swarm, clock = with_odometer_delay(swarm, drive.odometry, drive.gps,
+                                           result.time_offset_s)
         print(clock.summary())
         if clock.success:
-            swarm = with_odometer_delay(swarm, clock, result.time_offset_s)
             odometer = {"odometer_delay_std_s": float(np.hypot(result.time_offset_std_s,
                                                                clock.offset_std_s))}
     r, pch, y = np.degrees(result.angles_rad)
