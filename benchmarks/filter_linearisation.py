@@ -72,7 +72,7 @@ def run_drive(config: str, seed: int, outage_s: float, swaps: list[str],
     aligned = align(drive, nominal, keep, "auto")
     config_ = axis_error_nodes(ProblemConfig(axis_error_sigma=parse_axis_errors("mpu6050"),
                                              vehicle_model=vehicle_model))
-    problem = vehicle_problem(aligned.drive, aligned.swarm, config_)
+    problem = vehicle_problem(aligned.drive, aligned.swarm, config_, keep)
     names = list(problem.model.state_names)
     unknown = sorted({n for swap in swaps if swap not in ("none", "all")
                       for n in swap.split(",")} - set(names))

@@ -3,7 +3,8 @@ optional aiding sensors into a trajectory with its uncertainty.
 
 * the vehicle problem: configuration, node grid, channels and stage data (:mod:`mhe.problem`,
   :mod:`mhe.aiding_channels`, :mod:`mhe.gnss_velocity`, :mod:`mhe.stages`, :mod:`mhe.noise`,
-  :mod:`mhe.standstill`) and its start (:mod:`mhe.initialise`);
+  :mod:`mhe.standstill`, the level-road grade's spread from the fixes :mod:`mhe.road_grade`)
+  and its start (:mod:`mhe.initialise`);
 * the window NLP and its solvers: multiple shooting with the process noise as decision
   variables (:mod:`mhe.window`), the arrival cost (:mod:`mhe.arrival`; carried to second
   order by the divided-difference filter of :mod:`mhe.second_order`), the compiled stage

@@ -47,6 +47,7 @@ from mhe.aiding_channels import (GyroAiding, OdometerAiding, StandstillAiding, W
 from mhe.filter import ARRIVALS
 from mhe.gnss_velocity import VELOCITY_SIGMA_MS, velocity_channel, velocity_samples
 from mhe.noise import excess_noise_sigma
+from mhe.road_grade import grade_noise, grade_sigma
 from mhe.stages import Bundle, ChannelSamples, block_means, count_slots, place, sensor_columns
 from mhe.standstill import StandstillConfig
 from mhe.window import Channel, WindowSpec
@@ -88,6 +89,9 @@ class NoiseIntensities:
         suspension law, or the random walk of the kinematic model)
     alpha_z : float, rad/s^3/sqrt(Hz), yaw angular jerk
     road : float, rad/s^2/sqrt(Hz), road bank/grade curvature
+    grade : float or None, rad/s^2/sqrt(Hz), the grade's own. None: for a swarm held to a
+        level road, the intensity whose stationary spread is the grade the drive's fixes see
+        (:mod:`mhe.road_grade`), else ``road``
     bias_walk : float or None, m/s^2/sqrt(s), bias random walk (None: the drive's class figure,
         ``drive.json``'s ``accel.bias_walk_ms2_rts``, where it has one, else 1e-5)
     gyro_bias_walk : float or None, rad/s/sqrt(s), a gyro axis's bias random walk (None:
@@ -110,6 +114,7 @@ class NoiseIntensities:
     alpha_y: float = 1.5
     alpha_z: float = 0.03
     road: float = 0.01
+    grade: float | None = None
     bias_walk: float | None = None
     gyro_bias_walk: float | None = None
     steering: float = 0.12
@@ -128,7 +133,8 @@ class NoiseIntensities:
 
     def vector(self, config: VehicleConfig) -> np.ndarray:
         """``sqrt_q`` in the order of :func:`models.vehicle.noise_names`, (nw,)."""
-        road = [self.road, self.road] if config.suspension else []
+        grade = self.road if self.grade is None else float(self.grade)
+        road = [self.road, grade] if config.suspension else []
         road += [self.curvature] if config.road else []
         yaw = {"road": self.steering, "lateral": self.lateral_jerk}.get(config.vehicle_model,
                                                                         self.alpha_z)
@@ -254,8 +260,8 @@ class ProblemConfig:
         (``VehicleParameters.grade_reversion_hz``) for such a swarm: through an outage nothing
         else observes the pitch rate but ``v_bx q`` in the vertical specific force, so a speed
         error turns into a pitch error and that, through ``g theta``, into a larger speed
-        error; the prior bounds the loop (``docs/real_recordings.md``); 0 keeps the random
-        walk
+        error; the prior bounds the loop (``docs/real_recordings.md``), its spread the grade
+        the drive's fixes see (:mod:`mhe.road_grade`); 0 keeps the random walk
     gnss_velocity : bool, use the fixes' velocities where ``gps.csv`` has them
         (:mod:`mhe.gnss_velocity`; default off: on the simulator's drives they changed the
         smoothed 30-s outage error by -10 % to +30 % with RTK fixes, and with standalone
@@ -789,14 +795,34 @@ def accel_sigma(drive: Drive, density: np.ndarray, config: ProblemConfig) -> np.
     return np.where(np.isfinite(density), density * root, fallback)
 
 
-def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig()
-                    ) -> VehicleProblem:
+def _level_road_grade_noise(drive: Drive, config: ProblemConfig, keep) -> ProblemConfig:
+    """``config`` with ``noise.grade`` from the kept fixes' grade (:mod:`mhe.road_grade`)
+    where the grade reverts to a level road and the intensity is not set; never above
+    ``noise.road``, the loosest intensity at which the one-IMU smoother still converges on
+    the simulator's mountain road (docs/real_recordings.md)."""
+    hz = config.parameters.grade_reversion_hz
+    if config.noise.grade is not None or not hz or drive.gps is None or len(drive.gps) < 2:
+        return config
+    fixes = drive.gps if keep is None else drive.gps.slice(np.asarray(keep, bool))
+    sigma = grade_sigma(fixes)
+    if sigma is None:
+        return config
+    grade = min(float(config.noise.road), grade_noise(sigma, hz))
+    log.info("level-road grade: %.1f mrad stationary sigma from the fixes' climb, intensity "
+             "%.2g rad/s^2/sqrt(Hz)", 1e3 * sigma, grade)
+    return replace(config, noise=replace(config.noise, grade=grade))
+
+
+def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemConfig(),
+                    keep: np.ndarray | None = None) -> VehicleProblem:
     """Set up the vehicle problem of a drive with a calibrated swarm (rejected sensors left
     out). The slots per stage are sized from the drive's sampling; ``vehicle_model="auto"``
     is resolved (:func:`auto_vehicle_model`); a swarm with weak lever arms
     (:func:`weak_lever_arms`) gets the level-road bank and grade priors
-    (:attr:`ProblemConfig.level_road_bank_hz`, ``level_road_grade_hz``); the aiding channels
-    asked for (:attr:`ProblemConfig.aiding`) join with their states."""
+    (:attr:`ProblemConfig.level_road_bank_hz`, ``level_road_grade_hz``), the grade's spread
+    from the fixes ``keep`` (bool, one per fix; default all) selects (:mod:`mhe.road_grade`,
+    unless ``config.noise.grade`` is set); the aiding channels asked for
+    (:attr:`ProblemConfig.aiding`) join with their states."""
     usable = check_swarm(drive, swarm)
     density = np.array([np.nan if s.noise_density is None else s.noise_density
                         for s in usable.sensors], float)
@@ -812,6 +838,7 @@ def vehicle_problem(drive: Drive, swarm: Swarm, config: ProblemConfig = ProblemC
         config = replace(config, parameters=replace(
             par, bank_reversion_hz=float(par.bank_reversion_hz or config.level_road_bank_hz),
             grade_reversion_hz=float(par.grade_reversion_hz or config.level_road_grade_hz)))
+        config = _level_road_grade_noise(drive, config, keep)
     if drive.gps is None or len(drive.gps) == 0:
         raise ValueError("the drive has no GPS fixes; reconstruction needs gps.csv")
     block = config.accel_block(drive.accel_rate_hz)

@@ -284,8 +284,8 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     check_outages(drive, outages)
-    problem = vehicle_problem(drive, swarm, config)
     keep = outage_mask(drive.gps.t, outages)
+    problem = vehicle_problem(drive, swarm, config, keep)
     bundle = problem.bundle(drive, keep)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]), keep, init)
     timing = {}
@@ -328,7 +328,7 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     def kinematic_pass() -> Estimate:
         """The kinematic model's smoother: the lateral prior's states are its states, so where
         neither of its own passes is a start it converges from, this one is tried."""
-        kp = vehicle_problem(drive, swarm, replace(config, vehicle_model="kinematic"))
+        kp = vehicle_problem(drive, swarm, replace(config, vehicle_model="kinematic"), keep)
         kb = kp.bundle(drive, keep)
         kx0, kp0 = initialise(kp, drive, float(kb.t_nodes[0]), keep, init)
         return smooth_from(kp, kb, kx0, kp0, [("ekf+rts", lambda: ekf_rts(kp, kb, kx0, kp0)[1])])

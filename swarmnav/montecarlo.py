@@ -122,7 +122,8 @@ def _bound(config: MonteCarloConfig, drive: Drive, swarm: Swarm, seed: int) -> d
     {"max": expected max, "max_sigma", "std_max"}}}``."""
     from mhe.bound import drive_bound
     from mhe.problem import vehicle_problem
-    problem = vehicle_problem(drive, swarm)
+    from mhe.reconstruct import outage_mask
+    problem = vehicle_problem(drive, swarm, keep=outage_mask(drive.gps.t, [config.outage]))
     _, info = drive_bound(problem, drive, [config.outage], sim=_sim_config(config, seed),
                           n_samples=config.bound_samples, seed=seed)
     fig = info["outages"][0]

@@ -199,10 +199,12 @@ def drives(drive_problem, tmp_path_factory):
 def _python_mhe(drives, drive_problem, name):
     """``swarmnav reconstruct --method mhe --mhe-solver ipopt`` of a drive, as the library call
     it makes (the same window length and shift as the export; the uncompiled structured window,
-    the NLP the export was generated from), written as trajectory.csv and read back."""
+    the NLP the export was generated from, with its noise: the level-road grade's spread the
+    exported drive's fixes gave), written as trajectory.csv and read back."""
     drive = read_drive(drives / name)
     problem = vehicle_problem(drive, drive_problem[0].swarm_truth,
-                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT))
+                              ProblemConfig(compile=False, window_stages=N_STAGES, shift=SHIFT,
+                                            noise=drive_problem[1].config.noise))
     bundle = problem.bundle(drive)
     x0, p0 = initialise(problem, drive, float(bundle.t_nodes[0]))
     est = SlidingWindow(export_window(problem, N_STAGES), FilterConfig(shift=SHIFT,

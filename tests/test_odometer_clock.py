@@ -60,9 +60,9 @@ def test_too_few_fixes_fail_with_the_reason():
     assert "samples" in clock.message and "not found" in clock.summary()
 
 
-def test_the_shared_segments_halves_agree(comma2k19_segment):
+def test_the_shared_segments_halves_agree(comma2k19_segment, caplog):
     from swarmnav.importers.comma2k19 import import_segment
-    logging.getLogger("swarmnav").setLevel(logging.ERROR)
+    caplog.set_level(logging.ERROR, logger="swarmnav")     # restored after the test
     drive = import_segment(comma2k19_segment).drive
     mid = 0.5 * (drive.gps.t[0] + drive.gps.t[-1])
     halves = [odometer_clock(drive.odometry, drive.gps.slice(m))

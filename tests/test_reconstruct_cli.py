@@ -5,6 +5,8 @@ import numpy as np
 
 import pytest
 
+from mhe.reconstruct import outage_mask
+from mhe.road_grade import grade_sigma
 from mhe.synthetic import SyntheticDrive, synthesise
 from swarmnav import metrics
 from swarmnav.cli import main
@@ -65,8 +67,11 @@ def test_reconstruct_then_evaluate_writes_the_trajectory_and_metrics(drive_dir, 
                  "--out", str(out), "--method", "ekf", "--outage", "1.5:1"])
     assert code == 0 and out.exists()
     # three sensors leave the angular acceleration unobserved: auto's choice is named
-    assert ("vehicle model: lateral (auto); level road: bank 0.05 Hz, grade 0.05 Hz (weak "
-            "lever arms)") in capsys.readouterr().out
+    # the grade within the spread the climb of the fixes outside the outage gives
+    fixes = read_drive(drive_dir / "drive").gps
+    spread = grade_sigma(fixes.slice(outage_mask(fixes.t, [(1.5, 1.0)])))
+    assert (f"vehicle model: lateral (auto); level road: bank 0.05 Hz, grade 0.05 Hz within "
+            f"{1e3 * spread:.1f} mrad (weak lever arms)") in capsys.readouterr().out
     code = main(["evaluate", str(out), "--truth", str(drive_dir / "drive"), "--out",
                  str(drive_dir / "metrics.json"), "--outage", "1.5:1"])
     assert code == 0

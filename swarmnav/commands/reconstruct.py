@@ -15,6 +15,7 @@ from mhe.filter import ARRIVALS, SOLVERS, FilterConfig
 from mhe.problem import (AIDING, AXIS_ERROR_AVERAGE_HZ, VEHICLE_MODEL_CHOICES,
                          ProblemConfig, axis_error_nodes)
 from mhe.reconstruct import outage_mask, CHAINS, METHODS, reconstruct
+from mhe.road_grade import stationary_sigma
 from models.sim.sensors import ACCEL_PRESETS
 from swarmnav.commands.simulate import parse_outage
 from swarmnav.errors import EXIT_FALLBACK, InputError, UsageError
@@ -386,7 +387,12 @@ def vehicle_note(config, asked: str) -> str:
     note = f"  vehicle model: {config.vehicle_model}" + (" (auto)" if asked == "auto" else "")
     if par.bank_reversion_hz or par.grade_reversion_hz:
         note += (f"; level road: bank {par.bank_reversion_hz:g} Hz, grade "
-                 f"{par.grade_reversion_hz:g} Hz (weak lever arms)")
+                 f"{par.grade_reversion_hz:g} Hz")
+        if par.grade_reversion_hz:
+            noise = config.noise.road if config.noise.grade is None else config.noise.grade
+            note += (f" within {1e3 * stationary_sigma(noise, par.grade_reversion_hz):.1f} "
+                     f"mrad")
+        note += " (weak lever arms)"
     if config.arrival == "second-order":
         note += "; second-order arrival"
     return note
