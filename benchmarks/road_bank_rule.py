@@ -35,6 +35,7 @@ from mhe.ekf import ekf_rts
 from mhe.initialise import initialise
 from mhe.problem import NoiseIntensities, ProblemConfig, vehicle_problem
 from mhe.reconstruct import outage_mask
+from mhe.road_grade import stationary_sigma
 from mhe.smoother import smooth_full
 from models import names
 from models.sim import SimConfig, roads, simulate
@@ -47,8 +48,7 @@ DURATION_S = 420.0
 
 def tie_tolerance_rad() -> float:
     """The tie's stationary deviation ``sqrt(q / (4 w_k^3))`` at the default road noise, rad."""
-    w_k = 2 * np.pi * BANK_TIE_HZ
-    return float(np.sqrt(NoiseIntensities().road ** 2 / (4 * w_k ** 3)))
+    return stationary_sigma(NoiseIntensities().road, BANK_TIE_HZ)
 
 
 def rule_figures(kappa: np.ndarray, kappa_s: np.ndarray, roll: np.ndarray, gain: float,

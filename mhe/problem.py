@@ -131,10 +131,14 @@ class NoiseIntensities:
         """The gyro bias random walk, rad/s/sqrt(s)."""
         return GYRO_BIAS_WALK if self.gyro_bias_walk is None else float(self.gyro_bias_walk)
 
+    @property
+    def grade_intensity(self) -> float:
+        """The grade's intensity in use, rad/s^2/sqrt(Hz): ``grade``, else ``road``."""
+        return self.road if self.grade is None else float(self.grade)
+
     def vector(self, config: VehicleConfig) -> np.ndarray:
         """``sqrt_q`` in the order of :func:`models.vehicle.noise_names`, (nw,)."""
-        grade = self.road if self.grade is None else float(self.grade)
-        road = [self.road, grade] if config.suspension else []
+        road = [self.road, self.grade_intensity] if config.suspension else []
         road += [self.curvature] if config.road else []
         yaw = {"road": self.steering, "lateral": self.lateral_jerk}.get(config.vehicle_model,
                                                                         self.alpha_z)
@@ -801,7 +805,7 @@ def _level_road_grade_noise(drive: Drive, config: ProblemConfig, keep) -> Proble
     ``noise.road``, the loosest intensity at which the one-IMU smoother still converges on
     the simulator's mountain road (docs/real_recordings.md)."""
     hz = config.parameters.grade_reversion_hz
-    if config.noise.grade is not None or not hz or drive.gps is None or len(drive.gps) < 2:
+    if config.noise.grade is not None or not hz or drive.gps is None:
         return config
     fixes = drive.gps if keep is None else drive.gps.slice(np.asarray(keep, bool))
     sigma = grade_sigma(fixes)

@@ -328,7 +328,7 @@ def reconstruct(drive: Drive, swarm: Swarm, method: str = "mhe", outages=(),
     def kinematic_pass() -> Estimate:
         """The kinematic model's smoother: the lateral prior's states are its states, so where
         neither of its own passes is a start it converges from, this one is tried."""
-        kp = vehicle_problem(drive, swarm, replace(config, vehicle_model="kinematic"), keep)
+        kp = vehicle_problem(drive, swarm, replace(problem.config, vehicle_model="kinematic"))
         kb = kp.bundle(drive, keep)
         kx0, kp0 = initialise(kp, drive, float(kb.t_nodes[0]), keep, init)
         return smooth_from(kp, kb, kx0, kp0, [("ekf+rts", lambda: ekf_rts(kp, kb, kx0, kp0)[1])])

@@ -55,7 +55,8 @@ def grade_noise(sigma_rad: float, reversion_hz: float) -> float:
 
 
 def stationary_sigma(noise_rthz: float, reversion_hz: float) -> float:
-    """The inverse of :func:`grade_noise`: the stationary sigma (rad) of the grade at
-    ``reversion_hz`` driven by ``noise_rthz`` (rad/s^2/sqrt(Hz))."""
+    """The inverse of :func:`grade_noise`: the stationary sigma ``sqrt(q / (4 w^3))`` (rad) of
+    a road angle critically damped at ``reversion_hz`` and driven by ``noise_rthz``
+    (rad/s^2/sqrt(Hz))."""
     w = 2.0 * np.pi * float(reversion_hz)
     return float(noise_rthz) / (2.0 * w ** 1.5)

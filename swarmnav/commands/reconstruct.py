@@ -389,9 +389,8 @@ def vehicle_note(config, asked: str) -> str:
         note += (f"; level road: bank {par.bank_reversion_hz:g} Hz, grade "
                  f"{par.grade_reversion_hz:g} Hz")
         if par.grade_reversion_hz:
-            noise = config.noise.road if config.noise.grade is None else config.noise.grade
-            note += (f" within {1e3 * stationary_sigma(noise, par.grade_reversion_hz):.1f} "
-                     f"mrad")
+            sigma = stationary_sigma(config.noise.grade_intensity, par.grade_reversion_hz)
+            note += f" within {1e3 * sigma:.1f} mrad"
         note += " (weak lever arms)"
     if config.arrival == "second-order":
         note += "; second-order arrival"
