@@ -218,8 +218,9 @@ def summarise(rows: list[dict]) -> str:
     """The study as a Markdown table: means over seeds."""
     lines = ["| swarm | axis errors | vehicle model (aiding) | outage s | runs | filtered m | "
              "filter floor m | KF at truth m | CV m | smoothed m | spline m | bound m | "
-             "smoothed / bound | NEES filtered | NEES KF at truth | NEES smoothed |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "smoothed / bound | NEES filtered | NEES KF at truth | NEES smoothed | "
+             "filtered < CV (floor, KF at truth < CV) | smoothed < spline |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["config"], _swarm(r), r["outage_s"], r.get("axis_errors", False),
                     _model(r)) for r in rows},
                   key=lambda k: (list(CONFIGS).index(k[0]), k[1], k[2], k[3], k[4]))
@@ -233,6 +234,13 @@ def summarise(rows: list[dict]) -> str:
         floor = f"{np.mean(floors):.3g}" if len(floors) == len(sel) else "-"
         kfs = [r["truth_kf_max_m"] for r in sel if "truth_kf_max_m" in r]
         kf = f"{np.mean(kfs):.3g}" if len(kfs) == len(sel) else "-"
+
+        below_cv = sum(r["filtered_max_m"] < r["cv_max_m"] for r in sel)
+        floor_cv = (str(sum(r["filter_floor_m"] < r["cv_max_m"] for r in sel))
+                    if len(floors) == len(sel) else "-")
+        kf_cv = (str(sum(r["truth_kf_max_m"] < r["cv_max_m"] for r in sel))
+                 if len(kfs) == len(sel) else "-")
+        below_spline = sum(r["smoothed_max_m"] < r["spline_max_m"] for r in sel)
 
         def nees(key):
             """Pooled over the runs: horizontal (e, n) / all six components."""
@@ -248,7 +256,8 @@ def summarise(rows: list[dict]) -> str:
             f"{mean['spline_max_m']:.3g} | {mean['bound_max_m']:.3g} | "
             f"{mean['smoothed_max_m'] / mean['bound_max_m']:.2f} | "
             f"{nees('filtered_nees_outage')} | {nees('truth_kf_nees_outage')} | "
-            f"{nees('smoothed_nees_outage')} |")
+            f"{nees('smoothed_nees_outage')} | {below_cv} of {len(sel)} ({floor_cv}, {kf_cv}) | "
+            f"{below_spline} of {len(sel)} |")
     return "\n".join(lines)
 
 
