@@ -90,7 +90,7 @@ the road's bank gain ``K`` (m, a random constant)::
     kappa_s' = g(u) w_k,   g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)  a random walk in s
     alpha_z' = w_alz - c0 d - c1 delta - c2 r - c3 j                the driver
     K' = 0
-    road_roll'' = -K (a_bx kappa_s + u^2 kappa_s') + w - w_k^2 (road_roll + K kappa)
+    road_roll'' = -K (a_bx kappa_s + u kappa_s') + w - w_k^2 (road_roll + K kappa)
                   - 2 w_k (road_roll' + K u kappa_s)    the bank -K kappa, within a tolerance
     delta = d' / sqrt(V_h^2 + v_0^2),  r = psi' - u kappa,  j = alpha_z - a_bx kappa - u^2 kappa_s
 
@@ -380,8 +380,8 @@ def _dynamics(config: VehicleConfig, x, w, theta):
             gain, kap_s = tie * get["bank_gain"], get["dkappa"]
             roll_eq = -gain * get["kappa"]
             roll_eq_rate = -gain * u * kap_s
-            roll_eq_acc = -gain * (get["ax"] * kap_s
-                                   + u ** 2 * _curvature_gain(u) * w[nn.index("w_kappa_s")])
+            roll_eq_acc = -gain * (get["ax"] * kap_s           # d/dt of -K u kappa_s
+                                   + u * _curvature_gain(u) * w[nn.index("w_kappa_s")])
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate),

@@ -114,6 +114,25 @@ def test_the_bank_is_held_at_the_design_rule():
     np.testing.assert_allclose(get["road_roll"], -gain * kappa, rtol=1e-3)
 
 
+def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves():
+    """On the rule (bank ``-K kappa``, its rate ``-K u kappa_s``) the bank's acceleration is
+    the rule's own second derivative, ``-K (a_x kappa_s + u kappa_s')``, whatever noise drives
+    the curvature slope: the tie adds nothing of its own. ``u`` and ``kappa_s'`` are read off
+    the same ode (``kappa' = u kappa_s``)."""
+    model = _model()
+    v, ax, kappa, kappa_s, gain = 20.0, 0.5, 2e-3, 3e-5, 15.0
+    x = _state(model, vx=v, ax=ax, wz=v * kappa, kappa=kappa, dkappa=kappa_s,
+               bank_gain=gain, road_roll=-gain * kappa, road_roll_rate=-gain * v * kappa_s)
+    ix = {n: model.state_names.index(n) for n in ("kappa", "dkappa", "road_roll_rate")}
+    for w_kappa in (0.0, 1e-4, -3e-4):
+        w = np.zeros(model.nw)
+        w[model.noise_names.index("w_kappa_s")] = w_kappa
+        xd = np.array(model.ode(x, w, THETA)).ravel()
+        u = xd[ix["kappa"]] / kappa_s
+        rule = -gain * (ax * kappa_s + u * xd[ix["dkappa"]])
+        np.testing.assert_allclose(xd[ix["road_roll_rate"]], rule, rtol=1e-9, atol=1e-12)
+
+
 def test_a_level_road_swarm_keeps_its_bank_prior():
     """With ``bank_reversion_hz > 0`` (weak lever arms) the road model's bank reverts to a
     level road, not to ``-K kappa``: started at the rule's bank on the same arc it decays as
