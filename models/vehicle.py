@@ -87,11 +87,13 @@ the road's bank gain ``K`` (m, a random constant)::
     u      = (e' cos psi_r + n' sin psi_r) (1 + kappa d)      speed of the foot point
     d'     = -e' sin psi_r + n' cos psi_r                       exact: the velocity across
     psi_r' = u kappa,   kappa' = u kappa_s
-    kappa_s' = g(u) w_k,   g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)  a random walk in s
+    kappa_s' = h(kappa) g(u) w_k,   g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)   a walk in s
+    h(kappa) = 1 + (kappa R_t)^2                       looser in curves tighter than R_t
     alpha_z' = w_alz - c0 d - c1 delta - c2 r - c3 j                the driver
     K' = 0
-    road_roll'' = -K (a_bx kappa_s + u kappa_s') + w - w_k^2 (road_roll + K kappa)
-                  - 2 w_k (road_roll' + K u kappa_s)    the bank -K kappa, within a tolerance
+    b(kappa) = -e_max sat(K kappa / e_max),  sat(z) = z / (1 + z^8)^(1/8)   the capped rule
+    road_roll'' = b'' + w - w_k^2 (road_roll - b) - 2 w_k (road_roll' - b')
+                                          the bank on the rule, within a tolerance
     delta = d' / sqrt(V_h^2 + v_0^2),  r = psi' - u kappa,  j = alpha_z - a_bx kappa - u^2 kappa_s
 
 (``u`` to first order in ``kappa d``: no singularity where an unobserved offset reaches the
@@ -104,8 +106,10 @@ heading's offset from the road is a stationary process (lane keeping, lane chang
 offset ``d`` itself reverts slowly (:data:`OFFSET_REVERSION_S`: the van stays in a lane for
 minutes), and a heading error can only grow through the curvature's random walk in the
 arclength. With the suspension model the road's bank follows the design rule ``e = K kappa``
-(superelevation proportional to curvature, ``K = e_max R_min``, learnt from the drive) within
-a tolerance: critically damped about it at :data:`BANK_TIE_HZ`, the road noise's stationary
+(superelevation proportional to curvature, ``K = e_max R_min``, learnt from the drive), capped
+at :data:`SUPERELEVATION_MAX` as built roads cap it (a hairpin far tighter than ``R_min`` is
+banked at ``e_max``, not beyond), within a tolerance: critically damped about it at
+:data:`BANK_TIE_HZ`, the road noise's stationary
 deviation ``sqrt(q / (4 w_k^3))`` is 5 mrad at the default ``q``. It is what tells a curvature
 from a bank in the lateral specific force. A swarm held to a level road
 (``bank_reversion_hz > 0``: weak lever arms) keeps that prior instead, and ``K`` goes unused:
@@ -138,6 +142,8 @@ OFFSET_SPEED_MS = 2.0           # m/s, v_1: no offset feedback at a standstill
 HEADING_SPEED_MS = 1.0          # m/s, v_0: the offset angle's regularisation
 CURVATURE_NOISE_SPEED_MS = 0.1  # m/s, eps of g(u)
 BANK_TIE_HZ = 0.16              # Hz, w_k / 2 pi: the bank's return to the design rule
+SUPERELEVATION_MAX = 0.08       # e_max, the design rule's cap (rise per width)
+TIGHT_CURVE_RADIUS_M = 64.0     # m, R_t: the curvature slope's noise grows in tighter curves
 LATERAL_LAG_S = 0.2             # s, tau of eq. (L): the yaw acceleration's lag
 
 
@@ -377,11 +383,11 @@ def _dynamics(config: VehicleConfig, x, w, theta):
             tie = ca.if_else(par["bank_reversion_hz"] > 0, 0.0, 1.0)
             wb = tie * 2 * ca.pi * BANK_TIE_HZ + (1 - tie) * wb
             u = _foot_speed(get, p_dot)
-            gain, kap_s = tie * get["bank_gain"], get["dkappa"]
-            roll_eq = -gain * get["kappa"]
-            roll_eq_rate = -gain * u * kap_s
-            roll_eq_acc = -gain * (get["ax"] * kap_s           # d/dt of -K u kappa_s
-                                   + u * _curvature_gain(u) * w[nn.index("w_kappa_s")])
+            kap, kap_s = get["kappa"], get["dkappa"]
+            kap_s_dot = (_tight_curve_gain(kap) * _curvature_gain(u)
+                         * w[nn.index("w_kappa_s")])
+            roll_eq, roll_eq_rate, roll_eq_acc = _bank_rule(
+                tie * get["bank_gain"], kap, u * kap_s, get["ax"] * kap_s + u * kap_s_dot)
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate),
@@ -423,6 +429,23 @@ def road_coefficients(speed2):
     return c0, wl ** 3 + 3 * wl ** 2 * p0, 3 * wl ** 2 + 3 * wl * p0, 3 * wl + p0
 
 
+def _tight_curve_gain(kappa):
+    """``h(kappa) = 1 + (kappa R_t)^2``: the curvature slope's noise grows in curves tighter than
+    :data:`TIGHT_CURVE_RADIUS_M`, whose clothoids are short and steep (a hairpin's)."""
+    return 1 + (kappa * TIGHT_CURVE_RADIUS_M) ** 2
+
+
+def _bank_rule(gain, kappa, kappa_dot, kappa_acc):
+    """``(roll_eq, roll_eq', roll_eq'')`` of the capped design rule ``-e_max sat(K kappa /
+    e_max)``, ``sat(z) = z / (1 + z^8)^(1/8)`` (:data:`SUPERELEVATION_MAX`), from the curvature
+    and its first two time derivatives (symbolic; ``K`` constant)."""
+    e_max = SUPERELEVATION_MAX
+    z, z_dot, z_acc = (gain * q / e_max for q in (kappa, kappa_dot, kappa_acc))
+    soft = 1 + z ** 8
+    sat, sat_1, sat_2 = z * soft ** -0.125, soft ** -1.125, -9 * z ** 7 * soft ** -2.125
+    return -e_max * sat, -e_max * sat_1 * z_dot, -e_max * (sat_2 * z_dot ** 2 + sat_1 * z_acc)
+
+
 def _curvature_gain(u):
     """``g(u) = (u^2 + eps^2)^(1/4) - eps^(1/2)``: a random walk in the arclength in time."""
     eps = CURVATURE_NOISE_SPEED_MS
@@ -459,7 +482,8 @@ def _road_dynamics(get: dict, w_steer, w_kappa, p_dot, yaw_rate):
     j = get["alz"] - get["ax"] * kap - u ** 2 * kap_s
     c0, c1, c2, c3 = road_coefficients(along ** 2 + across ** 2)
     alz_dot = w_steer - c0 * d - c1 * delta - c2 * r - c3 * j
-    return alz_dot, [u * kap, u * kap_s, _curvature_gain(u) * w_kappa, across, ca.SX.zeros(1)]
+    return alz_dot, [u * kap, u * kap_s, _tight_curve_gain(kap) * _curvature_gain(u) * w_kappa,
+                     across, ca.SX.zeros(1)]
 
 
 def _rk4(f, x, w, dt, theta):

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from models import names
-from models.vehicle import (VehicleConfig, VehicleParameters, road_coefficients,
-                            vehicle_model)
+from models.vehicle import (SUPERELEVATION_MAX, TIGHT_CURVE_RADIUS_M, VehicleConfig,
+                            VehicleParameters, road_coefficients, vehicle_model)
 
 THETA = VehicleParameters().vector()
 DT = 0.05                   # s, a stage of the estimator's 20-Hz nodes
@@ -114,23 +114,57 @@ def test_the_bank_is_held_at_the_design_rule():
     np.testing.assert_allclose(get["road_roll"], -gain * kappa, rtol=1e-3)
 
 
-def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves():
-    """On the rule (bank ``-K kappa``, its rate ``-K u kappa_s``) the bank's acceleration is
-    the rule's own second derivative, ``-K (a_x kappa_s + u kappa_s')``, whatever noise drives
-    the curvature slope: the tie adds nothing of its own. ``u`` and ``kappa_s'`` are read off
-    the same ode (``kappa' = u kappa_s``)."""
+def _capped_rule(gain, kappa):
+    """The design rule's bank, ``-e_max sat(K kappa / e_max)`` with ``sat(z) = z / (1 +
+    z^8)^(1/8)``, in numpy."""
+    z = gain * kappa / SUPERELEVATION_MAX
+    return -SUPERELEVATION_MAX * z / (1 + z ** 8) ** 0.125
+
+
+@pytest.mark.parametrize("kappa", [2e-3, 1.0 / 70.0, 1.0 / 25.0])
+def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves(kappa):
+    """On the rule (bank ``b(kappa)``, its rate ``b'``) the bank's acceleration is the rule's own
+    second derivative along the curvature, whatever noise drives the curvature slope: the tie
+    adds nothing of its own. Below the cap (a plain road's curve), where it starts to bind, and
+    in a hairpin far past it. ``b'`` and ``b''`` by central differences of the numpy rule along
+    ``kappa(t)``, whose two derivatives are read off the same ode (``kappa' = u kappa_s``,
+    ``kappa_s'``)."""
     model = _model()
-    v, ax, kappa, kappa_s, gain = 20.0, 0.5, 2e-3, 3e-5, 15.0
-    x = _state(model, vx=v, ax=ax, wz=v * kappa, kappa=kappa, dkappa=kappa_s,
-               bank_gain=gain, road_roll=-gain * kappa, road_roll_rate=-gain * v * kappa_s)
+    v, ax, kappa_s, gain, h = 20.0, 0.5, 3e-5, 4.5, 1e-3
     ix = {n: model.state_names.index(n) for n in ("kappa", "dkappa", "road_roll_rate")}
     for w_kappa in (0.0, 1e-4, -3e-4):
         w = np.zeros(model.nw)
         w[model.noise_names.index("w_kappa_s")] = w_kappa
+        x = _state(model, vx=v, ax=ax, wz=v * kappa, kappa=kappa, dkappa=kappa_s, bank_gain=gain)
         xd = np.array(model.ode(x, w, THETA)).ravel()
-        u = xd[ix["kappa"]] / kappa_s
-        rule = -gain * (ax * kappa_s + u * xd[ix["dkappa"]])
-        np.testing.assert_allclose(xd[ix["road_roll_rate"]], rule, rtol=1e-9, atol=1e-12)
+        kappa_dot = xd[ix["kappa"]]
+        kappa_acc = ax * kappa_s + kappa_dot / kappa_s * xd[ix["dkappa"]]    # (u kappa_s)'
+
+        def rule(t):
+            return _capped_rule(gain, kappa + kappa_dot * t + kappa_acc * t ** 2 / 2)
+        x[model.state_names.index("road_roll")] = rule(0.0)
+        x[ix["road_roll_rate"]] = (rule(h) - rule(-h)) / (2 * h)
+        xd = np.array(model.ode(x, w, THETA)).ravel()
+        want = (rule(h) - 2 * rule(0.0) + rule(-h)) / h ** 2
+        np.testing.assert_allclose(xd[ix["road_roll_rate"]], want, rtol=1e-5, atol=1e-9)
+
+
+def test_the_rule_caps_the_bank_and_the_slope_loosens_in_tight_curves():
+    """A hairpin far tighter than ``R_min`` is banked at ``e_max``, not at ``K kappa``; the
+    curvature slope's noise grows as ``1 + (kappa R_t)^2`` (x11 at a 20-m radius)."""
+    model = _model()
+    v, gain = 10.0, 4.5
+    x = _run(model, _state(model, vx=v, wz=v / 20.0, kappa=1 / 20.0, bank_gain=gain), 30.0)
+    get = dict(zip(model.state_names, x))
+    np.testing.assert_allclose(get["road_roll"], -SUPERELEVATION_MAX, rtol=1e-3)
+    w = np.zeros(model.nw)
+    w[model.noise_names.index("w_kappa_s")] = 1e-4
+    slope = {}
+    for radius in (np.inf, 20.0):
+        xd = model.ode(_state(model, vx=v, kappa=1 / radius, bank_gain=gain), w, THETA)
+        slope[radius] = float(np.array(xd).ravel()[model.state_names.index("dkappa")])
+    np.testing.assert_allclose(slope[20.0] / slope[np.inf],
+                               1 + (TIGHT_CURVE_RADIUS_M / 20.0) ** 2, rtol=1e-12)
 
 
 def test_a_level_road_swarm_keeps_its_bank_prior():
