@@ -143,7 +143,7 @@ HEADING_SPEED_MS = 1.0          # m/s, v_0: the offset angle's regularisation
 CURVATURE_NOISE_SPEED_MS = 0.1  # m/s, eps of g(u)
 BANK_TIE_HZ = 0.16              # Hz, w_k / 2 pi: the bank's return to the design rule
 SUPERELEVATION_MAX = 0.08       # e_max, the design rule's cap (rise per width)
-TIGHT_CURVE_RADIUS_M = 64.0     # m, R_t: the curvature slope's noise grows in tighter curves
+TIGHT_CURVE_RADIUS_M = 128.0    # m, R_t: the curvature slope's noise grows in tighter curves
 LATERAL_LAG_S = 0.2             # s, tau of eq. (L): the yaw acceleration's lag
 
 

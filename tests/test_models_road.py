@@ -126,9 +126,9 @@ def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves(kappa):
     """On the rule (bank ``b(kappa)``, its rate ``b'``) the bank's acceleration is the rule's own
     second derivative along the curvature, whatever noise drives the curvature slope: the tie
     adds nothing of its own. Below the cap (a plain road's curve), where it starts to bind, and
-    in a hairpin far past it. ``b'`` and ``b''`` by central differences of the numpy rule along
-    ``kappa(t)``, whose two derivatives are read off the same ode (``kappa' = u kappa_s``,
-    ``kappa_s'``)."""
+    in a hairpin far past it. ``b'`` and ``b''`` by central differences (Richardson-extrapolated)
+    of the numpy rule along ``kappa(t)``, whose two derivatives are read off the same ode
+    (``kappa' = u kappa_s``, ``kappa_s'``)."""
     model = _model()
     v, ax, kappa_s, gain, h = 20.0, 0.5, 3e-5, 4.5, 1e-3
     ix = {n: model.state_names.index(n) for n in ("kappa", "dkappa", "road_roll_rate")}
@@ -142,16 +142,21 @@ def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves(kappa):
 
         def rule(t):
             return _capped_rule(gain, kappa + kappa_dot * t + kappa_acc * t ** 2 / 2)
+        def rate(step):
+            return (rule(step) - rule(-step)) / (2 * step)
+
+        def acc(step):
+            return (rule(step) - 2 * rule(0.0) + rule(-step)) / step ** 2
         x[model.state_names.index("road_roll")] = rule(0.0)
-        x[ix["road_roll_rate"]] = (rule(h) - rule(-h)) / (2 * h)
+        x[ix["road_roll_rate"]] = (4 * rate(h / 2) - rate(h)) / 3     # Richardson: O(h^4)
         xd = np.array(model.ode(x, w, THETA)).ravel()
-        want = (rule(h) - 2 * rule(0.0) + rule(-h)) / h ** 2
+        want = (4 * acc(h / 2) - acc(h)) / 3
         np.testing.assert_allclose(xd[ix["road_roll_rate"]], want, rtol=1e-5, atol=1e-9)
 
 
 def test_the_rule_caps_the_bank_and_the_slope_loosens_in_tight_curves():
     """A hairpin far tighter than ``R_min`` is banked at ``e_max``, not at ``K kappa``; the
-    curvature slope's noise grows as ``1 + (kappa R_t)^2`` (x11 at a 20-m radius)."""
+    curvature slope's noise grows as ``1 + (kappa R_t)^2`` (x42 at a 20-m radius)."""
     model = _model()
     v, gain = 10.0, 4.5
     x = _run(model, _state(model, vx=v, wz=v / 20.0, kappa=1 / 20.0, bank_gain=gain), 30.0)
