@@ -384,8 +384,7 @@ def _dynamics(config: VehicleConfig, x, w, theta):
             wb = tie * 2 * ca.pi * BANK_TIE_HZ + (1 - tie) * wb
             u = _foot_speed(get, p_dot)
             kap, kap_s = get["kappa"], get["dkappa"]
-            kap_s_dot = (_tight_curve_gain(kap) * _curvature_gain(u)
-                         * w[nn.index("w_kappa_s")])
+            kap_s_dot = _curvature_slope_rate(kap, u, w[nn.index("w_kappa_s")])
             roll_eq, roll_eq_rate, roll_eq_acc = _bank_rule(
                 tie * get["bank_gain"], kap, u * kap_s, get["ax"] * kap_s + u * kap_s_dot)
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
@@ -429,10 +428,11 @@ def road_coefficients(speed2):
     return c0, wl ** 3 + 3 * wl ** 2 * p0, 3 * wl ** 2 + 3 * wl * p0, 3 * wl + p0
 
 
-def _tight_curve_gain(kappa):
-    """``h(kappa) = 1 + (kappa R_t)^2``: the curvature slope's noise grows in curves tighter than
-    :data:`TIGHT_CURVE_RADIUS_M`, whose clothoids are short and steep (a hairpin's)."""
-    return 1 + (kappa * TIGHT_CURVE_RADIUS_M) ** 2
+def _curvature_slope_rate(kappa, u, w_kappa):
+    """``kappa_s' = h(kappa) g(u) w_k``: a random walk in the arclength, whose noise grows as
+    ``h(kappa) = 1 + (kappa R_t)^2`` in curves tighter than :data:`TIGHT_CURVE_RADIUS_M`, where
+    clothoids are short and steep (a hairpin's); the road dynamics and the bank's tie share it."""
+    return (1 + (kappa * TIGHT_CURVE_RADIUS_M) ** 2) * _curvature_gain(u) * w_kappa
 
 
 def _bank_rule(gain, kappa, kappa_dot, kappa_acc):
@@ -482,8 +482,8 @@ def _road_dynamics(get: dict, w_steer, w_kappa, p_dot, yaw_rate):
     j = get["alz"] - get["ax"] * kap - u ** 2 * kap_s
     c0, c1, c2, c3 = road_coefficients(along ** 2 + across ** 2)
     alz_dot = w_steer - c0 * d - c1 * delta - c2 * r - c3 * j
-    return alz_dot, [u * kap, u * kap_s, _tight_curve_gain(kap) * _curvature_gain(u) * w_kappa,
-                     across, ca.SX.zeros(1)]
+    return alz_dot, [u * kap, u * kap_s, _curvature_slope_rate(kap, u, w_kappa), across,
+                     ca.SX.zeros(1)]
 
 
 def _rk4(f, x, w, dt, theta):

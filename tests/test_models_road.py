@@ -142,6 +142,7 @@ def test_a_bank_on_the_rule_stays_on_it_when_the_curvature_slope_moves(kappa):
 
         def rule(t):
             return _capped_rule(gain, kappa + kappa_dot * t + kappa_acc * t ** 2 / 2)
+
         def rate(step):
             return (rule(step) - rule(-step)) / (2 * step)
 
