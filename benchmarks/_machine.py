@@ -9,6 +9,9 @@ from pathlib import Path
 import casadi
 import numpy
 
+from swarmnav.errors import InputError
+from swarmnav.io import runlog
+
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
@@ -20,12 +23,15 @@ def machine() -> dict:
 
 
 def read_rows(path) -> list[dict]:
-    """The finished runs in the JSON-lines file ``path`` (none when it does not exist yet)."""
-    try:
-        with open(path) as fh:
-            return [json.loads(line) for line in fh if line.strip()]
-    except FileNotFoundError:
+    """The finished runs in the JSON-lines file ``path`` (none when it does not exist yet),
+    read as a run log (:func:`swarmnav.io.runlog.read`: a torn last line is dropped with a
+    warning; a broken line ends the study with its file, line and column)."""
+    if not Path(path).exists():
         return []
+    try:
+        return runlog.read(path).rows
+    except InputError as err:
+        raise SystemExit(str(err)) from None
 
 
 def append_row(path, row: dict) -> None:
