@@ -129,8 +129,9 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
     t_nodes : (K+1,) s, the node times
     sim : models.sim.SimConfig or None, the configuration the drive was simulated from. With it
         the truth is exact: the continuous motion's own derivatives (``v_b, a_b, omega_b,
-        alpha_b``), the road's bank and grade and their rates, the bias random walk and the
-        Gauss-Markov part of the GPS errors regenerated from the simulator's seeded streams.
+        alpha_b``), the road's bank and grade and their rates, the body's heave, the bias random
+        walk and the Gauss-Markov part of the GPS errors regenerated from the simulator's
+        seeded streams.
         Without it: positions, Euler angles, velocity and rate from ``drive.truth`` and their
         derivatives by cubic splines; biases the turn-on biases of ``swarm_truth``; road and GPS
         error states from ``fallback`` or zero.
@@ -175,6 +176,11 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
                                 np.interp(t, g, np.gradient(rp, g))])
         put(names.ROAD_STATE, road)
         source["road"] = "simulator road (bank, grade)"
+        if "body" in info:              # a recorded track has no suspension of its own
+            put(names.HEAVE_STATE, np.interp(t, g, info["body"].heave)[:, None])
+            source["heave"] = "simulator body heave"
+        else:
+            source["heave"] = "zero"
         rng = sim.rngs()
         spec = sim.accel_spec
         n_acc = drive.accel_t.size
@@ -218,7 +224,8 @@ def truth_states(problem, drive: Drive, t_nodes: np.ndarray, sim=None, fallback=
         source["kinematic"] = "drive.truth (spline derivatives)"
         put(names.bias_names(len(s_ids)), np.repeat(b0[None, :], t.size, axis=0))
         source["bias"] = "turn-on bias (swarm_truth)"
-        for group, key in ((names.ROAD_STATE, "road"), (names.GPS_ERROR_STATE, "gps_error")):
+        for group, key in ((names.ROAD_STATE, "road"), (names.HEAVE_STATE, "heave"),
+                           (names.GPS_ERROR_STATE, "gps_error")):
             if group[0] not in sn:
                 continue
             if fallback is not None:

@@ -45,7 +45,7 @@ SIGMA = {"e": 0.05, "n": 0.05, "u": 0.05, "s": 0.01, "yaw": 0.05, "pitch": 0.01,
          "wx": 0.02, "wy": 0.02, "wz": 0.05, "alx": 0.2, "aly": 0.2, "alz": 0.1,
          "road_roll": 0.02, "road_pitch": 0.02, "road_roll_rate": 0.01,
          "road_pitch_rate": 0.01, "kappa": 2e-3, "dkappa": 1e-4, "d": 0.5,
-         "bank_gain": 10.0}
+         "bank_gain": 10.0, "heave": 0.03}
 BANK_GAIN_PRIOR_M = 10.0    # the road model's K = e_max R_min: 0.07 x 140 m, a 20-m/s road
 MAX_CLIMB = 0.3             # |climb / speed| of the initial pitch at most: a road's grade
 

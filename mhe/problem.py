@@ -392,7 +392,7 @@ def state_scale(model: VehicleModel) -> np.ndarray:
                "road_roll": 0.01, "road_pitch": 0.01, "road_roll_rate": 0.01,
                "road_pitch_rate": 0.01, "gps_e": 0.01, "gps_n": 0.01, "gps_u": 0.01,
                "odo_scale": 0.01, "road_yaw": 0.1, "kappa": 1e-3, "dkappa": 1e-5, "d": 0.3,
-               "bank_gain": 1.0}
+               "bank_gain": 1.0, "heave": 0.01}
     axis = {"ks": 0.01, "ma": 0.01, "mb": 0.01}     # scale errors, misalignments (rad)
     return np.array([typical.get(n, axis.get(n[:2], 1e-3) if n[2:].isdigit() else 1e-3)
                      for n in model.state_names])

@@ -16,15 +16,17 @@ wx, wy, wz            rad/s  angular rate of the body relative to ENU, body axes
 alx, aly, alz         rad/s^2 time derivative of (wx, wy, wz)
 ====================  =====  ===============================================================
 
-With the ``suspension`` attitude model four road states follow (the road surface's bank and
-grade angles seen by the body, and their rates): ``road_roll, road_pitch, road_roll_rate,
-road_pitch_rate``. With the ``road`` vehicle model four more follow, the road's own geometry
-and the vehicle's place on it (:mod:`models.vehicle`): ``road_yaw`` (rad, the heading of the
-road's reference line at the foot point), ``kappa`` (1/m, its curvature, positive to the left),
-``dkappa`` (1/m^2, the curvature's derivative in the arclength) and ``d`` (m, the lateral offset
-of ``O_B`` from the reference line, positive to the left) and ``bank_gain`` (m, the road's
-superelevation per unit curvature, a constant of its design). Per-sensor biases ``b00 .. bNN`` (m/s^2) follow; with the optional aiding
-sensors then one bias per gyro axis ``bg00 .. bgNN`` (rad/s) and the odometer's scale factor
+With the ``suspension`` attitude model five states follow: the road surface's bank and grade
+angles seen by the body and their rates, ``road_roll, road_pitch, road_roll_rate,
+road_pitch_rate``, and ``heave`` (m, the body's height over the road under its wheels, the
+integral of its vertical velocity relative to the road). With the ``road`` vehicle model five
+more follow, the road's own geometry and the vehicle's place on it (:mod:`models.vehicle`):
+``road_yaw`` (rad, the heading of the road's reference line at the foot point), ``kappa`` (1/m,
+its curvature, positive to the left), ``dkappa`` (1/m^2, the curvature's derivative in the
+arclength), ``d`` (m, the lateral offset of ``O_B`` from the reference line, positive to the
+left) and ``bank_gain`` (m, the road's superelevation per unit curvature, a constant of its
+design). Per-sensor biases ``b00 .. bNN`` (m/s^2) follow; with the optional aiding sensors
+then one bias per gyro axis ``bg00 .. bgNN`` (rad/s) and the odometer's scale factor
 ``odo_scale``; and last, when the GPS error is modelled, its time-correlated part ``gps_e,
 gps_n, gps_u`` (m).
 """
@@ -41,6 +43,7 @@ ANGULAR_ACCELERATION = ("alx", "aly", "alz")
 KINEMATIC_STATE = (POSITION + ARCLENGTH + EULER + VELOCITY + ACCELERATION + RATE
                    + ANGULAR_ACCELERATION)
 ROAD_STATE = ("road_roll", "road_pitch", "road_roll_rate", "road_pitch_rate")
+HEAVE_STATE = ("heave",)      # the body's height on its suspension, m (suspension model)
 ROAD_MODEL_STATE = ("road_yaw", "kappa", "dkappa", "d", "bank_gain")   # the road vehicle model's
 GPS_ERROR_STATE = ("gps_e", "gps_n", "gps_u")   # time-correlated GPS error, m (ENU)
 ODOMETER_STATE = ("odo_scale",)                 # the odometer's scale factor (1: exact)
@@ -74,7 +77,8 @@ def state_names(n_sensors: int = 0, suspension: bool = False,
     n_sensors : int
         Number of accelerometers whose biases are states.
     suspension : bool
-        Whether the roll/pitch suspension dynamics (and so the road states) are included.
+        Whether the roll/pitch suspension dynamics (and so the road states and the heave) are
+        included.
     gps_error : bool
         Whether the time-correlated GPS error states follow the biases.
     n_gyros : int
@@ -88,7 +92,7 @@ def state_names(n_sensors: int = 0, suspension: bool = False,
         Whether each accelerometer's scale error and misalignment are states
         (:func:`axis_error_names`, after the aiding states).
     """
-    return (KINEMATIC_STATE + (ROAD_STATE if suspension else ())
+    return (KINEMATIC_STATE + (ROAD_STATE + HEAVE_STATE if suspension else ())
             + (ROAD_MODEL_STATE if road else ()) + bias_names(n_sensors)
             + gyro_bias_names(n_gyros) + (ODOMETER_STATE if odometer else ())
             + (axis_error_names(n_sensors) if axis_errors else ())

@@ -12,7 +12,8 @@ accelerometer. Continuous dynamics (``w`` are the process-noise inputs, white, p
     a_bx'  = w_jx                                             longitudinal jerk
     a_by'  = -2 z w a_by - w^2 (v_by - v_eq) + w_jy  (soft)   small lateral and vertical body
     a_bz'  = -2 z_h w_h a_bz - w_h^2 (v_bz - v_zeq) + w_jz    velocity dynamics, ref. [7]
-                                                              (a_by' = w_jy when hard)
+                                                              (a_by' = w_jy when hard;
+                                                              the suspension model's heave: (H))
     omega' = alpha
     alpha' = w_alpha                         (kinematic)
     alpha_{x,y}' = (alpha_susp - alpha_{x,y}) / tau + w  (suspension, below)
@@ -27,7 +28,14 @@ the kinematic one): the wheels follow the road, so with the body pitched by ``th
 road_pitch`` on its suspension ``O_B``'s velocity along the road has that body-z component (the
 simulator's ``v_bz = v sin(theta_s) + h'``); what remains is the heave ``h'``, a mode at the
 heave frequency. Without it the mode pulled ``v_bz`` to zero and the estimate of the pitch to
-the road's grade (docs/defaults.md). The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
+the road's grade (docs/defaults.md). The suspension model also carries the heave itself, ``h' =
+v_bz - v_zeq``, the body's height over the road under its wheels, which the suspension holds
+within centimetres: its third pole ``p_h`` (``heave_reversion_hz``, about the longest waves of
+a road's roughness, 100 m at 10 m/s) bounds it, where the velocity mode alone let the height
+walk by ``sqrt(q_z t) / w_h^2`` (0.45 m in 4 min at the default ``q_z``)::
+
+    a_bz' = -(2 z_h w_h + p_h) a_bz - (w_h^2 + 2 z_h w_h p_h) (v_bz - v_zeq) - w_h^2 p_h h + w_jz
+                                              (H)  poles (lambda + p_h)(lambda^2 + 2 z_h w_h lambda + w_h^2) The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
 the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
 The optional aiding states (``n_gyros``, ``odometer``) are the gyro axes' biases (random
@@ -245,6 +253,7 @@ class VehicleParameters:
     heave_damping: float = 0.35
     bank_reversion_hz: float = 0.0                    # 0: the road's bank a random walk
     grade_reversion_hz: float = 0.0                   # 0: the road's grade a random walk
+    heave_reversion_hz: float = 0.1                   # p_h / 2 pi of (H); 0: the heave a walk
 
     def vector(self) -> np.ndarray:
         """The parameters as the ``theta`` input, shape (P,)."""
@@ -352,6 +361,9 @@ def _dynamics(config: VehicleConfig, x, w, theta):
     zh = par["heave_damping"]
     v_eq, vz_eq = _equilibria(config, get)
     jerk_z = -2 * zh * wh * get["az"] - wh ** 2 * (get["vz"] - vz_eq) + w[2]
+    if config.suspension:                               # (H): the heave bounded
+        ph = 2 * ca.pi * par["heave_reversion_hz"]
+        jerk_z -= ph * (get["az"] + 2 * zh * wh * (get["vz"] - vz_eq) + wh ** 2 * get["heave"])
     jerk_y = w[1]                                       # hard: v_by = v_eq constrained
     if config.nonholonomic == "soft":
         wl = 2 * ca.pi * par["lateral_frequency_hz"]
@@ -390,7 +402,8 @@ def _dynamics(config: VehicleConfig, x, w, theta):
         road_dot = [get["road_roll_rate"], get["road_pitch_rate"],
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate),
-                    w[7] - wg ** 2 * get["road_pitch"] - 2 * wg * get["road_pitch_rate"]]
+                    w[7] - wg ** 2 * get["road_pitch"] - 2 * wg * get["road_pitch_rate"],
+                    get["vz"] - vz_eq]                  # the heave, h' (H)
     if config.vehicle_model == "lateral":
         alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1],
                                _lateral_yaw_dynamics(get, w[5], jerk_y, LATERAL_LAG_S))

@@ -39,12 +39,13 @@ def _run(model, x, seconds, w=None):
     return x
 
 
-def test_road_states_follow_the_suspension_states_and_the_option_is_checked():
+def test_road_states_follow_the_suspension_states_and_the_heave_and_the_option_is_checked():
     model = _model()
     sn = model.state_names
     first = sn.index(names.ROAD_MODEL_STATE[0])
     assert sn[first:first + len(names.ROAD_MODEL_STATE)] == names.ROAD_MODEL_STATE
-    assert sn[first - 1] == names.ROAD_STATE[-1] and sn[first + 5] == "b00"
+    assert sn[first - 1] == names.HEAVE_STATE[-1] and sn[first + 5] == "b00"
+    assert sn[first - 1 - len(names.ROAD_STATE):first - 1] == names.ROAD_STATE
     assert "w_kappa_s" in model.noise_names
     assert names.ROAD_MODEL_STATE[0] not in vehicle_model(VehicleConfig()).state_names
     with pytest.raises(ValueError, match="vehicle_model"):
