@@ -6,7 +6,8 @@ input of the model is reconstructed from it: longitudinal jerk ``d a_bx/dt``; th
 lateral/vertical mode's residual ``a_b' + 2 z w a_b + w^2 (v_b - v_eq)`` (y, z; the lateral one
 about the side-slip equilibrium ``v_eq = -k_slip v_bx a_lat``, the vertical one about the
 body-z component of the velocity along the road, ``v_bx sin(theta_s)``, at the heave mode's
-frequency and damping); the angular jerk ``d alpha/dt``
+frequency and damping, with the heave's third pole, eq. (H) of :mod:`models.vehicle`, on the
+simulator's own heave); the angular jerk ``d alpha/dt``
 (kinematic model) and the suspension law's residual ``alpha' - (alpha_susp -
 alpha) / tau`` with the road's own bank and grade (suspension model); the road's
 ``d^2 angle / dt^2``. A white input of intensity ``q`` held over a lag ``h`` has discrete
@@ -59,6 +60,8 @@ def residuals(scenario: str, duration: float, seed: int, rate_hz: float = 100.0)
     wl, zl = 2 * np.pi * par.lateral_frequency_hz, par.lateral_damping
     wh, zh = 2 * np.pi * par.heave_frequency_hz, par.heave_damping
     tau = par.suspension_lag_s
+    ph = 2 * np.pi * par.heave_reversion_hz
+    heave = np.interp(t, motion.grid_t, info["body"].heave)
 
     def rate(x, k):            # derivative over a lag of k samples
         return (x[k:] - x[:-k]) / (k * dt)
@@ -72,6 +75,8 @@ def residuals(scenario: str, duration: float, seed: int, rate_hz: float = 100.0)
         soft = [rate(a_b[:, i], k) + (2 * z * w * a_b[:-k, i]
                                       + w ** 2 * (v_b[:-k, i] - v_eq[:-k, i - 1]))
                 for i, w, z in ((1, wl, zl), (2, wh, zh))]
+        soft[1] = soft[1] + ph * (a_b[:-k, 2] + 2 * zh * wh * (v_b[:-k, 2] - v_eq[:-k, 1])
+                                  + wh ** 2 * heave[:-k])                       # (H)
         susp = [rate(alpha[:, 0], k) - (alx_susp[:-k] - alpha[:-k, 0]) / tau,
                 rate(alpha[:, 1], k) - (aly_susp[:-k] - alpha[:-k, 1]) / tau]
         out[f"{h:g}s"] = {

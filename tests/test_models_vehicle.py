@@ -145,3 +145,33 @@ def test_gps_error_states_decay_and_enter_the_fix():
                                np.array([0.02, -0.01]) * np.exp(-3.0 / tau), rtol=1e-9)
     with pytest.raises(ValueError, match="gps_error_tau_s"):
         VehicleConfig(gps_error_tau_s=0.0)
+
+
+def _heave_variance(parameters: VehicleParameters, seconds: float, dt: float = 0.02):
+    """The heave's variance after ``seconds`` at rest under the vertical jerk's white noise of
+    unit intensity, propagated through the model's own discrete Jacobians."""
+    model = vehicle_model(VehicleConfig(n_sensors=0))
+    theta = parameters.vector()
+    x, w = np.zeros(model.nx), np.zeros(model.nw)
+    jac_x, jac_w = (np.array(j) for j in model.step_jacobian(x, w, dt, theta))
+    b = jac_w[:, [model.noise_names.index("w_jz")]]
+    p = np.zeros((model.nx, model.nx))
+    for _ in range(int(round(seconds / dt))):
+        p = jac_x @ p @ jac_x.T + b @ b.T / dt          # the noise held over the step
+    return p[model.index("heave")[0], model.index("heave")[0]]
+
+
+def test_the_heave_is_bounded_by_its_third_pole_and_walks_without_it():
+    """(H): poles (lambda + p_h)(lambda^2 + 2 z w lambda + w^2), so the heave of a unit white
+    jerk is stationary at ``a2 / (2 a0 (a1 a2 - a0))`` (the third-order system's variance);
+    with ``p_h = 0`` it is the integral of the velocity mode, a random walk."""
+    par = VehicleParameters()
+    wh, zh, ph = (2 * np.pi * par.heave_frequency_hz, par.heave_damping,
+                  2 * np.pi * par.heave_reversion_hz)
+    a2, a1, a0 = 2 * zh * wh + ph, wh ** 2 + 2 * zh * wh * ph, wh ** 2 * ph
+    stationary = a2 / (2 * a0 * (a1 * a2 - a0))
+    assert _heave_variance(par, 120.0) == pytest.approx(stationary, rel=0.02)
+    walk = VehicleParameters(heave_reversion_hz=0.0)
+    short, long = _heave_variance(walk, 60.0), _heave_variance(walk, 120.0)
+    assert long == pytest.approx(2 * short, rel=0.05)          # grows linearly in time
+    assert long > 20 * stationary
