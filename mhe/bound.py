@@ -86,8 +86,8 @@ def _road_model_truth(x, sn, t, motion, fallback, put, source) -> None:
     """The road model's states (:data:`models.names.ROAD_MODEL_STATE`) of the truth, in place:
     with the simulator's ``motion`` its road's heading, curvature and slope at the foot point
     and the driver's offset; else from ``fallback`` (an estimate), else the path's own course
-    and curvature with no offset."""
-    if motion is not None:
+    and curvature with no offset (a recorded track's motion has no road of its own)."""
+    if motion is not None and "road" in motion.info:
         info, tg = motion.info, motion.grid_t
         road = info["road"]
         at = np.interp(t, tg, np.asarray(info["s"], float))

@@ -244,9 +244,11 @@ def test_recorded_track_becomes_the_motion():
     assert drive.accel.shape == (len(tru.t), 12)
 
 
-def test_recorded_motion_states_its_road_and_takes_a_bound():
+@pytest.mark.parametrize("vehicle_model", ["kinematic", "road"])
+def test_recorded_motion_states_its_road_and_takes_a_bound(vehicle_model):
     """The recorded motion's road, as the road scenarios state theirs: the grade from the
-    track's climb, the bank from its roll; the bound about the truth then runs on it."""
+    track's climb, the bank from its roll; the bound about the truth then runs on it, with the
+    road model's reference line the track's own path (a recorded track has no road design)."""
     from mhe.bound import drive_bound
     from mhe.problem import ProblemConfig, vehicle_problem
     from models.sim import simulate_motion
@@ -259,9 +261,12 @@ def test_recorded_motion_states_its_road_and_takes_a_bound():
     np.testing.assert_allclose(info["superelevation"][inner], -np.tan(np.radians(1.0)),
                                atol=1e-6)
     drive = simulate(cfg)
-    problem = vehicle_problem(drive, drive.swarm_truth, ProblemConfig(compile=False))
+    problem = vehicle_problem(drive, drive.swarm_truth,
+                              ProblemConfig(compile=False, vehicle_model=vehicle_model))
     est, binfo = drive_bound(problem, drive, [(4.0, 4.0)], sim=cfg, n_samples=5, seed=1)
     assert binfo["source"]["road"] == "simulator road (bank, grade)"
+    if vehicle_model == "road":
+        assert binfo["source"]["road_model"] == "the path's course and curvature, no offset"
     assert np.all(np.isfinite(est.var)) and np.all(est.var > 0)
 
 
