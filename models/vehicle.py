@@ -34,9 +34,12 @@ within centimetres: its third pole ``p_h`` (``heave_reversion_hz``, about the lo
 a road's roughness, 100 m at 10 m/s) bounds it, where the velocity mode alone let the height
 walk by ``sqrt(q_z t) / w_h^2`` (0.45 m in 4 min at the default ``q_z``)::
 
-    a_bz' = -(2 z_h w_h + p_h) a_bz - (w_h^2 + 2 z_h w_h p_h) (v_bz - v_zeq) - w_h^2 p_h h + w_jz
-                                              (H)  poles (lambda + p_h)(lambda^2 + 2 z_h w_h lambda + w_h^2) The optional states ``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of
-the GPS error, which the GPS measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
+    a_bz' = -(2 z_h w_h + p_h) a_bz - (w_h^2 + 2 z_h w_h p_h) (v_bz - v_zeq) - w_h^2 p_h h
+            + w_jz                                                                       (H)
+
+with the poles ``(lambda + p_h)(lambda^2 + 2 z_h w_h lambda + w_h^2)``. The optional states
+``g = (gps_e, gps_n, gps_u)`` are the time-correlated part of the GPS error, which the GPS
+measurement then includes: ``fix = p_n + mat_nb antenna_b + g``.
 
 The optional aiding states (``n_gyros``, ``odometer``) are the gyro axes' biases (random
 walks) and the odometer's scale factor (a random constant); their measurements are
@@ -360,10 +363,11 @@ def _dynamics(config: VehicleConfig, x, w, theta):
     wh = 2 * ca.pi * par["heave_frequency_hz"]
     zh = par["heave_damping"]
     v_eq, vz_eq = _equilibria(config, get)
-    jerk_z = -2 * zh * wh * get["az"] - wh ** 2 * (get["vz"] - vz_eq) + w[2]
+    heave_rate = get["vz"] - vz_eq                      # h', the heave's rate
+    jerk_z = -2 * zh * wh * get["az"] - wh ** 2 * heave_rate + w[2]
     if config.suspension:                               # (H): the heave bounded
         ph = 2 * ca.pi * par["heave_reversion_hz"]
-        jerk_z -= ph * (get["az"] + 2 * zh * wh * (get["vz"] - vz_eq) + wh ** 2 * get["heave"])
+        jerk_z -= ph * (get["az"] + 2 * zh * wh * heave_rate + wh ** 2 * get["heave"])
     jerk_y = w[1]                                       # hard: v_by = v_eq constrained
     if config.nonholonomic == "soft":
         wl = 2 * ca.pi * par["lateral_frequency_hz"]
@@ -403,7 +407,7 @@ def _dynamics(config: VehicleConfig, x, w, theta):
                     roll_eq_acc + w[6] - wb ** 2 * (get["road_roll"] - roll_eq)
                     - 2 * wb * (get["road_roll_rate"] - roll_eq_rate),
                     w[7] - wg ** 2 * get["road_pitch"] - 2 * wg * get["road_pitch_rate"],
-                    get["vz"] - vz_eq]                  # the heave, h' (H)
+                    heave_rate]                         # the heave, (H)
     if config.vehicle_model == "lateral":
         alpha_dot = ca.vertcat(alpha_dot[0], alpha_dot[1],
                                _lateral_yaw_dynamics(get, w[5], jerk_y, LATERAL_LAG_S))
